@@ -1,0 +1,3 @@
+from armtwin.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,264 @@
+"""Identification commands: ``identify``, ``suggest-poses``, ``explain``."""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+
+import numpy as np
+
+from armtwin.urdf import ArmtwinError, atomic_write
+
+from .common import (
+    add_robot_args, add_scene_arg, finite_float, positive_int, print_json, robot_from_args,
+    scene_from_args,
+)
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "identify", help="recover link lengths from measured poses",
+        description="Identify the robot's lengths from a measurement CSV (header q1,q2,q3,x,y,z; "
+        "optional sx,sy,sz standard deviations in m). Methods: per-point (the paper's eqs. 5/8, "
+        "needs --zero-x), lstsq (default; weighted linear least squares with standard errors), "
+        "nonlinear (lengths plus joint zero offsets). A joint value outside the robot's limits is "
+        "an error. Nothing is written when the fit fails.")
+    add_robot_args(p)
+    p.add_argument("measurements", metavar="MEASUREMENTS.csv", help="measurement CSV file")
+    p.add_argument("--zero-x", type=finite_float, metavar="METRES",
+                   help="TCP_x measured at the all-zero joint state (m)")
+    p.add_argument("--method", choices=("per-point", "lstsq", "nonlinear"), default="lstsq",
+                   help="identification method (default lstsq)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--write-urdf", metavar="OUT", help="write the URDF with the recovered lengths")
+    p.add_argument("--urdf", metavar="FILE",
+                   help="URDF to rewrite with --write-urdf (default: the robot's generated URDF)")
+    p.add_argument("--write-params", metavar="OUT",
+                   help="write the parameter-set TOML with the recovered lengths")
+    p.add_argument("--force", action="store_true", help="allow overwriting existing files")
+    p.set_defaults(func=cmd_identify)
+
+    p = sub.add_parser(
+        "suggest-poses", help="pick the next poses to measure (D-optimal)",
+        description="Pick K collision-free joint-grid states that most improve the fit "
+        "(greedy D-optimal: maximise det(YᵀY) given the zero-pose row and --given poses) and "
+        "write them as a CSV of joint states q1,q2,q3.")
+    add_robot_args(p)
+    add_scene_arg(p)
+    p.add_argument("--bins", type=positive_int, default=9, help="grid points per joint (default 9)")
+    p.add_argument("-n", dest="k", type=positive_int, required=True, metavar="K",
+                   help="number of poses to pick")
+    p.add_argument("--given", metavar="MEAS.csv", help="poses already measured (measurement CSV)")
+    p.add_argument("--offsets", action="store_true",
+                   help="design for the nonlinear method (lengths plus joint offsets)")
+    p.add_argument("-o", "--output", metavar="FILE", help="output CSV (default: stdout)")
+    p.add_argument("--force", action="store_true", help="allow overwriting an existing output")
+    p.set_defaults(func=cmd_suggest_poses)
+
+    p = sub.add_parser(
+        "explain", help="derive the lengths from the learned policy's operation (Table 1)",
+        description="Run the learned policy in the twin from several start states, sample joint "
+        "states and TCP positions during operation, derive the parameters per sample (the paper's "
+        "per-point method) and print the paper's Table 1: the twin's lengths and the average "
+        "deviation in m and %. With --measurements, use poses measured on the real arm instead.")
+    p.add_argument("policy", metavar="POLICY.npz", help="policy file (armtwin train)")
+    p.add_argument("--samples", type=positive_int, default=10, help="poses to sample (default 10)")
+    p.add_argument("--measurements", metavar="CSV", help="measurements taken on the real arm")
+    p.add_argument("--zero-x", type=finite_float, metavar="METRES",
+                   help="TCP_x at the all-zero pose (default: measured in the twin; required "
+                   "with --measurements)")
+    p.add_argument("--seed", type=int, default=0, help="seed for the start states (default 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="OUT.png", help="plot the per-pose residuals (matplotlib)")
+    p.set_defaults(func=cmd_explain)
+
+
+# --------------------------------------------------------------------------- identify
+def _table(res, names) -> str:
+    w = 12
+    out = io.StringIO()
+    out.write(f"{'':<10}" + "".join(f"{k:>{w}}" for k in names) + "\n")
+    for i, d in enumerate(res.per_point):
+        out.write(f"{'P' + str(i + 1):<10}" + "".join(f"{d[k]:>{w}.4f}" for k in names) + "\n")
+    label = "Mean" if res.method == "per-point" else "Fitted"
+    out.write(f"{label:<10}" + "".join(f"{res.parameters[k]:>{w}.5f}" for k in names) + "\n")
+    if res.std:
+        out.write(f"{'Std.err.':<10}" + "".join(
+            f"{res.std[k]:>{w}.2e}" if k in res.std else f"{'-':>{w}}" for k in names) + "\n")
+    if res.nominal:
+        out.write(f"{'Nominal':<10}" + "".join(f"{res.nominal[k]:>{w}.5f}" for k in names) + "\n")
+    for k, v in res.offsets.items():
+        sd = res.offsets_std.get(k)
+        out.write(f"joint offset {k}: {v:+.6f}" + (f" ± {sd:.2e}" if sd is not None else "") + "\n")
+    out.write(f"method {res.method}, {res.n_points} poses, residual RMS "
+              f"{res.residual_rms_m * 1000:.4f} mm, condition number {res.condition_number:.3g}\n")
+    return out.getvalue()
+
+
+def cmd_identify(args) -> int:
+    from armtwin.identify import identify, read_measurements
+    from armtwin.identify.rewrite import _check_target, format_changes, urdf_with_lengths
+
+    ps = robot_from_args(args)
+    fam = ps.family
+    meas = read_measurements(args.measurements, fam, limits=ps)
+    res = identify(fam, meas.q, meas.tcp, zero_x=args.zero_x, sigma=meas.sigma,
+                   method=args.method, nominal=ps.lengths, limits=(ps.lower, ps.upper))
+    res.robot = ps.name
+    # Validate every output before writing any; a failed fit has raised already.
+    urdf_src = args.urdf if args.urdf else ps.urdf()
+    outs = []
+    if args.write_urdf:
+        _check_target(args.write_urdf, args.force, inputs=(args.urdf or "", args.measurements))
+        xml, changes = urdf_with_lengths(urdf_src, fam, res.parameters)
+        outs.append((args.write_urdf, xml, "URDF"))
+    if args.write_params:
+        if args.write_urdf and os.path.abspath(args.write_params) == os.path.abspath(args.write_urdf):
+            raise ArmtwinError("--write-params and --write-urdf name the same file; expected two")
+        _check_target(args.write_params, args.force,
+                      inputs=(ps.source if os.path.isfile(str(ps.source)) else "", args.measurements))
+        text = ps.with_lengths(res.parameters).to_toml()
+        outs.append((args.write_params, text, "parameter set"))
+    if args.json:
+        print_json(res.to_json())
+    else:
+        sys.stdout.write(f"{ps.name} ({fam.name}) from {meas.path}\n")
+        sys.stdout.write(_table(res, fam.param_names))
+    for path, data, what in outs:
+        atomic_write(path, data)
+        log = sys.stderr if args.json else sys.stdout
+        log.write(f"wrote {what} {path}\n")
+        for line in format_changes(ps.lengths, res.parameters):
+            log.write(line + "\n")
+    return 0
+
+
+# --------------------------------------------------------------------------- suggest-poses
+def cmd_suggest_poses(args) -> int:
+    from armtwin.identify import lattice, read_measurements, suggest_poses
+    from armtwin.identify.rewrite import _check_target
+    from armtwin.twin import Twin
+
+    ps = robot_from_args(args)
+    if args.bins < 2:
+        raise ArmtwinError(f"bins must be >= 2 per joint; got {args.bins}")
+    if args.output:
+        _check_target(args.output, args.force, inputs=(args.given or "",))
+    given = read_measurements(args.given, ps.family, limits=ps).q if args.given else None
+    scene = scene_from_args(args, ps)
+    Q = lattice(ps.lower, ps.upper, args.bins)
+    with Twin(ps, scene) as twin:
+        collides, _ = twin.check_batch(Q)
+    cand = Q[~collides]
+    if len(cand) == 0:
+        raise ArmtwinError(f"no collision-free state on the {args.bins}^3 grid; expected a scene "
+                           f"that leaves room for the arm")
+    idx = suggest_poses(ps.family, ps.p, cand, args.k, given_q=given, offsets=args.offsets)
+    lines = ["q1,q2,q3"] + [",".join(f"{v:.9g}" for v in cand[i]) for i in idx]
+    text = "\n".join(lines) + "\n"
+    if args.output:
+        atomic_write(args.output, text)
+        sys.stderr.write(f"wrote {len(idx)} poses to {args.output} (from {len(cand)} "
+                         f"collision-free of {len(Q)} grid states)\n")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+# --------------------------------------------------------------------------- explain
+def sample_policy_poses(pol, n_samples, seed=0, n_starts=8, max_steps=None):
+    """Joint states (n, 3) visited while following the policy from several start states."""
+    from armtwin import rl
+
+    grid = pol.grid
+    S = len(pol.policy)
+    rng = np.random.default_rng(seed)
+    max_steps = int(max_steps or 4 * sum(np.atleast_1d(getattr(grid, "bins", [S]))) + 10)
+    starts = rng.choice(S, size=min(S, max(n_starts, 1) * 4), replace=False)
+    visited = []
+    used = 0
+    for s in starts:
+        path = np.asarray(rl.rollout(pol.policy, pol.next_state, pol.outcome, int(s), max_steps))
+        if len(path) < 2:
+            continue
+        visited.extend(int(x) for x in path)
+        used += 1
+        if used >= n_starts:
+            break
+    states = np.unique(np.asarray(visited, dtype=np.int64)) if visited else np.arange(S)
+    pick = rng.choice(len(states), size=min(n_samples, len(states)), replace=False)
+    return np.asarray(grid.q(states[np.sort(pick)]), dtype=float).reshape(-1, 3)
+
+
+def cmd_explain(args) -> int:
+    from armtwin.identify import explain, read_measurements
+
+    try:
+        from armtwin.rl import load_policy
+    except ImportError:
+        raise ArmtwinError("explain needs armtwin.rl.load_policy (the planner's policy files); "
+                           "expected an armtwin with the planning commands installed") from None
+    if not os.path.isfile(args.policy):
+        raise ArmtwinError(f"policy file {args.policy} not found; expected a .npz from "
+                           f"'armtwin train'")
+    pol = load_policy(args.policy)
+    ps = pol.params
+    if args.measurements:
+        if args.zero_x is None:
+            raise ArmtwinError("explain --measurements needs --zero-x METRES (TCP_x measured on "
+                               "the real arm at the all-zero pose)")
+        meas = read_measurements(args.measurements, ps.family, limits=ps)
+        res = explain(ps, meas.q, meas.tcp, zero_x=args.zero_x, source=f"real arm ({meas.path})")
+    else:
+        from armtwin.twin import Twin
+
+        Q = sample_policy_poses(pol, args.samples, seed=args.seed)
+        with Twin(ps, None) as twin:
+            _, tcp = twin.check_batch(Q)
+            zero_x = args.zero_x
+            if zero_x is None:
+                zero_x = float(twin.tcp(np.clip(np.zeros(3), ps.lower, ps.upper))[0]) \
+                    if np.all(ps.within_limits(np.zeros(3))) else None
+        res = explain(ps, Q, tcp, zero_x=zero_x, source="twin (PyBullet)")
+    if args.plot:
+        plot_explain(res, ps, args.plot)
+    if args.json:
+        print_json(res.to_json())
+    else:
+        sys.stdout.write(res.table() + "\n")
+        if res.skipped:
+            sys.stdout.write(f"({res.skipped} sampled poses skipped: singular per-point system)\n")
+        worst = max(res.avg_dev_pct.values())
+        sys.stdout.write(f"largest average deviation {worst:.3g} % (paper, robot 1: 0.03-0.25 %)\n")
+    if args.plot:
+        sys.stderr.write(f"wrote plot {args.plot}\n")
+    return 0
+
+
+def plot_explain(res, ps, out_path) -> None:
+    """Per-pose residuals: derived-minus-twin lengths and the TCP error of the twin's model."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise ArmtwinError("--plot needs matplotlib; install it with: pip install 'armtwin[plot]'"
+                           ) from None
+    dev = res.per_sample_deviation() * 1000.0
+    tcp_err = np.linalg.norm(res.samples_tcp - ps.family.fk(res.samples_q, ps.p), axis=1) * 1000
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    x = np.arange(1, len(dev) + 1)
+    for j, k in enumerate(res.lengths):
+        a1.plot(x, dev[:, j], "o-", label=k)
+    a1.set_ylabel("derived - twin [mm]")
+    a1.legend(ncol=4)
+    a1.set_title(f"{res.robot}: per-pose parameter deviation ({res.source})")
+    a2.bar(x, tcp_err)
+    a2.set_ylabel("|TCP - model| [mm]")
+    a2.set_xlabel("pose")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write(out_path, buf.getvalue())

@@ -1,0 +1,108 @@
+"""``armtwin view``: the live 3D view of a robot's twin in the browser (viser).
+
+    armtwin view ROBOT [--set NAME=VALUE] [--scene FILE] [--policy P.npz] [--start Q1 Q2 Q3]
+                       [--host H] [--port N] [--duration S]
+
+Serves the view (127.0.0.1 and a free port unless told otherwise), prints the URL to open and
+runs until Ctrl-C (or for ``--duration`` seconds). Joint sliders move the twin; the read-out
+shows the TCP from the symbolic model and from the twin. With ``--policy`` (a file written by
+``armtwin train``) it draws the planned TCP path from the sliders' state, marks the goal with
+its tolerance sphere, and a "Play plan" button animates the plan.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from armtwin.urdf import ArmtwinError
+
+from .common import add_robot_args, add_scene_arg, finite_float, positive_float, robot_from_args, scene_from_args
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "view", help="live 3D view of the twin in the browser (viser), with joint sliders",
+        description=__doc__.split("\n\n", 2)[2] if __doc__ else None,
+    )
+    add_robot_args(p)
+    add_scene_arg(p)
+    p.add_argument("--policy", metavar="P.npz", help="a policy file from 'armtwin train': draw and play its plan")
+    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
+                   help="initial joint state (rad, or m for a prismatic joint; default: zeros within the limits)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1; anything else is reachable from the network)")
+    p.add_argument("--port", type=int, default=0, help="TCP port (default 0: any free port)")
+    p.add_argument("--duration", type=positive_float, metavar="S",
+                   help="close the view after S seconds (for scripts and tests; default: run until Ctrl-C)")
+    p.add_argument("--max-steps", type=int, default=500, help="longest plan to draw (default 500 steps)")
+    p.add_argument("--dt", type=positive_float, default=0.05, help="seconds per plan step when playing (default 0.05)")
+    p.set_defaults(func=cmd_view)
+
+
+def policy_planner(path: str, ps, scene, max_steps: int = 500):
+    """A planner ``q -> (path_q, path_tcp)`` from a policy file, plus its goal and tolerance.
+
+    Raises ArmtwinError when the file is for another robot or scene.
+    """
+    from armtwin.rl import load_policy, rollout
+
+    if max_steps < 1:
+        raise ArmtwinError(f"--max-steps must be >= 1; got {max_steps}")
+    pol = load_policy(path)
+    params = getattr(pol, "params", None)
+    if params is not None and hasattr(params, "urdf_hash") and params.urdf_hash() != ps.urdf_hash():
+        raise ArmtwinError(f"policy {path} was trained for robot {params.name} with other lengths or limits; "
+                           f"expected one for {ps.name} (train it again with this robot)")
+    scene_hash = getattr(pol, "scene_hash", None)
+    if isinstance(scene_hash, str) and scene is not None and scene_hash != scene.hash():
+        raise ArmtwinError(f"policy {path} was trained in another scene than {scene.name}; "
+                           "expected the same --scene as for 'armtwin train'")
+    grid = pol.grid
+    table_tcp = np.asarray(pol.tcp, dtype=float)
+
+    def planner(q):
+        start = grid.nearest(np.asarray(q, dtype=float))
+        states = rollout(pol.policy, pol.next_state, pol.outcome, int(start), max_steps)
+        return grid.q(states), table_tcp[states]
+
+    goal = np.asarray(pol.goal, dtype=float).reshape(-1)[:3] if getattr(pol, "goal", None) is not None else None
+    tolerance = float(getattr(pol, "tolerance", 0.0) or 0.0)
+    return planner, goal, tolerance
+
+
+def cmd_view(args) -> int:
+    from armtwin.twin.view import TwinView
+    from armtwin.twin.view_controls import JointControls
+
+    ps = robot_from_args(args)
+    scene = scene_from_args(args, ps)
+    start = ps.check_q(args.start, "--start") if args.start is not None else None
+    if not 0 <= args.port <= 65535:
+        raise ArmtwinError(f"--port must be 0..65535 (0 = any free port); got {args.port}")
+    planner = goal = None
+    tolerance = 0.0
+    if args.policy:
+        planner, goal, tolerance = policy_planner(args.policy, ps, scene, args.max_steps)
+    with TwinView(ps, scene, host=args.host, port=args.port) as view:
+        if goal is not None:
+            view.add_point("goal", goal, tolerance)
+        controls = JointControls(view, q0=start, planner=planner, dt=args.dt)
+        view.set_status("sliders move the twin" + (" · 'Play plan' animates the policy" if planner else ""))
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        try:
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))
+        except KeyboardInterrupt:
+            pass
+        frame = view.flush()
+    q = controls.q
+    twin = "outside limits" if frame.tcp_twin is None else _vec(frame.tcp_twin)
+    print(f"q = {_vec(q)}  TCP model = {_vec(frame.tcp_model)} m  TCP twin = {twin} m  "
+          f"collision = {'yes' if frame.collision else 'no'}")
+    return 0
+
+
+def _vec(v) -> str:
+    return "(" + ", ".join(f"{x:.4f}" for x in np.asarray(v, dtype=float)) + ")"

@@ -1,0 +1,51 @@
+"""URDF writer: determinism, structure, and the ROS parser check_urdf."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from armtwin.urdf import load_robot
+
+ROBOTS = ["hebi-rrr", "makeblock-rrp"]
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_same_input_gives_byte_identical_text(name):
+    assert load_robot(name).urdf() == load_robot(name).urdf()
+    assert load_robot(name).urdf_hash() == load_robot(name).urdf_hash()
+    assert load_robot(name, ["l2=0.15"]).urdf_hash() != load_robot(name).urdf_hash()
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_structure(name):
+    ps = load_robot(name)
+    root = ET.fromstring(ps.urdf())
+    links = [l.get("name") for l in root.findall("link")]
+    assert links == ["base_link", "link1", "link2", "link3", "tcp"]
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    assert [joints[n].get("type") for n in ("joint1", "joint2", "joint3")] == list(ps.family.joint_types)
+    assert joints["tcp_joint"].get("type") == "fixed"
+    for link in root.findall("link"):
+        assert float(link.find("inertial/mass").get("value")) > 0
+        inertia = link.find("inertial/inertia")
+        assert all(float(inertia.get(k)) > 0 for k in ("ixx", "iyy", "izz"))
+        assert link.find("collision/geometry")[0].tag in {"box", "cylinder", "sphere"}
+    for j, name_ in enumerate(("joint1", "joint2", "joint3")):
+        lim = joints[name_].find("limit")
+        assert float(lim.get("lower")) == ps.lower[j] and float(lim.get("upper")) == ps.upper[j]
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_check_urdf_accepts_it(name, tmp_path):
+    exe = shutil.which("check_urdf")
+    assert exe, "check_urdf (Debian package liburdfdom-tools) must be installed"
+    path = tmp_path / f"{name}.urdf"
+    path.write_text(load_robot(name).urdf())
+    out = subprocess.run([exe, str(path)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "Successfully Parsed XML" in out.stdout
+    assert "child(1):  tcp" in out.stdout

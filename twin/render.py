@@ -1,0 +1,79 @@
+"""Headless pictures of a twin (PyBullet's TinyRenderer works in DIRECT mode)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from ._bullet import pb
+
+from armtwin.urdf import ArmtwinError, atomic_write
+
+_RED = (0.9, 0.1, 0.1, 1.0)
+
+
+def default_camera(twin) -> dict:
+    """A three-quarter view that frames the arm's reach."""
+    L = twin.params.lengths
+    if twin.params.family.name == "rrr":
+        reach = L["l2"] + L["l3"]
+        target = (0.1 * reach, 0.0, L["l1"] * 0.8)
+    else:
+        reach = L["l1"] + L["l2"] + L["l3"]
+        target = (0.4 * reach, 0.0, L["l4"] * 0.8)
+    return {"target": target, "distance": 2.0 * reach, "yaw": 50.0, "pitch": -28.0}
+
+
+def render_rgb(twin, width: int = 640, height: int = 480, highlight: bool = True, camera: dict | None = None) -> np.ndarray:
+    if not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise ArmtwinError(f"image size must be 16..4096 pixels per side; got {width}x{height}")
+    cam = dict(default_camera(twin), **(camera or {}))
+    c = twin.client
+    view = pb.computeViewMatrixFromYawPitchRoll(
+        cameraTargetPosition=cam["target"], distance=cam["distance"], yaw=cam["yaw"],
+        pitch=cam["pitch"], roll=0.0, upAxisIndex=2, physicsClientId=c,
+    )
+    proj = pb.computeProjectionMatrixFOV(fov=45.0, aspect=width / height, nearVal=0.01, farVal=20.0, physicsClientId=c)
+    recolored: list[tuple[int, tuple]] = []
+    if highlight:
+        hit_links = {n for pair in twin.contacts() for n in pair if n in twin.link_index}
+        for data in pb.getVisualShapeData(twin.robot_id, physicsClientId=c):
+            name = twin.link_name.get(data[1])
+            if name in hit_links:
+                recolored.append((data[1], data[7]))
+                pb.changeVisualShape(twin.robot_id, data[1], rgbaColor=_RED, physicsClientId=c)
+    try:
+        _, _, rgba, _, _ = pb.getCameraImage(
+            width, height, viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER,
+            lightDirection=(1.0, -0.6, 2.0), shadow=0, physicsClientId=c,
+        )
+    finally:
+        for link, color in recolored:
+            pb.changeVisualShape(twin.robot_id, link, rgbaColor=color, physicsClientId=c)
+    img = np.reshape(np.asarray(rgba, dtype=np.uint8), (height, width, 4))
+    return np.ascontiguousarray(img[:, :, :3])
+
+
+def save_png(rgb: np.ndarray, path: str | Path) -> Path:
+    """Write an RGB array as PNG, atomically."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(rgb).save(buf, format="PNG")
+    return atomic_write(path, buf.getvalue())
+
+
+def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 12.0) -> Path:
+    """Write RGB frames as an animated GIF, atomically."""
+    import io
+
+    from PIL import Image
+
+    if not frames:
+        raise ArmtwinError("no frames to write")
+    buf = io.BytesIO()
+    imgs = [Image.fromarray(f) for f in frames]
+    imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
+    return atomic_write(path, buf.getvalue())

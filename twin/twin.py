@@ -1,0 +1,333 @@
+"""The headless PyBullet digital twin of one arm in its scene.
+
+A :class:`Twin` owns a PyBullet client in DIRECT mode (or borrows one passed explicitly), loads
+the URDF generated from a parameter set, places the scene's obstacles, and answers the questions
+the planners and the bridge ask: where is the TCP, does this joint state collide, how much
+clearance is left.
+
+Self-collision is checked between every pair of links except an explicit list of pairs that may
+touch (``allowed_pairs``: parent/child links, and the base on the table), the way MoveIt's setup
+assistant keeps its disabled-collision list. After every joint reset the twin runs
+``performCollisionDetection`` before reading contacts: PyBullet otherwise reports the previous
+state's contacts.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from ._bullet import pb
+
+from armtwin.urdf import ArmtwinError, ParameterSet, load_robot
+from armtwin.urdf.families import LINK_NAMES
+
+from .scene import GROUND_NAME, Obstacle, Scene, load_scene
+
+#: a contact deeper than this (m) is a collision; shapes that merely touch are not
+CONTACT_TOLERANCE = 1e-6
+
+_OBSTACLE_RGBA = (0.55, 0.6, 0.65, 1.0)
+_GROUND_RGBA = (0.92, 0.92, 0.9, 1.0)
+_COLLISION_RGBA = (0.9, 0.1, 0.1, 1.0)
+_HELD_RGBA = (0.1, 0.7, 0.2, 1.0)
+
+
+class Twin:
+    """A headless PyBullet twin of ``robot`` (a ParameterSet, a robot name/TOML, or a URDF path).
+
+    ``scene`` is a :class:`Scene`, a scene name/TOML path, or None. With ``client`` given, the
+    twin borrows that PyBullet client (and resets its simulation first); otherwise it connects its
+    own DIRECT client and disconnects it on :meth:`close`.
+    """
+
+    def __init__(self, robot, scene=None, *, client: int | None = None, urdf_path: str | os.PathLike | None = None):
+        self.params: ParameterSet = robot if isinstance(robot, ParameterSet) else load_robot(robot)
+        self.scene: Scene = load_scene(scene, family=self.params.family.name)
+        self._owns_client = client is None
+        if client is None:
+            client = pb.connect(pb.DIRECT)
+            if client < 0:
+                raise ArmtwinError("cannot start a PyBullet DIRECT client")
+        else:
+            pb.resetSimulation(physicsClientId=client)
+        self.client = client
+        self._closed = False
+        self.urdf_text = Path(urdf_path).read_text() if urdf_path else self.params.urdf()
+        self.robot_id = self._load_urdf(self.urdf_text)
+        self._index_links()
+        self.obstacle_ids: dict[str, int] = {}
+        self._build_scene()
+        self.allowed_pairs = self._allowed_pairs()
+        self._apply_filters()
+        self._held_id: int | None = None
+        self.held_radius: float | None = None
+        self._q = np.full(3, np.nan)
+        self.set_q(np.clip(np.zeros(3), self.params.lower, self.params.upper))
+
+    # ------------------------------------------------------------------ set-up
+    def _load_urdf(self, text: str) -> int:
+        fd, path = tempfile.mkstemp(prefix="armtwin-", suffix=".urdf")
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_INERTIA_FROM_FILE
+            rid = pb.loadURDF(path, useFixedBase=True, flags=flags, physicsClientId=self.client)
+        finally:
+            os.unlink(path)
+        if rid < 0:
+            raise ArmtwinError("PyBullet could not load the robot URDF")
+        return rid
+
+    def _index_links(self) -> None:
+        c, rid = self.client, self.robot_id
+        self.link_index: dict[str, int] = {pb.getBodyInfo(rid, physicsClientId=c)[0].decode(): -1}
+        self.joint_index: dict[str, int] = {}
+        self.parent_of: dict[str, str] = {}
+        for j in range(pb.getNumJoints(rid, physicsClientId=c)):
+            info = pb.getJointInfo(rid, j, physicsClientId=c)
+            jname, link = info[1].decode(), info[12].decode()
+            self.link_index[link] = j
+            self.joint_index[jname] = j
+            parent = info[16]
+            self.parent_of[link] = next(n for n, i in self.link_index.items() if i == parent)
+        missing = [n for n in LINK_NAMES if n not in self.link_index]
+        if missing:
+            raise ArmtwinError(f"URDF has no link named {missing[0]!r}; expected links {', '.join(LINK_NAMES)}")
+        self.link_name = {i: n for n, i in self.link_index.items()}
+        self.movable = [self.joint_index[n] for n in self.params.family.joint_names]
+        self.tcp_index = self.link_index["tcp"]
+
+    def _build_scene(self) -> None:
+        if self.scene.ground_z is not None:
+            self.obstacle_ids[GROUND_NAME] = self._make_body(
+                pb.GEOM_BOX, {"halfExtents": [1.5, 1.5, 0.005]}, (0.0, 0.0, self.scene.ground_z - 0.005),
+                (0.0, 0.0, 0.0), _GROUND_RGBA,
+            )
+        for ob in self.scene.obstacles:
+            self.obstacle_ids[ob.name] = self._make_obstacle(ob)
+        self.body_name = {bid: name for name, bid in self.obstacle_ids.items()}
+
+    def _make_obstacle(self, ob: Obstacle) -> int:
+        if ob.shape == "box":
+            return self._make_body(pb.GEOM_BOX, {"halfExtents": [s / 2 for s in ob.size]}, ob.position, ob.rpy)
+        if ob.shape == "sphere":
+            return self._make_body(pb.GEOM_SPHERE, {"radius": ob.radius}, ob.position, ob.rpy)
+        if ob.shape == "cylinder":
+            col = {"radius": ob.radius, "height": ob.length}
+            vis = {"radius": ob.radius, "length": ob.length}
+            return self._make_body(pb.GEOM_CYLINDER, col, ob.position, ob.rpy, visual_kw=vis)
+        verts, faces = ob.load_mesh()
+        kw = {"vertices": verts.tolist(), "indices": faces.reshape(-1).tolist()}
+        return self._make_body(pb.GEOM_MESH, dict(kw, flags=pb.GEOM_FORCE_CONCAVE_TRIMESH), ob.position, ob.rpy, visual_kw=kw)
+
+    def _make_body(self, geom, col_kw, pos, rpy, rgba=_OBSTACLE_RGBA, visual_kw=None) -> int:
+        c = self.client
+        col = pb.createCollisionShape(geom, physicsClientId=c, **col_kw)
+        vis = pb.createVisualShape(geom, rgbaColor=rgba, physicsClientId=c, **(visual_kw or col_kw))
+        if col < 0:
+            raise ArmtwinError("PyBullet could not create an obstacle's collision shape")
+        orn = pb.getQuaternionFromEuler(rpy)
+        return pb.createMultiBody(0.0, col, vis, basePosition=pos, baseOrientation=orn, physicsClientId=c)
+
+    def _allowed_pairs(self) -> frozenset:
+        pairs = {frozenset((child, parent)) for child, parent in self.parent_of.items()}
+        if GROUND_NAME in self.obstacle_ids:
+            pairs.add(frozenset(("base_link", GROUND_NAME)))
+        return frozenset(tuple(sorted(p)) for p in pairs)
+
+    def _apply_filters(self) -> None:
+        c, rid = self.client, self.robot_id
+        for a, b in self.allowed_pairs:
+            ia, ib = self.link_index.get(a), self.link_index.get(b)
+            if ia is not None and ib is not None:
+                pb.setCollisionFilterPair(rid, rid, ia, ib, 0, physicsClientId=c)
+            else:
+                link, body = (a, b) if ia is not None else (b, a)
+                pb.setCollisionFilterPair(rid, self.obstacle_ids[body], self.link_index[link], -1, 0, physicsClientId=c)
+
+    @property
+    def checked_pairs(self) -> list[tuple[str, str]]:
+        """Every (link, link) and (link, obstacle) pair the twin checks."""
+        links = sorted(self.link_index, key=self.link_index.get)
+        pairs = [tuple(sorted(p)) for p in itertools.combinations(links, 2)]
+        pairs += [tuple(sorted((l, o))) for l in links for o in self.obstacle_ids]
+        return [p for p in pairs if p not in self.allowed_pairs]
+
+    # ------------------------------------------------------------------ state
+    @property
+    def q(self) -> np.ndarray:
+        return self._q.copy()
+
+    def set_q(self, q) -> None:
+        """Set the joints (validated against the parameter set's limits)."""
+        q = self.params.check_q(q)
+        self._reset(q)
+
+    def _reset(self, q: np.ndarray) -> None:
+        pb.resetJointStatesMultiDof(
+            self.robot_id, self.movable, [[v] for v in q], physicsClientId=self.client
+        )
+        self._q = np.array(q, dtype=float)
+        if self._held_id is not None:
+            pb.resetBasePositionAndOrientation(
+                self._held_id, self._tcp_now(), (0, 0, 0, 1), physicsClientId=self.client
+            )
+
+    def _maybe_set(self, q) -> None:
+        if q is not None:
+            self.set_q(q)
+
+    def _tcp_now(self) -> tuple:
+        return pb.getLinkState(self.robot_id, self.tcp_index, computeForwardKinematics=1, physicsClientId=self.client)[4]
+
+    def tcp(self, q=None) -> np.ndarray:
+        """World (= base frame) position of link ``tcp``."""
+        self._maybe_set(q)
+        return np.array(self._tcp_now(), dtype=float)
+
+    def set_held(self, radius: float | None) -> None:
+        """Attach a held sphere of ``radius`` (m) at the TCP, or remove it with None.
+
+        The held object collides with the scene's obstacles (not with the gripper holding it).
+        """
+        c = self.client
+        if self._held_id is not None:
+            pb.removeBody(self._held_id, physicsClientId=c)
+            self._held_id = None
+            self.held_radius = None
+        if radius is None:
+            return
+        if not np.isfinite(radius) or radius <= 0:
+            raise ArmtwinError(f"held object radius must be > 0 m; got {radius}")
+        self._held_id = self._make_body(pb.GEOM_SPHERE, {"radius": float(radius)}, self._tcp_now(), (0, 0, 0), _HELD_RGBA)
+        self.held_radius = float(radius)
+        for j in list(self.link_index.values()):
+            pb.setCollisionFilterPair(self.robot_id, self._held_id, j, -1, 0, physicsClientId=c)
+
+    # ------------------------------------------------------------------ collision
+    def _contacts_now(self) -> list[tuple[str, str]]:
+        c, rid = self.client, self.robot_id
+        pb.performCollisionDetection(physicsClientId=c)
+        found = set()
+        for pt in pb.getContactPoints(bodyA=rid, physicsClientId=c):
+            if pt[8] < -CONTACT_TOLERANCE:
+                a = self.link_name[pt[3]]
+                b = self.link_name[pt[4]] if pt[2] == rid else self.body_name.get(pt[2], "?")
+                found.add(tuple(sorted((a, b))))
+        if self._held_id is not None:
+            for name in self._held_hits():
+                found.add(tuple(sorted(("held", name))))
+        return sorted(found)
+
+    def _held_hits(self) -> list[str]:
+        """Obstacles the held object penetrates (closest-point queries: PyBullet generates no
+        contacts between two static bodies)."""
+        c, held = self.client, self._held_id
+        hits = []
+        for name, bid in self.obstacle_ids.items():
+            pts = pb.getClosestPoints(held, bid, 0.0, physicsClientId=c)
+            if any(pt[8] < -CONTACT_TOLERANCE for pt in pts):
+                hits.append(name)
+        return hits
+
+    def contacts(self, q=None) -> list[tuple[str, str]]:
+        """Colliding pairs (link or obstacle names, sorted) at ``q`` (or the current state)."""
+        self._maybe_set(q)
+        return self._contacts_now()
+
+    def in_collision(self, q=None) -> bool:
+        return bool(self.contacts(q))
+
+    def check_batch(self, Q) -> tuple[np.ndarray, np.ndarray]:
+        """Collision flags (N,) and TCP positions (N, 3) for joint states ``Q`` (N, 3).
+
+        Every row is validated against the joint limits first.
+        """
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != 3:
+            raise ArmtwinError(f"check_batch expects joint states of shape (N, 3); got {Q.shape}")
+        ok = self.params.within_limits(Q) & np.all(np.isfinite(Q), axis=1)
+        if not np.all(ok):
+            bad = int(np.flatnonzero(~ok)[0])
+            self.params.check_q(Q[bad], what=f"joint state {bad}")
+        c, rid, movable, tcp_i = self.client, self.robot_id, self.movable, self.tcp_index
+        held = self._held_id
+        collides = np.zeros(len(Q), dtype=bool)
+        tcp = np.empty((len(Q), 3))
+        reset, detect, contacts, link_state = (
+            pb.resetJointStatesMultiDof, pb.performCollisionDetection, pb.getContactPoints, pb.getLinkState,
+        )
+        tol = -CONTACT_TOLERANCE
+        for i, q in enumerate(Q):
+            reset(rid, movable, [[q[0]], [q[1]], [q[2]]], physicsClientId=c)
+            pos = link_state(rid, tcp_i, computeForwardKinematics=1, physicsClientId=c)[4]
+            tcp[i] = pos
+            if held is not None:
+                pb.resetBasePositionAndOrientation(held, pos, (0, 0, 0, 1), physicsClientId=c)
+            detect(physicsClientId=c)
+            hit = any(pt[8] < tol for pt in contacts(bodyA=rid, physicsClientId=c))
+            if not hit and held is not None:
+                hit = bool(self._held_hits())
+            collides[i] = hit
+        if len(Q):
+            self._q = Q[-1].copy()
+        return collides, tcp
+
+    def clearance(self, q=None, max_distance: float = 1.0) -> float:
+        """Smallest signed distance (m) over all checked pairs; <= 0 when in contact."""
+        self._maybe_set(q)
+        c, rid = self.client, self.robot_id
+        best = max_distance
+        for a, b in self.checked_pairs:
+            ia, ib = self.link_index.get(a), self.link_index.get(b)
+            if ia is not None and ib is not None:
+                pts = pb.getClosestPoints(rid, rid, max_distance, ia, ib, physicsClientId=c)
+            else:
+                link, body = (a, b) if ia is not None else (b, a)
+                pts = pb.getClosestPoints(rid, self.obstacle_ids[body], max_distance, self.link_index[link], -1, physicsClientId=c)
+            for pt in pts:
+                best = min(best, pt[8])
+        if self._held_id is not None:
+            for bid in self.obstacle_ids.values():
+                for pt in pb.getClosestPoints(self._held_id, bid, max_distance, physicsClientId=c):
+                    best = min(best, pt[8])
+        return float(best)
+
+    # ------------------------------------------------------------------ pictures
+    def render(self, q=None, width: int = 640, height: int = 480, highlight: bool = True,
+               camera: dict | None = None) -> np.ndarray:
+        """An RGB image (height, width, 3) uint8 of the twin, rendered headless (TinyRenderer).
+
+        Links in collision are drawn red when ``highlight`` is set.
+        """
+        from .render import render_rgb
+
+        self._maybe_set(q)
+        return render_rgb(self, width, height, highlight=highlight, camera=camera)
+
+    # ------------------------------------------------------------------ lifetime
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._owns_client:
+            try:
+                pb.disconnect(physicsClientId=self.client)
+            except pb.error:
+                pass
+
+    def __enter__(self) -> "Twin":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass

@@ -1,0 +1,383 @@
+"""Parameter sets: a robot family plus its lengths, joint limits, collision geometry and mapping.
+
+A parameter set is a TOML file (see ``urdf/robots/*.toml``)::
+
+    name = "hebi-rrr"
+    family = "rrr"
+    description = "..."
+
+    [lengths]            # metres
+    l1 = 0.086
+    ...
+    [limits]             # per joint, base to tip: rad (revolute) or m (prismatic)
+    lower = [...]
+    upper = [...]
+    velocity = [...]     # rad/s or m/s
+    effort = [...]       # N m or N
+    [geometry]           # collision shapes, metres (see GEOMETRY_KEYS)
+    ...
+    [mapping]            # optional: q_model = scale * q_real + offset
+    scale = [1, -1, -1]
+    offset = [0, 0, 0.5]
+
+Anywhere a robot is asked for, a built-in name (``hebi-rrr``) or a path to a TOML file works,
+and single values can be overridden with ``NAME=VALUE`` strings (``l3=0.27``,
+``limits.upper=2,1.9,2.6``, ``geometry.base_radius=0.06``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+
+from .errors import ArmtwinError
+from .families import Family, get_family
+
+#: collision geometry keys, their meaning and whether they are per-link lists
+GEOMETRY_KEYS: dict[str, str] = {
+    "base_radius": "radius of the base cylinder (m)",
+    "base_height": "height of the base cylinder (m)",
+    "link_radius": "radius of link1, link2, link3 (m, three values)",
+    "gripper_size": "gripper box extents x, y, z (m, three values)",
+    "density": "material density used for masses and inertias (kg/m^3)",
+}
+_GEOMETRY_LISTS = {"link_radius": 3, "gripper_size": 3}
+_LIMIT_KEYS = ("lower", "upper", "velocity", "effort")
+_MAPPING_KEYS = ("scale", "offset")
+_TOP_KEYS = {"name", "family", "description", "lengths", "limits", "geometry", "mapping"}
+
+
+def builtin_robots() -> list[str]:
+    """Names of the parameter sets shipped in ``urdf/robots/``."""
+    folder = resources.files(__package__) / "robots"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+@dataclass(frozen=True, eq=False)
+class ParameterSet:
+    """One robot: family, lengths, joint limits, collision geometry and real<->model mapping."""
+
+    name: str
+    family: Family
+    lengths: dict[str, float]
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+    geometry: dict[str, object]
+    mapping_scale: np.ndarray = field(default_factory=lambda: np.ones(3))
+    mapping_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    description: str = ""
+    source: str = "<memory>"
+
+    # ------------------------------------------------------------------ views
+    @property
+    def p(self) -> np.ndarray:
+        """The lengths as an array in ``family.param_names`` order."""
+        return np.array([self.lengths[k] for k in self.family.param_names], dtype=float)
+
+    def with_lengths(self, lengths: Mapping[str, float], name: str | None = None) -> "ParameterSet":
+        """A copy with some lengths replaced; everything else kept."""
+        new = dict(self.lengths)
+        for k, v in lengths.items():
+            if k not in new:
+                raise ArmtwinError(
+                    f"{self.name}: unknown length {k!r}; expected one of {', '.join(self.family.param_names)}"
+                )
+            new[k] = float(v)
+        ps = replace(self, lengths=new, name=name or self.name)
+        _validate(ps)
+        return ps
+
+    def check_q(self, q, what: str = "joint state") -> np.ndarray:
+        """Return ``q`` as a float array, or raise ArmtwinError when it is malformed or out of limits."""
+        arr = np.asarray(q, dtype=float) if _is_numeric(q) else None
+        n = self.family.n_joints
+        if arr is None or arr.shape != (n,):
+            raise ArmtwinError(f"{what} must be {n} numbers (base to tip); got {q!r}")
+        if not np.all(np.isfinite(arr)):
+            raise ArmtwinError(f"{what} must be finite; got {arr.tolist()}")
+        tol = 1e-9
+        for j in range(n):
+            if not (self.lower[j] - tol <= arr[j] <= self.upper[j] + tol):
+                unit = self.family.joint_unit(j)
+                raise ArmtwinError(
+                    f"{what}: joint {j + 1} = {arr[j]:.6g} {unit} is outside {self.name}'s limits "
+                    f"[{self.lower[j]:.6g}, {self.upper[j]:.6g}] {unit}"
+                )
+        return arr
+
+    def within_limits(self, q, tol: float = 1e-9) -> np.ndarray:
+        """Boolean mask over the leading axes of ``q`` (..., 3): inside the joint limits."""
+        q = np.asarray(q, dtype=float)
+        return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
+
+    def tcp(self, q) -> np.ndarray:
+        """Symbolic-model base2tcp position for ``q`` (..., 3)."""
+        return self.family.fk(q, self.p)
+
+    # ------------------------------------------------------------------ outputs
+    def urdf(self) -> str:
+        from .writer import urdf_text
+
+        return urdf_text(self)
+
+    def urdf_hash(self) -> str:
+        return hashlib.sha256(self.urdf().encode()).hexdigest()
+
+    def to_toml(self) -> str:
+        """TOML text that ``load_robot`` reads back to an equal parameter set."""
+        fam = self.family
+        out = [f"name = {_q(self.name)}", f"family = {_q(fam.name)}"]
+        if self.description:
+            out.append(f"description = {_q(self.description)}")
+        out += ["", "[lengths]  # metres"]
+        out += [f"{k} = {_num(self.lengths[k])}" for k in fam.param_names]
+        units = ", ".join(fam.joint_unit(j) for j in range(fam.n_joints))
+        out += ["", f"[limits]  # per joint, base to tip ({units})"]
+        for key in _LIMIT_KEYS:
+            out.append(f"{key} = {_list(getattr(self, key))}")
+        out += ["", "[geometry]  # collision shapes, metres"]
+        for key in GEOMETRY_KEYS:
+            val = self.geometry[key]
+            out.append(f"{key} = {_list(val) if isinstance(val, (list, tuple, np.ndarray)) else _num(val)}")
+        out += ["", "[mapping]  # q_model = scale * q_real + offset"]
+        out.append(f"scale = {_list(self.mapping_scale)}")
+        out.append(f"offset = {_list(self.mapping_offset)}")
+        return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------- loading
+def load_robot(robot: "str | Path | ParameterSet", overrides: Iterable[str] | Mapping | None = None) -> ParameterSet:
+    """Load a parameter set from a built-in name or a TOML path and apply overrides."""
+    if isinstance(robot, ParameterSet):
+        ps = robot
+    else:
+        text, source = _read_source(str(robot))
+        ps = parse_robot_toml(text, source)
+    if overrides:
+        ps = apply_overrides(ps, overrides)
+    return ps
+
+
+def _read_source(robot: str) -> tuple[str, str]:
+    path = Path(robot)
+    looks_like_path = robot.endswith(".toml") or "/" in robot or path.exists()
+    if looks_like_path:
+        if not path.is_file():
+            raise ArmtwinError(f"robot file {robot} not found; expected a parameter-set TOML file")
+        try:
+            return path.read_text(encoding="utf-8"), str(path)
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ArmtwinError(f"cannot read robot file {robot}: {exc}") from None
+    names = builtin_robots()
+    if robot not in names:
+        raise ArmtwinError(
+            f"unknown robot {robot!r}; expected a built-in name ({', '.join(names)}) or a path to a TOML file"
+        )
+    res = resources.files(__package__) / "robots" / f"{robot}.toml"
+    return res.read_text(encoding="utf-8"), f"built-in {robot}"
+
+
+def parse_robot_toml(text: str, source: str = "<string>") -> ParameterSet:
+    """Parse and validate parameter-set TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ArmtwinError(f"{source}: not valid TOML ({exc})") from None
+    where = source
+    _keys(data, _TOP_KEYS, {"name", "family", "lengths", "limits", "geometry"}, where)
+    try:
+        family = get_family(_str(data["family"], f"{where}: family"))
+    except ArmtwinError as exc:
+        raise ArmtwinError(f"{where}: {exc}") from None
+    lengths_t = data["lengths"]
+    _table(lengths_t, f"{where}: [lengths]")
+    _keys(lengths_t, set(family.param_names), set(family.param_names), f"{where}: [lengths] of a {family.name} robot")
+    lengths = {k: _float(lengths_t[k], f"{where}: lengths.{k}") for k in family.param_names}
+    limits_t = data["limits"]
+    _table(limits_t, f"{where}: [limits]")
+    _keys(limits_t, set(_LIMIT_KEYS), {"lower", "upper"}, f"{where}: [limits]")
+    n = family.n_joints
+    lim = {
+        k: _vec(limits_t[k], n, f"{where}: limits.{k}") for k in _LIMIT_KEYS if k in limits_t
+    }
+    lim.setdefault("velocity", np.full(n, 1.0))
+    lim.setdefault("effort", np.full(n, 10.0))
+    geo_t = data["geometry"]
+    _table(geo_t, f"{where}: [geometry]")
+    _keys(geo_t, set(GEOMETRY_KEYS), set(GEOMETRY_KEYS) - {"density"}, f"{where}: [geometry]")
+    geometry: dict[str, object] = {"density": 1000.0}
+    for key in GEOMETRY_KEYS:
+        if key not in geo_t:
+            continue
+        if key in _GEOMETRY_LISTS:
+            geometry[key] = _vec(geo_t[key], _GEOMETRY_LISTS[key], f"{where}: geometry.{key}").tolist()
+        else:
+            geometry[key] = _float(geo_t[key], f"{where}: geometry.{key}")
+    map_t = data.get("mapping", {})
+    _table(map_t, f"{where}: [mapping]")
+    _keys(map_t, set(_MAPPING_KEYS), set(), f"{where}: [mapping]")
+    scale = _vec(map_t.get("scale", [1.0] * n), n, f"{where}: mapping.scale")
+    offset = _vec(map_t.get("offset", [0.0] * n), n, f"{where}: mapping.offset")
+    ps = ParameterSet(
+        name=_str(data["name"], f"{where}: name"),
+        family=family,
+        lengths=lengths,
+        lower=lim["lower"],
+        upper=lim["upper"],
+        velocity=lim["velocity"],
+        effort=lim["effort"],
+        geometry=geometry,
+        mapping_scale=scale,
+        mapping_offset=offset,
+        description=str(data.get("description", "")),
+        source=source,
+    )
+    _validate(ps)
+    return ps
+
+
+def apply_overrides(ps: ParameterSet, overrides: Iterable[str] | Mapping) -> ParameterSet:
+    """Apply ``NAME=VALUE`` overrides (strings) or a ``{name: value}`` mapping."""
+    items = overrides.items() if isinstance(overrides, Mapping) else [_split(s) for s in overrides]
+    lengths = dict(ps.lengths)
+    changes: dict[str, object] = {}
+    geometry = dict(ps.geometry)
+    n = ps.family.n_joints
+    for key, value in items:
+        if key in lengths:
+            lengths[key] = _float(_parse_value(value, key), f"--set {key}")
+        elif key.startswith("limits.") and key[7:] in _LIMIT_KEYS:
+            changes[key[7:]] = _vec(_parse_value(value, key), n, f"--set {key}")
+        elif key.startswith("mapping.") and key[8:] in _MAPPING_KEYS:
+            changes["mapping_" + key[8:]] = _vec(_parse_value(value, key), n, f"--set {key}")
+        elif key.startswith("geometry.") and key[9:] in GEOMETRY_KEYS:
+            g = key[9:]
+            val = _parse_value(value, key)
+            if g in _GEOMETRY_LISTS:
+                geometry[g] = _vec(val, _GEOMETRY_LISTS[g], f"--set {key}").tolist()
+            else:
+                geometry[g] = _float(val, f"--set {key}")
+        elif key == "name":
+            changes["name"] = str(value)
+        else:
+            allowed = list(ps.family.param_names) + [f"limits.{k}" for k in _LIMIT_KEYS]
+            allowed += [f"geometry.{k}" for k in GEOMETRY_KEYS] + [f"mapping.{k}" for k in _MAPPING_KEYS]
+            raise ArmtwinError(
+                f"--set {key}: unknown parameter for a {ps.family.name} robot; expected one of {', '.join(allowed)}"
+            )
+    new = replace(ps, lengths=lengths, geometry=geometry, **changes)
+    _validate(new, where="after --set")
+    return new
+
+
+# ---------------------------------------------------------------------- validation
+def _validate(ps: ParameterSet, where: str | None = None) -> None:
+    src = f"{ps.source} ({where})" if where else ps.source
+    fam = ps.family
+    for k, v in ps.lengths.items():
+        if not math.isfinite(v):
+            raise ArmtwinError(f"{src}: length {k} must be finite; got {v}")
+        if k not in fam.signed_params and v <= 0:
+            raise ArmtwinError(f"{src}: length {k} must be > 0 m; got {v}")
+    for j in range(fam.n_joints):
+        lo, hi = ps.lower[j], ps.upper[j]
+        if not lo < hi:
+            raise ArmtwinError(
+                f"{src}: joint {j + 1} limits must have lower < upper; got lower={lo:g}, upper={hi:g}"
+            )
+        if fam.joint_types[j] == "revolute" and (lo < -2 * math.pi - 1e-12 or hi > 2 * math.pi + 1e-12):
+            raise ArmtwinError(f"{src}: joint {j + 1} limits must lie within [-2pi, 2pi] rad; got [{lo:g}, {hi:g}]")
+        if ps.velocity[j] <= 0 or ps.effort[j] <= 0:
+            raise ArmtwinError(f"{src}: joint {j + 1} velocity and effort limits must be > 0")
+    for key in GEOMETRY_KEYS:
+        val = np.atleast_1d(np.asarray(ps.geometry[key], dtype=float))
+        if np.any(val <= 0):
+            raise ArmtwinError(f"{src}: geometry.{key} must be > 0; got {ps.geometry[key]}")
+    if np.any(ps.mapping_scale == 0):
+        raise ArmtwinError(f"{src}: mapping.scale must be non-zero per joint; got {ps.mapping_scale.tolist()}")
+
+
+def _keys(table: dict, allowed: set, required: set, where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ArmtwinError(f"{where}: unknown key {unknown[0]!r}; expected {', '.join(sorted(allowed))}")
+    missing = [k for k in sorted(required) if k not in table]
+    if missing:
+        raise ArmtwinError(f"{where}: missing key {missing[0]!r}; expected {', '.join(sorted(required))}")
+
+
+def _table(value, where: str) -> None:
+    if not isinstance(value, dict):
+        raise ArmtwinError(f"{where} must be a table; got {type(value).__name__}")
+
+
+def _str(value, where: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise ArmtwinError(f"{where} must be a non-empty string; got {value!r}")
+    return value
+
+
+def _float(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ArmtwinError(f"{where} must be a number; got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ArmtwinError(f"{where} must be finite; got {value}")
+    return value
+
+
+def _vec(value, n: int, where: str) -> np.ndarray:
+    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) != n:
+        raise ArmtwinError(f"{where} must be a list of {n} numbers; got {value!r}")
+    return np.array([_float(v, where) for v in value], dtype=float)
+
+
+def _is_numeric(q) -> bool:
+    try:
+        np.asarray(q, dtype=float)
+        return True
+    except (TypeError, ValueError):
+        return False
+
+
+def _split(item: str) -> tuple[str, str]:
+    if not isinstance(item, str) or "=" not in item:
+        raise ArmtwinError(f"--set expects NAME=VALUE (e.g. l3=0.27); got {item!r}")
+    key, value = item.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ArmtwinError(f"--set expects NAME=VALUE (e.g. l3=0.27); got {item!r}")
+    return key, value.strip()
+
+
+def _parse_value(value, key: str):
+    if not isinstance(value, str):
+        return value
+    try:
+        parts = [float(v) for v in value.split(",")] if value else []
+    except ValueError:
+        raise ArmtwinError(f"--set {key}={value}: expected a number (or comma-separated numbers)") from None
+    if not parts:
+        raise ArmtwinError(f"--set {key}=: expected a number (or comma-separated numbers)")
+    return parts[0] if len(parts) == 1 else parts
+
+
+def _q(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _num(x) -> str:
+    return repr(float(x))
+
+
+def _list(values) -> str:
+    return "[" + ", ".join(_num(v) for v in np.asarray(values, dtype=float)) + "]"
