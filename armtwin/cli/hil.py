@@ -1,5 +1,299 @@
-"""Placeholder until this command group lands."""
+"""``armtwin mirror | measure | execute``: the hardware-in-the-loop commands (armtwin.bridge)."""
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+from armtwin.cli.common import add_robot_args, add_scene_arg, positive_float, robot_from_args, scene_from_args
+from armtwin.urdf import ArmtwinError, apply_overrides, load_robot
+
+
+def _add_backend_args(p) -> None:
+    p.add_argument("--backend", choices=("sim", "hebi", "makeblock"), default="sim",
+                   help="the arm: sim (a simulated true robot), hebi (hebi-py) or makeblock (serial)")
+    p.add_argument("--port", metavar="DEV", help="serial port of the makeblock board (e.g. /dev/ttyUSB0)")
+    p.add_argument("--true-set", dest="true_set", action="append", default=[], metavar="NAME=VALUE",
+                   help="sim: make the true robot differ from ROBOT, e.g. l3=0.27 (repeatable)")
+    p.add_argument("--feedback-noise", type=float, default=0.0, metavar="RAD", help="sim: joint feedback noise (std)")
+    p.add_argument("--tcp-noise", type=float, default=0.001, metavar="M", help="sim: TCP measurement noise (std)")
+    p.add_argument("--latency", type=float, default=0.0, metavar="S", help="sim: feedback latency")
+    p.add_argument("--seed", type=int, default=None, help="sim: random seed")
+    p.add_argument("--fast", action="store_true", help="sim: virtual clock (faster than real time)")
+    p.add_argument("--family", default="Arm", help="hebi: module family (default Arm)")
+    p.add_argument("--names", default="J1_base,J2_shoulder,J3_elbow",
+                   help="hebi: module names base to tip, comma separated")
 
 
 def register(sub) -> None:
-    return None
+    p = sub.add_parser("mirror", help="mirror a real (or simulated) arm onto the twin, logging every sample")
+    add_robot_args(p)
+    add_scene_arg(p)
+    _add_backend_args(p)
+    p.add_argument("--rate", type=positive_float, default=100.0, metavar="HZ", help="loop rate (default 100)")
+    p.add_argument("--log", metavar="FILE", help="log file: .csv or .jsonl (line-delimited JSON)")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.add_argument("--view", action="store_true", help="open a live 3D view (needs armtwin[view])")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.set_defaults(func=cmd_mirror)
+
+    p = sub.add_parser("measure", help="capture TCP measurements at poses for identification (resumable)")
+    add_robot_args(p)
+    add_scene_arg(p)
+    _add_backend_args(p)
+    p.add_argument("-o", "--output", required=True, metavar="CSV", help="measurement file (appended, never truncated)")
+    p.add_argument("--poses", metavar="CSV", help="poses q1,q2,q3 per line (e.g. from suggest-poses); default: typed")
+    p.add_argument("--tcp", default=None, metavar="SOURCE",
+                   help="where TCP positions come from: 'sim' (default with --backend sim), 'prompt' (typed), "
+                        "a file of x,y,z lines, or '-' (lines on stdin)")
+    p.add_argument("--manual", action="store_true", help="the operator moves the arm by hand to each pose")
+    p.add_argument("--settle-tol", type=positive_float, default=0.005, metavar="RAD", help="settling tolerance")
+    p.set_defaults(func=cmd_measure)
+
+    p = sub.add_parser("execute", help="run a planned path on the arm through the safety layer")
+    p.add_argument("policy", metavar="POLICY.npz", help="file with a joint path 'path_q' (N, 3) and the robot")
+    p.add_argument("--robot", metavar="ROBOT", help="parameter set (default: the one stored in the file)")
+    add_robot_args(p, positional=False)
+    add_scene_arg(p)
+    _add_backend_args(p)
+    p.add_argument("--goal", metavar="X,Y,Z", help="goal TCP (m) to report the final distance to")
+    p.add_argument("--log", metavar="FILE", help="log every cycle (.csv or .jsonl)")
+    p.add_argument("--settle-tol", type=positive_float, default=0.01, metavar="RAD", help="settling tolerance")
+    p.set_defaults(func=cmd_execute)
+
+
+# --- helpers -----------------------------------------------------------------------------------
+def _backend(args, ps, scene):
+    from armtwin.bridge import open_backend
+
+    if args.backend == "sim":
+        true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
+        return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
+                            tcp_noise=args.tcp_noise, latency_s=args.latency, seed=args.seed,
+                            realtime=not args.fast)
+    if args.true_set:
+        raise ArmtwinError("--true-set only applies to --backend sim")
+    if args.backend == "hebi":
+        names = [n.strip() for n in args.names.split(",") if n.strip()]
+        if len(names) != 3:
+            raise ArmtwinError(f"--names needs three module names base to tip; got {args.names!r}")
+        return open_backend("hebi", ps, family=args.family, names=names)
+    return open_backend("makeblock", ps, port=args.port)
+
+
+def _view(ps, scene):
+    try:
+        from armtwin.twin.view import TwinView
+    except ImportError as exc:
+        raise ArmtwinError(f"the live view is not available ({exc}); install it with: pip install 'armtwin[view]'") from exc
+    return TwinView(ps, scene)
+
+
+def _status_printer():
+    tty = sys.stderr.isatty()
+
+    def show(text):
+        sys.stderr.write(("\r" + text[:150] + "\x1b[K") if tty else text + "\n")
+        sys.stderr.flush()
+
+    return show
+
+
+def _read_poses(path: str) -> np.ndarray:
+    from armtwin.cli.common import require_file
+
+    require_file(path, "poses file")
+    rows = []
+    with open(path, encoding="utf-8") as f:
+        for n, line in enumerate(f, 1):
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            parts = line.replace(",", " ").split()
+            try:
+                vals = [float(v) for v in parts[:3]]
+            except ValueError:
+                if not rows:
+                    continue          # header
+                raise ArmtwinError(f"{path}:{n}: expected q1,q2,q3 numbers; got {line!r}") from None
+            if len(vals) != 3 or not np.all(np.isfinite(vals)):
+                raise ArmtwinError(f"{path}:{n}: expected three finite joint values; got {line!r}")
+            rows.append(vals)
+    if not rows:
+        raise ArmtwinError(f"{path} holds no poses; expected lines q1,q2,q3")
+    return np.asarray(rows)
+
+
+def _typed_poses() -> np.ndarray:
+    rows = []
+    sys.stderr.write("type poses 'q1 q2 q3' (rad/m), one per line; an empty line ends\n")
+    while True:
+        try:
+            line = input(f"pose {len(rows) + 1}: ").strip()
+        except EOFError:
+            break
+        if not line:
+            break
+        try:
+            vals = [float(v) for v in line.replace(",", " ").split()]
+        except ValueError:
+            vals = []
+        if len(vals) != 3 or not np.all(np.isfinite(vals)):
+            sys.stderr.write("  expected three numbers\n")
+            continue
+        rows.append(vals)
+    if not rows:
+        raise ArmtwinError("no poses given; pass --poses FILE or type at least one pose")
+    return np.asarray(rows)
+
+
+# --- commands ----------------------------------------------------------------------------------
+def cmd_mirror(args) -> int:
+    from armtwin.bridge import mirror
+    from armtwin.twin import Twin
+
+    ps = robot_from_args(args)
+    scene = scene_from_args(args, ps)
+    view = _view(ps, scene) if args.view else None
+    backend = _backend(args, ps, scene)
+    status = None if args.quiet else _status_printer()
+    on_sample = None
+    if view is not None:
+        def on_sample(s):
+            view.set_q([s["q1"], s["q2"], s["q3"]], s["collision"])
+            view.set_status(f"seq {s['seq']}  age {s['age'] * 1e3:.1f} ms  {','.join(s['flags']) or 'ok'}")
+        sys.stderr.write(f"live view: {view.url}\n")
+    stats = None
+    try:
+        with Twin(ps, scene) as twin, backend:
+            try:
+                stats = mirror(backend, twin, rate_hz=args.rate, duration_s=args.duration, log_path=args.log,
+                               on_sample=on_sample, status=status)
+            except KeyboardInterrupt:
+                # mirror() already stopped the arm and closed the log
+                sys.stderr.write("\narmtwin: interrupted; arm stopped, log closed\n")
+                return 130
+    finally:
+        if view is not None:
+            view.close()
+    s = stats.summary()
+    if status is not None and sys.stderr.isatty():
+        sys.stderr.write("\n")
+    print(f"mirrored {s['samples']} samples in {s['duration_s']:.2f} s ({s['rate_hz']:.1f} Hz); "
+          f"invalid {s['invalid']}, overruns {s['overruns']}, log drops {s['dropped']}; "
+          f"cycle p50 {s['cycle_p50_ms']:.3f} ms, p99 {s['cycle_p99_ms']:.3f} ms")
+    return 0
+
+
+def cmd_measure(args) -> int:
+    from armtwin.bridge import SafeArm
+    from armtwin.bridge.measure import ManualArm, measure, measurement_progress, prompt_tcp_source, \
+        sim_tcp_source, stream_tcp_source
+    from armtwin.twin import Twin
+
+    ps = robot_from_args(args)
+    scene = scene_from_args(args, ps)
+    poses = _read_poses(args.poses) if args.poses else _typed_poses()
+    for i, q in enumerate(poses):
+        ps.check_q(q, f"pose {i + 1}")
+    done = measurement_progress(args.output)
+    if done >= len(poses):
+        print(f"{args.output} already holds {done} rows for {len(poses)} poses; nothing to do")
+        return 0
+    if done:
+        sys.stderr.write(f"continuing {args.output}: {done} of {len(poses)} poses done\n")
+    source = args.tcp or ("sim" if args.backend == "sim" else "prompt")
+    backend = _backend(args, ps, scene)
+    if source == "sim":
+        if args.backend != "sim":
+            raise ArmtwinError("--tcp sim needs --backend sim; use prompt, a file or '-' with real arms")
+        tcp_source = sim_tcp_source(backend)
+    elif source == "prompt":
+        tcp_source = prompt_tcp_source()
+    elif source == "-":
+        tcp_source = stream_tcp_source(sys.stdin)
+    else:
+        if not os.path.isfile(source):
+            raise ArmtwinError(f"TCP source file {source} not found; expected sim, prompt, '-' or a file of x,y,z lines")
+        tcp_source = stream_tcp_source(source, skip=done)
+    with Twin(ps, scene) as twin, backend:
+        arm = ManualArm(backend) if args.manual else SafeArm(backend, twin)
+
+        def on_row(i, q, xyz):
+            print(f"pose {i + 1}/{len(poses)}: q=({', '.join(f'{v:.4f}' for v in q)})  "
+                  f"tcp=({', '.join(f'{v:.4f}' for v in xyz)}) m", flush=True)
+
+        result = measure(arm, poses, args.output, tcp_source=tcp_source, settle_tol=args.settle_tol, on_row=on_row)
+    print(f"wrote {result['new']} rows to {args.output} ({result['total']} in total)")
+    return 0
+
+
+def _load_path(path: str):
+    from armtwin.cli.common import require_file
+
+    require_file(path, "policy file")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ArmtwinError(f"cannot read {path} as an .npz file: {exc}") from None
+    if "path_q" not in data.files:
+        raise ArmtwinError(f"{path} has no 'path_q' array; expected a planned joint path (N, 3) "
+                           f"(found {', '.join(data.files) or 'nothing'})")
+    path_q = np.asarray(data["path_q"], dtype=float)
+    robot = str(data["robot"]) if "robot" in data.files else None
+    return path_q, robot
+
+
+def cmd_execute(args) -> int:
+    from armtwin.bridge import SafeArm, execute_path
+    from armtwin.bridge.log import SampleLog
+    from armtwin.bridge.mirror import Sampler
+    from armtwin.twin import Twin
+
+    path_q, stored_robot = _load_path(args.policy)
+    robot = args.robot or stored_robot
+    if robot is None:
+        raise ArmtwinError(f"{args.policy} names no robot; pass --robot ROBOT")
+    ps = load_robot(robot, overrides=args.set)
+    if path_q.ndim != 2 or path_q.shape[1] != 3 or len(path_q) == 0:
+        raise ArmtwinError(f"path_q must have shape (N, 3); got {path_q.shape}")
+    for i, q in enumerate(path_q):
+        ps.check_q(q, f"path point {i + 1}")
+    goal = None
+    if args.goal:
+        try:
+            goal = np.asarray([float(v) for v in args.goal.split(",")], dtype=float)
+        except ValueError:
+            goal = None
+        if goal is None or goal.shape != (3,) or not np.all(np.isfinite(goal)):
+            raise ArmtwinError(f"--goal must be X,Y,Z in metres; got {args.goal!r}")
+    scene = scene_from_args(args, ps)
+    backend = _backend(args, ps, scene)
+    log = SampleLog(args.log) if args.log else None
+    try:
+        with Twin(ps, scene) as twin, backend:
+            view_twin = Twin(ps, scene)          # mirroring must not disturb the safety twin
+            try:
+                sampler = Sampler(view_twin, log=log)
+                arm = SafeArm(backend, twin)
+                measure_tcp = backend.measure_tcp if args.backend == "sim" else None
+                report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
+                                      on_sample=lambda s, q: sampler(s, age=backend.clock() - s.t, q_cmd=q))
+            finally:
+                view_twin.close()
+    finally:
+        if log is not None:
+            log.close()
+    fmt = lambda v: "(" + ", ".join(f"{x:.4f}" for x in v) + ")"
+    print(f"executed {len(path_q)} path points in {report.duration_s:.2f} s ({report.cycles} cycles)")
+    print(f"final joints   {fmt(report.final_q)}   planned {fmt(report.planned_q)}")
+    print(f"final TCP twin {fmt(report.final_tcp_twin)} m   planned {fmt(report.planned_tcp)} m   "
+          f"error {report.tcp_error * 1000:.1f} mm")
+    if report.measured_tcp is not None:
+        print(f"measured TCP   {fmt(report.measured_tcp)} m   error to plan {report.measured_tcp_error * 1000:.1f} mm")
+    if goal is not None:
+        got = report.measured_tcp if report.measured_tcp is not None else report.final_tcp_twin
+        print(f"distance to goal {np.linalg.norm(got - goal) * 1000:.1f} mm")
+    print(f"tracking error max {fmt(report.max_tracking_error)}  rms {fmt(report.rms_tracking_error)}")
+    return 0
