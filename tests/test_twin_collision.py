@@ -161,3 +161,15 @@ def test_render_draws_the_arm_and_marks_collisions_red(make_twin):
     assert red.sum() > 20
     red_free = (free[:, :, 0] > 180) & (free[:, :, 1] < 60) & (free[:, :, 2] < 60)
     assert red_free.sum() == 0
+
+
+def test_markers_are_drawn_but_never_collide(make_twin):
+    twin = make_twin(HEBI, None)
+    q = np.array([0.0, 0.0, 0.0])
+    before = twin.render(q, width=160, height=120)
+    marker = twin.add_marker(HEBI.tcp(q), radius=0.03, rgba=(0.0, 1.0, 0.0, 1.0))
+    assert not twin.in_collision(q)
+    after = twin.render(q, width=160, height=120)
+    assert (np.abs(after.astype(int) - before).sum(axis=2) > 0).sum() > 20
+    twin.remove_marker(marker)
+    np.testing.assert_array_equal(twin.render(q, width=160, height=120), before)

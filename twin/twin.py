@@ -298,6 +298,14 @@ class Twin:
         return float(best)
 
     # ------------------------------------------------------------------ pictures
+    def add_marker(self, xyz, radius: float = 0.01, rgba=(0.1, 0.8, 0.2, 1.0)) -> int:
+        """A visual-only sphere (no collision shape: it never affects collision queries)."""
+        vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=float(radius), rgbaColor=rgba, physicsClientId=self.client)
+        return pb.createMultiBody(0.0, -1, vis, basePosition=[float(v) for v in xyz], physicsClientId=self.client)
+
+    def remove_marker(self, marker_id: int) -> None:
+        pb.removeBody(marker_id, physicsClientId=self.client)
+
     def render(self, q=None, width: int = 640, height: int = 480, highlight: bool = True,
                camera: dict | None = None) -> np.ndarray:
         """An RGB image (height, width, 3) uint8 of the twin, rendered headless (TinyRenderer).
