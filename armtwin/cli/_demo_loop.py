@@ -1,0 +1,248 @@
+"""The stages of ``armtwin demo`` (see ``armtwin/cli/demo.py``), built on the library."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armtwin.urdf import ArmtwinError, atomic_write
+
+
+class DemoLoop:
+    """One run of the correction loop; :meth:`run` returns the report (JSON-able dict)."""
+
+    def __init__(self, true_ps, twin_ps, scene, *, bins, targets, tolerance, poses, noise, feedback_noise,
+                 planner, seed, out, cache_dir, stages):
+        from armtwin.twin import load_scene
+
+        self.true_ps, self.twin_ps = true_ps, twin_ps
+        self.scene = load_scene(scene, family=true_ps.family.name)
+        self.bins = bins[0] if len(bins) == 1 else tuple(bins)
+        self.targets = [np.asarray(t, dtype=float) for t in targets]
+        self.tolerance = tolerance
+        self.n_poses = poses
+        self.noise, self.feedback_noise = noise, feedback_noise
+        self.planner = planner
+        self.seed = seed
+        self.out = out
+        self.cache_dir = cache_dir
+        self.stages = stages
+        self.files: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ building blocks
+    def _table(self, twin):
+        from armtwin.rl import Grid, build_table
+
+        grid = Grid.for_robot(twin.params, self.bins)
+        return build_table(twin, grid, cache_dir=self.cache_dir)
+
+    def _plan_to(self, table, goal_mask, q_from):
+        """States from the grid state nearest ``q_from`` into ``goal_mask`` (planned on the table)."""
+        from armtwin.rl import SUCCESS, outcomes, plan, rollout
+
+        out = outcomes(table, goal_mask)
+        s0 = int(table.grid.nearest(q_from))
+        if goal_mask[s0]:
+            return np.array([s0])
+        if table.collides[s0]:
+            raise ArmtwinError(f"the arm's state {np.round(q_from, 3).tolist()} is in collision in the twin")
+        res = plan(self.planner, table.next_state, out)
+        path = rollout(res.policy, table.next_state, out, s0, max_steps=4 * int(np.sum(table.grid.bins)))
+        a_last = None
+        if len(path) >= 2:
+            moves = np.flatnonzero(table.next_state[path[-2]] == path[-1])
+            a_last = int(moves[0]) if len(moves) else None
+        if a_last is None or out[path[-2], a_last] != SUCCESS:
+            raise ArmtwinError("the planner found no collision-free path to the goal in the twin's grid")
+        return path
+
+    def _ik(self, ps, twin, target, q0):
+        """Refine the last grid state onto ``target`` with the model's FK (the final approach)."""
+        from scipy.optimize import least_squares
+
+        res = least_squares(lambda q: ps.tcp(q) - target, q0, bounds=(ps.lower, ps.upper), xtol=1e-12, ftol=1e-12)
+        q = np.clip(res.x, ps.lower, ps.upper)
+        # keep the approach only if it is free in the twin, at the end and along the way
+        steps = np.linspace(0.0, 1.0, 8)[:, None]
+        collides, _ = twin.check_batch(q0 + steps * (q - q0))
+        return q0 if collides.any() else q
+
+    def _travel(self, arm, table, twin, goal_mask, target=None):
+        """Plan on the table from the arm's joints into ``goal_mask``, refine onto ``target``, drive."""
+        from armtwin.bridge import execute_path
+
+        q_now = arm.read().q
+        path = table.grid.q(self._plan_to(table, goal_mask, q_now))
+        if target is not None:
+            path = np.vstack([path, self._ik(twin.params, twin, target, path[-1])])
+        return execute_path(arm, path, settle_tol=0.002)
+
+    def _visit_targets(self, twin, table, arm, sim):
+        """Visit every target; the TCP error is measured on the (simulated) real arm."""
+        from armtwin.rl import goal_states
+
+        errors, finals = [], []
+        for target in self.targets:
+            mask = goal_states(table, target, self.tolerance)
+            self._travel(arm, table, twin, mask, target)
+            measured = sim.measure_tcp()
+            errors.append(float(np.linalg.norm(measured - target)))
+            finals.append((arm.read().q.copy(), measured))
+        return errors, finals
+
+    def _resolution(self, table) -> float:
+        free = ~table.collides
+        step = np.linalg.norm(table.tcp[table.next_state].astype(float) - table.tcp[:, None, :].astype(float), axis=2)
+        return float(step[free].max())
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> dict:
+        from armtwin.bridge import SafeArm, SimBackend
+        from armtwin.identify import identify
+        from armtwin.identify.rewrite import rewrite_urdf, write_params
+        from armtwin.twin import Twin
+
+        st = self.stages
+        fam = self.true_ps.family
+        sim = SimBackend(self.true_ps, self.scene, tcp_noise=self.noise, feedback_noise=self.feedback_noise,
+                         seed=self.seed, realtime=False)
+        sim.connect()
+        twin = Twin(self.twin_ps, self.scene)
+        try:
+            with st.stage("fill_initial", f"filling the initial twin's transition table ({self._n_states()} states)"):
+                table = self._table(twin)
+                resolution = self._resolution(table)
+                if self.tolerance is None:
+                    self.tolerance = 0.5 * resolution
+                st.note(f"{int(table.collides.sum())} of {table.n_states} states collide; one bin step moves the "
+                        f"TCP at most {1000 * resolution:.1f} mm")
+            arm = SafeArm(sim, twin)
+            with st.stage("execute_before", f"planning and executing {len(self.targets)} targets on the arm"):
+                before, finals_before = self._visit_targets(twin, table, arm, sim)
+                st.note("TCP error " + ", ".join(f"{1000 * e:.1f}" for e in before) + " mm")
+            with st.stage("measure", f"choosing {self.n_poses} measurement poses and measuring them"):
+                meas_q, meas_tcp = self._measure(arm, twin, table, sim)
+            with st.stage("identify", "identifying the lengths and rewriting the URDF"):
+                zero_x = float(meas_tcp[0, 0])
+                fit = identify(fam, meas_q, meas_tcp, zero_x=zero_x, method="lstsq", nominal=self.twin_ps.lengths)
+                paper = identify(fam, meas_q[1:], meas_tcp[1:], zero_x=zero_x, method="per-point")
+                urdf_out, params_out = self.out / "twin-corrected.urdf", self.out / "twin-corrected.toml"
+                rewrite_urdf(self.twin_ps.urdf(), fam, fit.parameters, urdf_out, force=True)
+                write_params(self.twin_ps, fit.parameters, params_out, force=True)
+                self.files.update(urdf=str(urdf_out), params=str(params_out))
+                corrected = self.twin_ps.with_lengths(fit.parameters, name=f"{self.true_ps.name}-corrected")
+                st.note("identified " + ", ".join(f"{k} = {v:.4f} ± {fit.std.get(k, float('nan')):.4f}"
+                                                  for k, v in fit.parameters.items()) + " m")
+            png_before = self._render_at_target(twin, finals_before[0])
+            twin.close()
+            twin = Twin(corrected, self.scene, urdf_path=urdf_out)
+            with st.stage("fill_corrected", "refilling the corrected twin's table"):
+                table = self._table(twin)
+            arm = SafeArm(sim, twin)
+            with st.stage("execute_after", "replanning and executing the targets again"):
+                after, finals_after = self._visit_targets(twin, table, arm, sim)
+                st.note("TCP error " + ", ".join(f"{1000 * e:.1f}" for e in after) + " mm")
+                explanation = self._explain(corrected, twin, table)
+            self._picture(png_before, self._render_at_target(twin, finals_after[0]))
+        finally:
+            twin.close()
+            sim.close()
+        self.files["measurements"] = str(self.out / "measurements.csv")
+        self.files["picture"] = str(self.out / "before-after.png")
+        return {
+            "robot": self.true_ps.name,
+            "family": fam.name,
+            "scene": self.scene.name,
+            "grid_bins": table.grid.shape,
+            "n_states": int(table.n_states),
+            "grid_resolution_m": resolution,
+            "tolerance_m": float(self.tolerance),
+            "targets": [t.tolist() for t in self.targets],
+            "true": dict(self.true_ps.lengths),
+            "twin_initial": dict(self.twin_ps.lengths),
+            "identified": dict(fit.parameters),
+            "std": dict(fit.std),
+            "identification": fit.to_json(),
+            "per_point_mean": {k: float(np.mean([d[k] for d in paper.per_point])) for k in fam.param_names},
+            "tcp_error_before_m": before,
+            "tcp_error_after_m": after,
+            "measurement_noise_m": self.noise,
+            "explanation": explanation,
+            "seconds": {k: round(v, 3) for k, v in self.stages.seconds.items()},
+            "files": dict(self.files),
+        }
+
+    def _n_states(self) -> int:
+        b = np.broadcast_to(np.asarray(self.bins), (3,))
+        return int(np.prod(b))
+
+    def _measure(self, arm, twin, table, sim):
+        """Visit the zero pose and D-optimal poses from the lattice; append them to measurements.csv."""
+        from armtwin.bridge import measure
+        from armtwin.bridge.measure import sim_tcp_source
+        from armtwin.identify import suggest_poses
+
+        fam = self.twin_ps.family
+        free = np.flatnonzero(~table.collides)
+        rng = np.random.default_rng(self.seed)
+        cand_s = rng.choice(free, size=min(len(free), 4000), replace=False)
+        picked = suggest_poses(fam, self.twin_ps.p, table.grid.q(cand_s), self.n_poses)
+        zero_s = int(table.grid.nearest(np.zeros(3)))
+        states = [zero_s, *cand_s[picked].tolist()]
+        path = self.out / "measurements.csv"
+        if path.exists():
+            path.unlink()
+        source = sim_tcp_source(sim)
+        poses = table.grid.q(np.asarray(states))
+        for i, s in enumerate(states):
+            mask = np.zeros(table.n_states, dtype=bool)
+            mask[s] = True
+            self._travel(arm, table, twin, mask)
+            # measure() continues an existing file: rows 0..i-1 are done, so it measures pose i
+            measure(arm, poses[: i + 1], path, tcp_source=source)
+        from armtwin.identify import read_measurements
+
+        m = read_measurements(path, fam)
+        return m.q, m.tcp
+
+    def _explain(self, ps, twin, table, n: int = 10):
+        """The paper's Table 1: derive the lengths from ``n`` joint states and TCPs sampled while the
+        learned policy runs in the corrected twin (from home to each target, then target to target)."""
+        from armtwin.identify import explain
+        from armtwin.identify.perpoint import SINGULAR_LIMIT, per_point_condition
+        from armtwin.rl import goal_states
+
+        home = np.clip(np.zeros(3), ps.lower, ps.upper)
+        samples, q_from = [], home
+        for target in self.targets:
+            path = self._plan_to(table, goal_states(table, target, self.tolerance), q_from)
+            samples.extend(path.tolist())
+            q_from = table.grid.q(path[-1])
+        states = np.unique(samples)
+        q = table.grid.q(states)
+        q = q[per_point_condition(ps.family, q) < SINGULAR_LIMIT]
+        rng = np.random.default_rng(self.seed)
+        q = q[rng.choice(len(q), size=min(n, len(q)), replace=False)]
+        _, tcp = twin.check_batch(q)
+        return explain(ps, q, tcp, zero_x=float(twin.tcp(home)[0])).to_json()
+
+    def _render_at_target(self, twin, final) -> np.ndarray:
+        """The twin at the arm's final joints for target 1: target green, measured TCP red."""
+        q, measured = final
+        marks = [twin.add_marker(self.targets[0], 0.012, (0.1, 0.8, 0.2, 1.0)),
+                 twin.add_marker(measured, 0.008, (0.9, 0.1, 0.1, 1.0))]
+        img = twin.render(np.clip(q, twin.params.lower, twin.params.upper), width=480, height=360, highlight=False)
+        for m in marks:
+            twin.remove_marker(m)
+        return img
+
+    def _picture(self, before: np.ndarray, after: np.ndarray) -> None:
+        from PIL import Image, ImageDraw
+
+        from armtwin.twin import save_png
+
+        img = Image.fromarray(np.hstack([before, after]))
+        draw = ImageDraw.Draw(img)
+        draw.text((10, 10), "before: initial twin (green target, red = real TCP)", fill=(0, 0, 0))
+        draw.text((before.shape[1] + 10, 10), "after: corrected twin", fill=(0, 0, 0))
+        save_png(np.asarray(img), self.out / "before-after.png")
+
