@@ -18,11 +18,11 @@ The kinematics follow ``SPEC.md`` (the paper's printed equations contain errors)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
-import sympy as sp
 
 from .errors import ArmtwinError
 
@@ -35,7 +35,8 @@ class Family:
     """A kinematic family: what its parameters are and how they place the TCP.
 
     ``tcp_expr`` is the base2tcp position as a sympy column vector in ``q_symbols`` and
-    ``p_symbols``; ``fk`` is its vectorised numpy form.
+    ``p_symbols``; ``fk`` is its vectorised numpy form (lambdified). Both are built on first
+    use, so importing armtwin does not import sympy.
     """
 
     name: str
@@ -43,13 +44,36 @@ class Family:
     param_names: tuple[str, ...]
     joint_types: tuple[str, ...]
     joint_axes: tuple[tuple[float, float, float], ...]
-    q_symbols: tuple[sp.Symbol, ...]
-    p_symbols: tuple[sp.Symbol, ...]
-    tcp_expr: sp.Matrix
+    #: ``expr_fn(q1, q2, q3, *params) -> [x, y, z]`` in sympy terms
+    expr_fn: Callable
     #: parameters that may be zero or negative (offsets); all others must be > 0
     signed_params: frozenset[str] = frozenset()
     joint_names: tuple[str, ...] = JOINT_NAMES
-    _fk: Callable = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def q_symbols(self) -> tuple:
+        import sympy as sp
+
+        return tuple(sp.symbols("q1 q2 q3", real=True))
+
+    @cached_property
+    def p_symbols(self) -> tuple:
+        import sympy as sp
+
+        return tuple(sp.symbols(" ".join(self.param_names), real=True))
+
+    @cached_property
+    def tcp_expr(self):
+        """sympy Matrix (3, 1): the base2tcp position."""
+        import sympy as sp
+
+        return sp.Matrix(self.expr_fn(*self.q_symbols, *self.p_symbols))
+
+    @cached_property
+    def _fk(self) -> Callable:
+        import sympy as sp
+
+        return sp.lambdify((*self.q_symbols, *self.p_symbols), list(self.tcp_expr), modules="numpy", cse=True)
 
     @property
     def n_joints(self) -> int:
@@ -83,25 +107,25 @@ class Family:
 
 
 def _make(name, description, param_names, joint_types, joint_axes, expr_fn, signed) -> Family:
-    q = sp.symbols("q1 q2 q3", real=True)
-    p = sp.symbols(" ".join(param_names), real=True)
-    expr = sp.Matrix(expr_fn(*q, *p))
-    fk = sp.lambdify((*q, *p), list(expr), modules="numpy", cse=True)
     return Family(
         name=name,
         description=description,
         param_names=tuple(param_names),
         joint_types=tuple(joint_types),
         joint_axes=tuple(joint_axes),
-        q_symbols=tuple(q),
-        p_symbols=tuple(p),
-        tcp_expr=expr,
+        expr_fn=expr_fn,
         signed_params=frozenset(signed),
-        _fk=fk,
     )
 
 
+def _sp():
+    import sympy
+
+    return sympy
+
+
 def _rrr_tcp(t1, t2, t3, l1, l2, l3, o1):
+    sp = _sp()
     r = l2 * sp.cos(t2) + l3 * sp.cos(t2 + t3)
     return [
         r * sp.cos(t1) + o1 * sp.sin(t1),
@@ -111,6 +135,7 @@ def _rrr_tcp(t1, t2, t3, l1, l2, l3, o1):
 
 
 def _rrp_tcp(t1, t2, d3, l1, l2, l3, l4):
+    sp = _sp()
     return [
         l1 + l2 * sp.cos(t1) + l3 * sp.cos(t1 + t2),
         l2 * sp.sin(t1) + l3 * sp.sin(t1 + t2),
