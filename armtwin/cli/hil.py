@@ -163,7 +163,6 @@ def cmd_mirror(args) -> int:
         def on_sample(s):
             view.set_q([s["q1"], s["q2"], s["q3"]], s["collision"])
             view.set_status(f"seq {s['seq']}  age {s['age'] * 1e3:.1f} ms  {','.join(s['flags']) or 'ok'}")
-        sys.stderr.write(f"live view: {view.url}\n")
     stats = None
     try:
         with Twin(ps, scene) as twin, backend:

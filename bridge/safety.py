@@ -1,0 +1,245 @@
+"""The safety layer that sits above every backend.
+
+:class:`SafeArm` rejects commands that are non-finite or of the wrong length, clamps them to
+the model's joint limits, limits the per-cycle step, checks the twin for a predicted collision
+before sending, and watches the feedback: too old, missing ``max_missed`` times in a row, a
+frozen sequence number, an M-stop or a position-limit flag from the device, or a tracking error
+past tolerance -> the arm is stopped (hold / brake) and a :class:`BridgeFault` says why.
+Any other exception (including Ctrl-C) also stops the arm before it propagates.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .backend import JointState, check_command
+from .errors import BridgeFault
+
+
+def _per_joint(value, n: int, what: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise BridgeFault("command", f"{what} must be > 0 per joint; got {arr.tolist()}")
+    return arr
+
+
+@dataclass
+class SafetyStats:
+    """Counters of what the safety layer did (for reports and tests)."""
+
+    commands: int = 0
+    clamped: int = 0           # commands moved inside the joint limits
+    step_limited: int = 0      # commands shortened to max_step
+    missed: int = 0            # invalid feedback samples seen
+    max_tracking_error: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    faults: list = field(default_factory=list)
+
+
+class SafeArm:
+    """A backend wrapped in the safety checks, moving in model joints of ``twin.params``.
+
+    ``max_step`` (per joint, per cycle; default: the velocity limit times the cycle time),
+    ``stale_after_s`` (oldest acceptable feedback), ``max_missed`` (consecutive invalid or
+    repeated samples tolerated), ``tracking_tol`` (per joint |measured - commanded|; default
+    5 % of the joint's range or 5 steps, whichever is larger). ``on_state(state, q_cmd)`` is
+    called every cycle (mirroring while moving); it must not block.
+    """
+
+    def __init__(self, backend, twin, *, max_step=None, stale_after_s: float = 0.25, max_missed: int = 5,
+                 tracking_tol=None, rate_hz: float | None = None, check_collision: bool = True,
+                 on_state=None):
+        self.backend = backend
+        self.twin = twin
+        self.ps = twin.params
+        self.rate_hz = float(rate_hz or getattr(backend, "rate_hz", 100.0))
+        self.period = 1.0 / self.rate_hz
+        n = 3
+        self.max_step = _per_joint(self.ps.velocity * self.period if max_step is None else max_step, n, "max_step")
+        span = self.ps.upper - self.ps.lower
+        default_tol = np.maximum(0.05 * span, 5 * self.max_step)
+        self.tracking_tol = _per_joint(default_tol if tracking_tol is None else tracking_tol, n, "tracking_tol")
+        if not stale_after_s > 0 or int(max_missed) < 1:
+            raise BridgeFault("command", "stale_after_s must be > 0 and max_missed >= 1")
+        self.stale_after_s = float(stale_after_s)
+        self.max_missed = int(max_missed)
+        self.check_collision = check_collision
+        self.on_state = on_state
+        self.stats = SafetyStats()
+        self.q_cmd: np.ndarray | None = None
+        self.last: JointState | None = None
+        self._missed = 0
+        self._seq_since = 0.0
+        self._last_seq: int | None = None
+        if not getattr(backend, "connected", True):
+            backend.connect()
+
+    # --- faults ------------------------------------------------------------------------------
+    def _fault(self, kind: str, message: str):
+        self.stop()
+        self.stats.faults.append(kind)
+        raise BridgeFault(kind, message)
+
+    def stop(self) -> None:
+        """Stop the arm (hold or brake, as the backend does it); never raises."""
+        try:
+            self.backend.stop()
+        except Exception:
+            pass
+
+    # --- feedback ----------------------------------------------------------------------------
+    def read(self) -> JointState:
+        """One feedback sample, checked. Returns it (possibly invalid while misses are tolerated)."""
+        try:
+            state = self.backend.read()
+        except BridgeFault as exc:
+            self.stop()
+            self.stats.faults.append(exc.kind)
+            raise
+        if "mstop" in state.flags:
+            self._fault("mstop", "the M-stop is pressed; release it and re-run")
+        if "position-limit" in state.flags:
+            self._fault("limit", f"the device reports a joint beyond its position limits at q={state.q.round(4).tolist()}")
+        if not state.valid:
+            self._missed += 1
+            self.stats.missed += 1
+            if self._missed > self.max_missed:
+                self._fault("timeout", f"no valid feedback for {self._missed} cycles "
+                                       f"(allowed {self.max_missed}); expected one sample per cycle")
+            return state
+        self._missed = 0
+        age = self.backend.clock() - state.t
+        if age > self.stale_after_s:
+            self._fault("stale", f"feedback is {age * 1000:.0f} ms old; allowed {self.stale_after_s * 1000:.0f} ms")
+        now = self.backend.clock()
+        if self._last_seq is not None and state.seq == self._last_seq:
+            # frozen = no new sample for more than max_missed cycles of the backend's time
+            # (reading twice within one cycle legitimately repeats a sample)
+            stuck_s = now - self._seq_since
+            if stuck_s > (self.max_missed + 0.5) * self.period:
+                self._fault("frozen", f"feedback sequence number stuck at {state.seq} for "
+                                      f"{stuck_s * 1000:.0f} ms (allowed {self.max_missed} cycles)")
+        else:
+            self._seq_since = now
+        self._last_seq = state.seq
+        self.last = state
+        return state
+
+    def _fresh_state(self) -> JointState:
+        """Read until one valid sample arrives (within the missed-sample budget)."""
+        while True:
+            t0 = self.backend.clock()
+            state = self.read()
+            if state.valid:
+                return state
+            self.backend.sleep(self.period - (self.backend.clock() - t0))
+
+    # --- commands ----------------------------------------------------------------------------
+    def sanitize(self, q) -> np.ndarray:
+        """Reject (wrong length, non-finite) or clamp a target to the joint limits."""
+        q = check_command(q)
+        clamped = np.clip(q, self.ps.lower, self.ps.upper)
+        if np.any(clamped != q):
+            self.stats.clamped += 1
+        return clamped
+
+    def command(self, q_target) -> np.ndarray:
+        """Send one cycle's command towards ``q_target``: sanitized, step-limited from the last
+        command, collision-checked on the twin. Returns what was sent."""
+        target = self.sanitize(q_target)
+        if self.q_cmd is None:
+            self.q_cmd = (self.last or self._fresh_state()).q.copy()
+            self.q_cmd = np.clip(self.q_cmd, self.ps.lower, self.ps.upper)
+        step = target - self.q_cmd
+        ratio = np.max(np.abs(step) / self.max_step)
+        if ratio > 1.0:
+            step = step / ratio
+            self.stats.step_limited += 1
+        q_send = self.q_cmd + step
+        if self.check_collision and self.twin.in_collision(q_send):
+            pairs = self.twin.contacts(q_send)
+            self._fault("collision", f"the twin predicts a collision {pairs} at q={q_send.round(4).tolist()}; "
+                                     "motion aborted")
+        try:
+            self.backend.write(q_send)
+        except BridgeFault as exc:
+            self.stop()
+            self.stats.faults.append(exc.kind)
+            raise
+        self.q_cmd = q_send
+        self.stats.commands += 1
+        return q_send
+
+    def _check_tracking(self, state: JointState) -> None:
+        if not state.valid or self.q_cmd is None:
+            return
+        err = np.abs(state.q - self.q_cmd)
+        self.stats.max_tracking_error = np.maximum(self.stats.max_tracking_error, err)
+        bad = np.nonzero(err > self.tracking_tol)[0]
+        if bad.size:
+            j = int(bad[0])
+            self._fault("tracking", f"joint {j + 1} is {err[j]:.4g} from its command "
+                                    f"(tolerance {self.tracking_tol[j]:.4g}); motion aborted")
+
+    # --- motions -----------------------------------------------------------------------------
+    def _drive(self, waypoints, settle_tol, timeout_s: float) -> JointState:
+        waypoints = [self.sanitize(w) for w in waypoints]
+        if not waypoints:
+            raise BridgeFault("command", "a path needs at least one joint state")
+        tol = _per_joint(settle_tol, 3, "settle_tol")
+        clock, sleep = self.backend.clock, self.backend.sleep
+        t_start = clock()
+        i, settled = 0, 0
+        try:
+            state = self._fresh_state()
+            while True:
+                t0 = clock()
+                if t0 - t_start > timeout_s:
+                    err = np.abs(state.q - waypoints[-1])
+                    self._fault("settle", f"did not reach {waypoints[-1].round(4).tolist()} within "
+                                          f"{timeout_s:.3g} s (error {err.round(4).tolist()}, tolerance {tol.tolist()})")
+                q_sent = self.command(waypoints[i])
+                if i < len(waypoints) - 1 and np.allclose(q_sent, waypoints[i]):
+                    i += 1
+                state = self.read()
+                self._check_tracking(state)
+                if self.on_state is not None:
+                    self.on_state(state, q_sent)
+                if (i == len(waypoints) - 1 and state.valid and np.allclose(q_sent, waypoints[-1])
+                        and np.all(np.abs(state.q - waypoints[-1]) <= tol)):
+                    settled += 1
+                    if settled >= 2:
+                        return state
+                else:
+                    settled = 0
+                sleep(self.period - (clock() - t0))
+        except BridgeFault:
+            raise
+        except BaseException:
+            self.stop()           # Ctrl-C or a bug: the arm stops first
+            raise
+
+    def move_to(self, q, *, settle_tol=0.01, timeout_s: float = 10.0) -> JointState:
+        """Move to ``q`` (ramped at ``max_step`` per cycle) and wait until every joint is within
+        ``settle_tol`` for two samples. Returns the settled joint state."""
+        return self._drive([q], settle_tol, timeout_s)
+
+    def follow(self, path_q, *, settle_tol=0.01, timeout_s: float | None = None) -> JointState:
+        """Stream a joint path (N, 3) through the ramp without stopping at the waypoints, then
+        settle at the last one. ``timeout_s`` defaults to twice the path's duration at the
+        ramp speed plus 5 s."""
+        path = np.asarray(path_q, dtype=float)
+        if path.ndim != 2 or path.shape[1] != 3:
+            raise BridgeFault("command", f"a joint path must have shape (N, 3); got {path.shape}")
+        if timeout_s is None:
+            start = self.last.q if self.last is not None else path[0]
+            pts = np.vstack([start, path])
+            steps = np.sum(np.max(np.abs(np.diff(pts, axis=0)) / self.max_step, axis=1))
+            timeout_s = 2.0 * steps * self.period + 5.0
+        return self._drive(list(path), settle_tol, timeout_s)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()

@@ -1,0 +1,23 @@
+"""Kinematic identification, pose suggestion, URDF rewriting and the explanation (issue 4).
+
+Public API::
+
+    read_measurements(path, family, *, limits=None) -> Measurements
+    identify(family, q, tcp, *, zero_x=None, sigma=None, method="lstsq", nominal=None)
+        -> Identification
+    suggest_poses(family, p_nominal, candidates_q, k, *, given_q=None) -> indices
+    rewrite_urdf(urdf_text_or_path, family, lengths, out_path, *, force=False) -> changes
+    explain(ps, samples_q, samples_tcp, *, zero_x=None) -> ExplainResult
+"""
+from .explain import ExplainResult, explain
+from .measurements import Measurements, read_measurements
+from .methods import CONDITION_LIMIT, METHODS, Identification, identify
+from .perpoint import per_point
+from .poses import lattice, suggest_poses
+from .regressor import Regressor, regressor_for
+from .rewrite import rewrite_urdf, urdf_with_lengths, write_params
+
+__all__ = ["CONDITION_LIMIT", "ExplainResult", "Identification", "METHODS", "Measurements",
+           "Regressor", "explain", "identify", "lattice", "per_point", "read_measurements",
+           "regressor_for", "rewrite_urdf", "suggest_poses", "urdf_with_lengths",
+           "write_params"]

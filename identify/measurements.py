@@ -1,0 +1,202 @@
+"""Reading measurement CSV files (SPEC.md "Measurement files").
+
+Format: a header ``q1,q2,q3,x,y,z`` (any order; extra columns such as ``t`` are ignored), one
+row per measured pose: joint values base to tip (rad; m for a prismatic joint) and the TCP in
+metres in the base frame. Optional ``sx,sy,sz`` columns give per-axis standard deviations (m);
+they come as a set of three. Lines starting with ``#`` are comments; a comment
+``# family: rrr`` declares the robot family and is checked.
+
+Every problem raises one ArmtwinError line naming the file, the row (the 1-based line number
+in the file, the header being row 1 when there are no comments) and the column.
+A joint value outside the robot's limits is an **error** (not a warning): such a row was taken
+on another robot, with another joint mapping, or is corrupt.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from armtwin.urdf import ArmtwinError
+
+__all__ = ["Measurements", "read_measurements", "REQUIRED_COLUMNS", "SIGMA_COLUMNS"]
+
+REQUIRED_COLUMNS = ("q1", "q2", "q3", "x", "y", "z")
+SIGMA_COLUMNS = ("sx", "sy", "sz")
+
+# Rows of a file must agree on the family's pose-independent quantity (rrr: o1, rrp: l4)
+# to within this (m); a larger spread means the file was taken on another kind of robot.
+FAMILY_CHECK_TOLERANCE_M = 0.02
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """Measured poses: ``q`` (N, 3) joints, ``tcp`` (N, 3) base2tcp positions (m),
+    ``sigma`` (N, 3) per-axis standard deviations (m) or None, ``path`` the file read,
+    ``rows`` (N,) the file row (line number) of each pose."""
+
+    q: np.ndarray
+    tcp: np.ndarray
+    sigma: np.ndarray | None
+    path: str
+    rows: tuple[int, ...] = ()
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+
+def _limits_of(limits):
+    if limits is None:
+        return None
+    if hasattr(limits, "lower") and hasattr(limits, "upper"):
+        return np.asarray(limits.lower, float), np.asarray(limits.upper, float)
+    lower, upper = limits
+    return np.asarray(lower, float), np.asarray(upper, float)
+
+
+def _unit(family, j: int) -> str:
+    types = getattr(family, "joint_types", ("revolute",) * 3)
+    return "m" if types[j] == "prismatic" else "rad"
+
+
+def read_measurements(path, family, *, limits=None) -> Measurements:
+    """Read a measurement CSV for a robot of ``family``.
+
+    ``limits`` is ``(lower, upper)`` (each (3,)) or an object with ``.lower``/``.upper`` (a
+    ParameterSet); joint values outside them raise ArmtwinError. Raises ArmtwinError, one line
+    naming file, row and column, for: a missing file, an empty file, a missing column, a
+    non-numeric / NaN / infinite cell, a row with the wrong number of cells, a non-positive
+    sigma, a joint outside the limits, and a file whose rows do not fit ``family``.
+    """
+    name = os.fspath(path)
+    try:
+        with open(name, newline="", encoding="utf-8") as fh:
+            text = fh.read()
+    except FileNotFoundError:
+        raise ArmtwinError(f"{name}: no such measurement file; expected a CSV with header "
+                           f"{','.join(REQUIRED_COLUMNS)}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ArmtwinError(f"{name}: cannot read the measurement file ({exc}); expected a "
+                           f"UTF-8 CSV with header {','.join(REQUIRED_COLUMNS)}") from None
+
+    lines = text.splitlines()
+    declared = None
+    header_row = None
+    for i, line in enumerate(lines):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            m = re.match(r"#\s*family\s*[:=]\s*(\S+)", stripped)
+            if m:
+                declared = (i + 1, m.group(1))
+            continue
+        header_row = i
+        break
+    if header_row is None:
+        raise ArmtwinError(f"{name}: the file is empty; expected a header row "
+                           f"{','.join(REQUIRED_COLUMNS)} and at least one data row")
+    if declared is not None and declared[1] != family.name:
+        raise ArmtwinError(
+            f"{name}, row {declared[0]}, column 'family': the file declares family "
+            f"{declared[1]!r}; expected {family.name!r} for this robot")
+
+    reader = csv.reader(lines[header_row:])
+    header = [h.strip() for h in next(reader)]
+    hrow = header_row + 1
+    seen = set()
+    for h in header:
+        if h in seen:
+            raise ArmtwinError(f"{name}, row {hrow}, column {h!r}: duplicate column; "
+                               f"expected each column once")
+        seen.add(h)
+    for col in REQUIRED_COLUMNS:
+        if col not in header:
+            raise ArmtwinError(
+                f"{name}, row {hrow}, column {col!r}: missing column; expected a header with "
+                f"{','.join(REQUIRED_COLUMNS)} (extra columns allowed), got {','.join(header)}")
+    sig_present = [c for c in SIGMA_COLUMNS if c in header]
+    if sig_present and len(sig_present) != 3:
+        missing = [c for c in SIGMA_COLUMNS if c not in header][0]
+        raise ArmtwinError(f"{name}, row {hrow}, column {missing!r}: missing column; the "
+                           f"standard deviations sx,sy,sz come together")
+    wanted = list(REQUIRED_COLUMNS) + (list(SIGMA_COLUMNS) if sig_present else [])
+    index = {c: header.index(c) for c in wanted}
+    lim = _limits_of(limits)
+
+    values, rows = [], []
+    for offset, cells in enumerate(reader):
+        row = hrow + 1 + offset
+        if not cells or all(not c.strip() for c in cells):
+            continue
+        if cells[0].lstrip().startswith("#"):
+            continue
+        if len(cells) != len(header):
+            raise ArmtwinError(
+                f"{name}, row {row}, column {header[min(len(cells), len(header) - 1)]!r}: "
+                f"the row has {len(cells)} cells; expected {len(header)} (one per header column)")
+        vals = []
+        for col in wanted:
+            cell = cells[index[col]].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise ArmtwinError(
+                    f"{name}, row {row}, column {col!r}: {cell!r} is not a number; expected "
+                    f"a finite decimal value") from None
+            if not math.isfinite(v):
+                raise ArmtwinError(f"{name}, row {row}, column {col!r}: {cell!r} is not "
+                                   f"finite; expected a finite decimal value")
+            if col in SIGMA_COLUMNS and v <= 0:
+                raise ArmtwinError(f"{name}, row {row}, column {col!r}: standard deviation "
+                                   f"{v:g} m; expected a value > 0")
+            vals.append(v)
+        if lim is not None:
+            for j in range(3):
+                v = vals[j]
+                if not (lim[0][j] - 1e-9 <= v <= lim[1][j] + 1e-9):
+                    u = _unit(family, j)
+                    raise ArmtwinError(
+                        f"{name}, row {row}, column 'q{j + 1}': {v:g} {u} is outside the joint "
+                        f"limits [{lim[0][j]:g}, {lim[1][j]:g}] {u} of this robot; expected a "
+                        f"joint state of this robot (family {family.name})")
+        values.append(vals)
+        rows.append(row)
+    if not values:
+        raise ArmtwinError(f"{name}: the file has a header but no data rows; expected at "
+                           f"least one measured pose")
+    arr = np.asarray(values, dtype=float)
+    q, tcp = arr[:, 0:3].copy(), arr[:, 3:6].copy()
+    sigma = arr[:, 6:9].copy() if sig_present else None
+    _check_family(name, family, q, tcp, rows)
+    return Measurements(q=q, tcp=tcp, sigma=sigma, path=name, rows=tuple(rows))
+
+
+def _check_family(name, family, q, tcp, rows) -> None:
+    """Rows must agree on the family's pose-independent quantity (rrr: o1; rrp: l4).
+
+    A file taken on a robot of the other family (or with its columns mixed up) does not.
+    """
+    if len(q) < 2:
+        return
+    if family.name == "rrr":
+        inv = tcp[:, 0] * np.sin(q[:, 0]) - tcp[:, 1] * np.cos(q[:, 0])
+        what, cols = "o1 = x sin(q1) - y cos(q1)", "y"
+    elif family.name == "rrp":
+        inv = tcp[:, 2] - q[:, 2]
+        what, cols = "l4 = z - q3", "z"
+    else:
+        return
+    ref = float(np.median(inv))
+    dev = np.abs(inv - ref)
+    worst = int(np.argmax(dev))
+    if dev[worst] > FAMILY_CHECK_TOLERANCE_M:
+        raise ArmtwinError(
+            f"{name}, row {rows[worst]}, column {cols!r}: this row gives {what} = "
+            f"{inv[worst]:.4f} m but the file's median is {ref:.4f} m (more than "
+            f"{FAMILY_CHECK_TOLERANCE_M} m apart); expected measurements of a {family.name} "
+            f"robot — is the file for the other family or are columns swapped?")

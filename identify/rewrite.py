@@ -1,0 +1,143 @@
+"""Rewriting a robot description with identified lengths.
+
+``rewrite_urdf`` edits the joint origins of an existing URDF with yourdfpy (conventions of
+docs/architecture.md "URDF conventions": the lengths live in joint origins only) and keeps
+everything else — names, limits, geometry the user added. Only the origin components that
+carry a length are changed; the rest of each origin (e.g. a rotation) stays as it was.
+``write_params`` writes the updated parameter-set TOML. Both write atomically and refuse to
+overwrite an existing file (in particular the input) unless ``force``.
+"""
+from __future__ import annotations
+
+import io
+import os
+from types import SimpleNamespace
+
+import numpy as np
+
+from armtwin.urdf import ArmtwinError, atomic_write
+
+__all__ = ["rewrite_urdf", "urdf_with_lengths", "write_params", "length_components",
+           "format_changes"]
+
+
+def _origins(family, lengths) -> dict[str, tuple[float, float, float]]:
+    from armtwin.urdf import joint_origins
+    return joint_origins(SimpleNamespace(family=family, lengths=dict(lengths)))
+
+
+def length_components(family) -> dict[str, list[int]]:
+    """joint name -> indices (0=x, 1=y, 2=z) of its origin that depend on the lengths."""
+    a = _origins(family, {k: 0.1 + 0.01 * i for i, k in enumerate(family.param_names)})
+    b = _origins(family, {k: 0.3 + 0.02 * i for i, k in enumerate(family.param_names)})
+    return {j: [i for i in range(3) if a[j][i] != b[j][i]] for j in a if a[j] != b[j]}
+
+
+def _load(urdf_text_or_path):
+    import yourdfpy
+    src = os.fspath(urdf_text_or_path) if isinstance(urdf_text_or_path, os.PathLike) \
+        else urdf_text_or_path
+    if isinstance(src, bytes):
+        src = src.decode("utf-8")
+    is_text = isinstance(src, str) and src.lstrip().startswith("<")
+    if not is_text and not os.path.isfile(src):
+        raise ArmtwinError(f"{src}: no such URDF file; expected a URDF path or URDF text")
+    try:
+        handle = io.BytesIO(src.encode("utf-8")) if is_text else src
+        return yourdfpy.URDF.load(handle, build_scene_graph=False, load_meshes=False,
+                                  load_collision_meshes=False)
+    except ArmtwinError:
+        raise
+    except Exception as exc:  # yourdfpy / lxml raise many kinds
+        where = "the URDF text" if is_text else src
+        raise ArmtwinError(f"{where}: cannot parse the URDF ({exc}); expected a valid "
+                           f"URDF document") from None
+
+
+def urdf_with_lengths(urdf_text_or_path, family, lengths) -> tuple[str, list[tuple]]:
+    """URDF text with ``lengths`` (dict name -> m) placed in the joint origins.
+
+    Returns ``(xml_text, changes)`` with ``changes`` a list of
+    ``(joint, axis, old, new)`` for every origin component whose value changed.
+    """
+    from lxml import etree
+
+    names = tuple(family.param_names)
+    missing = [k for k in names if k not in lengths]
+    if missing:
+        raise ArmtwinError(f"lengths lack {', '.join(missing)}; expected all of "
+                           f"{', '.join(names)}")
+    vals = {k: float(lengths[k]) for k in names}
+    if not all(np.isfinite(v) for v in vals.values()):
+        raise ArmtwinError(f"lengths must be finite; got {vals}")
+    robot = _load(urdf_text_or_path)
+    target = _origins(family, vals)
+    comps = length_components(family)
+    changes = []
+    for joint, idx in comps.items():
+        if joint not in robot.joint_map:
+            raise ArmtwinError(
+                f"the URDF has no joint {joint!r}; expected armtwin's {family.name} conventions "
+                f"(joints {', '.join(sorted(comps))}, see docs/architecture.md)")
+        j = robot.joint_map[joint]
+        origin = np.eye(4) if j.origin is None else np.array(j.origin, dtype=float)
+        for i in idx:
+            old = float(origin[i, 3])
+            new = float(target[joint][i])
+            if old != new:
+                changes.append((joint, "xyz"[i], old, new))
+            origin[i, 3] = new
+        j.origin = origin
+    xml = etree.tostring(robot.write_xml(), xml_declaration=True, pretty_print=True,
+                         encoding="utf-8").decode("utf-8")
+    return xml, changes
+
+
+def _check_target(out_path, force, inputs=()) -> str:
+    out = os.fspath(out_path)
+    if not force:
+        for src in inputs:
+            if isinstance(src, (str, os.PathLike)) and not str(src).lstrip().startswith("<") \
+                    and os.path.exists(src) and os.path.exists(out) \
+                    and os.path.samefile(src, out):
+                raise ArmtwinError(f"{out} is the input file; refusing to overwrite it "
+                                   f"(expected another output path, or --force)")
+        if os.path.exists(out):
+            raise ArmtwinError(f"{out} exists; refusing to overwrite it (expected a new path, "
+                               f"or --force)")
+    folder = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(folder):
+        raise ArmtwinError(f"cannot write {out}: folder {folder} does not exist")
+    return out
+
+
+def rewrite_urdf(urdf_text_or_path, family, lengths, out_path, *, force=False) -> list[tuple]:
+    """Write the URDF with ``lengths`` in its joint origins to ``out_path`` (atomic).
+
+    Returns the changes ``(joint, axis, old, new)``. Raises ArmtwinError (and writes nothing)
+    if ``out_path`` exists — the input included — without ``force``, or the URDF does not
+    follow armtwin's conventions.
+    """
+    out = _check_target(out_path, force, inputs=(urdf_text_or_path,))
+    xml, changes = urdf_with_lengths(urdf_text_or_path, family, lengths)
+    atomic_write(out, xml)
+    return changes
+
+
+def write_params(ps, lengths, out_path, *, force=False) -> str:
+    """Write ``ps.with_lengths(lengths).to_toml()`` to ``out_path`` (atomic); returns the text."""
+    out = _check_target(out_path, force, inputs=(getattr(ps, "source", None) or "",))
+    text = ps.with_lengths({k: float(lengths[k]) for k in ps.family.param_names}).to_toml()
+    atomic_write(out, text)
+    return text
+
+
+def format_changes(nominal: dict, fitted: dict) -> list[str]:
+    """Lines ``name: old -> new (delta)`` for every length whose value changed."""
+    lines = []
+    for k, new in fitted.items():
+        old = nominal.get(k)
+        if old is None or old != new:
+            d = "" if old is None else f" ({(new - old) * 1000:+.3f} mm)"
+            lines.append(f"  {k}: {'?' if old is None else f'{old:.6f}'} -> {new:.6f} m{d}")
+    return lines
