@@ -145,7 +145,7 @@ def test_predicted_collision_aborts(make_twin):
     b.connect()
     arm = SafeArm(b, twin)
     with pytest.raises(BridgeFault) as exc:
-        arm.move_to([0.39, 0.39, -0.39])                      # through the default scene's post
+        arm.move_to([0.45, 0.39, -0.39])                      # into the default scene's post
     assert exc.value.kind == "collision"
     assert not any(twin.in_collision(q) for _, q in b.written)  # the colliding command was not sent
     b.close()

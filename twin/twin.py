@@ -30,6 +30,20 @@ from .scene import GROUND_NAME, Obstacle, Scene, load_scene
 #: a contact deeper than this (m) is a collision; shapes that merely touch are not
 CONTACT_TOLERANCE = 1e-6
 
+
+def confirmed(pt, client: int) -> bool:
+    """Whether a contact point from ``getContactPoints`` is a real penetration now.
+
+    PyBullet keeps persistent contact manifolds: after a joint reset, a point found at an earlier
+    state is carried over with its depth re-evaluated, and near a touching configuration it can
+    still read as penetrating although the shapes are apart. A fresh closest-point query on that
+    link pair decides, so a verdict never depends on which state was checked before.
+    """
+    if pt[8] >= -CONTACT_TOLERANCE:
+        return False
+    fresh = pb.getClosestPoints(pt[1], pt[2], 0.0, pt[3], pt[4], physicsClientId=client)
+    return any(f[8] < -CONTACT_TOLERANCE for f in fresh)
+
 _OBSTACLE_RGBA = (0.55, 0.6, 0.65, 1.0)
 _GROUND_RGBA = (0.92, 0.92, 0.9, 1.0)
 _COLLISION_RGBA = (0.9, 0.1, 0.1, 1.0)
@@ -74,7 +88,9 @@ class Twin:
         try:
             with os.fdopen(fd, "w") as fh:
                 fh.write(text)
-            flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_INERTIA_FROM_FILE
+            # implicit cylinders: exact shapes (the default is a tessellated hull, which breaks the
+            # rotational symmetry of the base that the table builder relies on)
+            flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_IMPLICIT_CYLINDER
             rid = pb.loadURDF(path, useFixedBase=True, flags=flags, physicsClientId=self.client)
         finally:
             os.unlink(path)
@@ -214,7 +230,7 @@ class Twin:
         pb.performCollisionDetection(physicsClientId=c)
         found = set()
         for pt in pb.getContactPoints(bodyA=rid, physicsClientId=c):
-            if pt[8] < -CONTACT_TOLERANCE:
+            if confirmed(pt, c):
                 a = self.link_name[pt[3]]
                 b = self.link_name[pt[4]] if pt[2] == rid else self.body_name.get(pt[2], "?")
                 found.add(tuple(sorted((a, b))))
@@ -269,7 +285,7 @@ class Twin:
             if held is not None:
                 pb.resetBasePositionAndOrientation(held, pos, (0, 0, 0, 1), physicsClientId=c)
             detect(physicsClientId=c)
-            hit = any(pt[8] < tol for pt in contacts(bodyA=rid, physicsClientId=c))
+            hit = any(pt[8] < tol and confirmed(pt, c) for pt in contacts(bodyA=rid, physicsClientId=c))
             if not hit and held is not None:
                 hit = bool(self._held_hits())
             collides[i] = hit

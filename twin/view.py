@@ -148,7 +148,7 @@ class TwinView:
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner we replace
                 self.server = viser.ViserServer(host=host, port=int(port), verbose=False)
-            self._build(viser, ViserUrdf)
+            self._build(ViserUrdf)
         except OSError as exc:
             self._teardown()
             raise ArmtwinError(f"cannot start the view server on {host}:{port} ({exc}); expected a free port") from None
@@ -171,7 +171,7 @@ class TwinView:
         self._wake.set()  # draw the initial state at once
 
     # ------------------------------------------------------------------ building
-    def _build(self, viser, ViserUrdf) -> None:
+    def _build(self, ViserUrdf) -> None:
         import yourdfpy
 
         s = self.server

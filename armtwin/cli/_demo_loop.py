@@ -35,16 +35,14 @@ class DemoLoop:
         grid = Grid.for_robot(twin.params, self.bins)
         return build_table(twin, grid, cache_dir=self.cache_dir)
 
-    def _plan_to(self, table, goal_mask, q_from):
+    def _plan_to(self, table, goal_mask, q_from, twin=None):
         """States from the grid state nearest ``q_from`` into ``goal_mask`` (planned on the table)."""
         from armtwin.rl import SUCCESS, outcomes, plan, rollout
 
         out = outcomes(table, goal_mask)
-        s0 = int(table.grid.nearest(q_from))
+        s0 = self._start_state(table, q_from, twin)
         if goal_mask[s0]:
             return np.array([s0])
-        if table.collides[s0]:
-            raise ArmtwinError(f"the arm's state {np.round(q_from, 3).tolist()} is in collision in the twin")
         res = plan(self.planner, table.next_state, out)
         path = rollout(res.policy, table.next_state, out, s0, max_steps=4 * int(np.sum(table.grid.bins)))
         a_last = None
@@ -54,6 +52,29 @@ class DemoLoop:
         if a_last is None or out[path[-2], a_last] != SUCCESS:
             raise ArmtwinError("the planner found no collision-free path to the goal in the twin's grid")
         return path
+
+    @staticmethod
+    def _start_state(table, q, twin=None) -> int:
+        """The free grid state nearest ``q`` among the grid cell's corners and neighbours that the
+        arm reaches on a collision-free straight line (an IK-refined pose sits between grid states,
+        next to an obstacle perhaps)."""
+        grid = table.grid
+        base = np.rint((np.asarray(q) - grid.lower) / grid.step_size).astype(np.int64)
+        offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        idx = base + offsets
+        idx = idx[np.all((idx >= 0) & (idx < grid.bins), axis=1)]
+        states = grid.encode(idx)
+        states = states[~table.collides[states]]
+        if len(states) == 0:
+            raise ArmtwinError(f"the arm's state {np.round(q, 3).tolist()} is in collision in the twin "
+                               "and has no free grid state next to it")
+        dist = np.linalg.norm((grid.q(states) - q) / grid.step_size, axis=1)
+        steps = np.linspace(0.0, 1.0, 12)[:, None]
+        for s in states[np.argsort(dist)]:
+            if twin is None or not twin.check_batch(q + steps * (grid.q(s) - q))[0].any():
+                return int(s)
+        raise ArmtwinError(f"no free grid state is reachable on a straight line from the arm's state "
+                           f"{np.round(q, 3).tolist()}")
 
     def _ik(self, ps, twin, target, q0):
         """Refine the last grid state onto ``target`` with the model's FK (the final approach)."""
@@ -71,7 +92,8 @@ class DemoLoop:
         from armtwin.bridge import execute_path
 
         q_now = arm.read().q
-        path = table.grid.q(self._plan_to(table, goal_mask, q_now))
+        q_now = np.clip(q_now, twin.params.lower, twin.params.upper)
+        path = table.grid.q(self._plan_to(table, goal_mask, q_now, twin))
         if target is not None:
             path = np.vstack([path, self._ik(twin.params, twin, target, path[-1])])
         return execute_path(arm, path, settle_tol=0.002)
@@ -182,7 +204,8 @@ class DemoLoop:
         from armtwin.identify import suggest_poses
 
         fam = self.twin_ps.family
-        free = np.flatnonzero(~table.collides)
+        # candidates: free states every move out of which is free (so they can be reached)
+        free = np.flatnonzero(~table.collides & ~table.failure_mask().any(axis=1))
         rng = np.random.default_rng(self.seed)
         cand_s = rng.choice(free, size=min(len(free), 4000), replace=False)
         picked = suggest_poses(fam, self.twin_ps.p, table.grid.q(cand_s), self.n_poses)

@@ -1,5 +1,188 @@
-"""Placeholder until this command group lands."""
+"""``armtwin train``, ``armtwin run`` and ``armtwin pick-place``: discrete planning in the twin."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from armtwin.urdf import ArmtwinError
+
+from .common import (add_robot_args, add_scene_arg, finite_float, fmt_vec, positive_float, positive_int,
+                     print_json, robot_from_args, scene_from_args)
+
+DEFAULT_BINS = 24
+DEFAULT_TOLERANCE = 0.03
 
 
 def register(sub) -> None:
-    return None
+    p = sub.add_parser("train", help="fill the twin's transition table and plan a policy to a goal point")
+    add_robot_args(p)
+    add_scene_arg(p)
+    p.add_argument("--goal", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"), help="target TCP (m)")
+    _grid_args(p)
+    p.add_argument("--planner", choices=("value", "policy", "shortest"), default="shortest",
+                   help="value iteration, policy iteration or exact shortest path (default: shortest)")
+    p.add_argument("--gamma", type=positive_float, default=0.95, help="discount in (0, 1) (default 0.95)")
+    p.add_argument("-o", "--output", required=True, metavar="POLICY.npz", help="policy file to write")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("run", help="roll a trained policy out in the twin")
+    p.add_argument("policy", metavar="POLICY.npz")
+    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
+                   help="start joint state (default: the robot's zero pose, clipped to its limits)")
+    p.add_argument("--max-steps", type=positive_int, default=10_000)
+    _out_args(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("pick-place", help="plan and run the paper's pick-and-place task in the twin")
+    add_robot_args(p)
+    add_scene_arg(p)
+    p.add_argument("--pick", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("--place", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("--home", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"))
+    p.add_argument("--held-radius", type=positive_float, default=0.02, help="held sphere radius (m)")
+    _grid_args(p)
+    _out_args(p)
+    p.set_defaults(func=cmd_pick_place)
+
+
+def _grid_args(p):
+    p.add_argument("--bins", type=positive_int, default=DEFAULT_BINS, help=f"grid bins per joint (default {DEFAULT_BINS})")
+    p.add_argument("--tolerance", type=positive_float, default=DEFAULT_TOLERANCE,
+                   help=f"goal radius (m) (default {DEFAULT_TOLERANCE})")
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the table cache")
+
+
+def _out_args(p):
+    p.add_argument("--render", metavar="OUT.gif", help="write an animation (GIF)")
+    p.add_argument("--view", action="store_true", help="play the path in the live view (armtwin[view])")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _grid(ps, bins):
+    from armtwin.rl import Grid
+
+    if bins < 2:
+        raise ArmtwinError(f"bins must be >= 2 per joint; got {bins}")
+    return Grid.for_robot(ps, bins)
+
+
+def cmd_train(args) -> int:
+    from armtwin.rl import build_table, goal_states, outcomes, plan, save_policy
+    from armtwin.twin import Twin
+
+    ps = robot_from_args(args)
+    scene = scene_from_args(args, ps)
+    if not 0 < args.gamma < 1:
+        raise ArmtwinError(f"--gamma must be in (0, 1); got {args.gamma}")
+    grid = _grid(ps, args.bins)
+    t0 = time.perf_counter()
+    with Twin(ps, scene) as twin:
+        table = build_table(twin, grid, cache_dir=False if args.no_cache else None)
+    t1 = time.perf_counter()
+    mask = goal_states(table, args.goal, args.tolerance)
+    out = outcomes(table, mask)
+    rewards = (1.0, -1.0, 0.0)
+    res = plan(args.planner, table.next_state, out, rewards=rewards, gamma=args.gamma)
+    t2 = time.perf_counter()
+    save_policy(args.output, ps=ps, scene=scene, table=table, goal=args.goal, tolerance=args.tolerance,
+                outcome=out, result=res, gamma=args.gamma, rewards=rewards)
+    summary = {"output": args.output, "robot": ps.name, "scene": scene.name, "states": grid.n_states,
+               "colliding_states": int(table.collides.sum()), "goal_states": int(mask.sum()),
+               "reachable_states": int((res.value > 0).sum()), "planner": res.planner,
+               "iterations": res.iterations, "table_seconds": round(t1 - t0, 3), "plan_seconds": round(t2 - t1, 3)}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{ps.name} in scene {scene.name}: {grid.n_states} states ({grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}), "
+              f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region")
+        print(f"table {summary['table_seconds']:.3f} s, {res.planner} planner {summary['plan_seconds']:.3f} s "
+              f"({res.iterations} iterations); goal reachable from {summary['reachable_states']} states")
+        print(f"wrote {args.output}")
+    return 0
+
+
+def _play(args, ps, scene, path_q, points):
+    if args.view:
+        try:
+            from armtwin.twin.view import TwinView
+        except ImportError as exc:
+            raise ArmtwinError(f"the live view is unavailable ({exc}); install it with: pip install 'armtwin[view]'") from None
+        with TwinView(ps, scene) as view:
+            print(f"view: {view.url}", file=sys.stderr)
+            for name, xyz, tol in points:
+                view.add_point(name, xyz, tol)
+            view.show_path(np.array([ps.family.fk(q, ps.p) for q in path_q]))
+            view.play(path_q)
+
+
+def _render(args, twin, path_q, held_from=None):
+    if not args.render:
+        return
+    from armtwin.twin import save_gif
+
+    idx = np.linspace(0, len(path_q) - 1, min(len(path_q), 120)).round().astype(int)
+    frames = []
+    for i in idx:
+        frames.append(twin.render(path_q[i], width=320, height=240))
+    save_gif(frames, args.render)
+
+
+def cmd_run(args) -> int:
+    from armtwin.rl import load_policy, rollout
+    from armtwin.twin import Twin
+
+    pf = load_policy(args.policy)
+    ps, scene, grid = pf.ps, pf.scene(), pf.grid
+    q0 = np.clip(np.zeros(3), ps.lower, ps.upper) if args.start is None else ps.check_q(args.start, what="--start")
+    s0 = int(grid.nearest(q0))
+    with Twin(ps, scene) as twin:
+        if twin.in_collision(q0) or pf.collides[s0]:
+            raise ArmtwinError(f"start state {np.round(q0, 4).tolist()} collides; expected a free joint state")
+        path = rollout(pf.policy, pf.next_state, pf.outcome, s0, args.max_steps)
+        path_q = np.vstack([q0[None], grid.q(path)])
+        collided = bool(np.any(twin.check_batch(path_q)[0]))
+        tcp = twin.tcp(path_q[-1])
+        _render(args, twin, path_q)
+    last = int(pf.outcome[path[-2], pf.policy[path[-2]]]) if len(path) > 1 else 0
+    dist = float(np.linalg.norm(tcp - pf.goal))
+    result = {"steps": len(path) - 1, "final_q": path_q[-1], "final_tcp": tcp, "goal": pf.goal,
+              "distance": dist, "reached": bool(last == 1 and dist <= pf.tolerance + 1e-9),
+              "collided": collided or last == -1, "path": path_q if args.json else None}
+    _play(args, ps, scene, path_q, [("goal", pf.goal, pf.tolerance)])
+    if args.json:
+        print_json(result)
+    else:
+        state = "reached the goal" if result["reached"] else ("collided" if result["collided"] else "did not reach the goal")
+        print(f"{result['steps']} steps, {state}; final TCP {fmt_vec(tcp)} m, {dist:.4f} m from the goal {fmt_vec(pf.goal)}")
+        if args.render:
+            print(f"wrote {args.render}")
+    return 0 if result["reached"] else 1
+
+
+def cmd_pick_place(args) -> int:
+    from armtwin.rl.pickplace import pick_and_place
+    from armtwin.twin import Twin
+
+    ps = robot_from_args(args)
+    scene = scene_from_args(args, ps)
+    grid = _grid(ps, args.bins)
+    with Twin(ps, scene) as twin:
+        stops, path_q = pick_and_place(twin, args.pick, args.place, home=args.home, bins=grid,
+                                       tolerance=args.tolerance, held_radius=args.held_radius,
+                                       cache_dir=False if args.no_cache else None)
+        _render(args, twin, path_q)
+    _play(args, ps, scene, path_q, [("pick", args.pick, args.tolerance), ("place", args.place, args.tolerance)])
+    if args.json:
+        print_json({"stops": stops, "path_length": len(path_q)})
+    else:
+        for st in stops:
+            print(f"{st['name']:6s} {st['action']:8s} q {fmt_vec(st['q'])}  TCP {fmt_vec(st['tcp'])}  "
+                  f"error {st['tcp_error'] * 1000:.2f} mm  ({st['steps']} grid steps"
+                  f"{', IK refined' if st['refined'] and st['name'] != 'home' else ''})")
+        if args.render:
+            print(f"wrote {args.render}")
+    return 0

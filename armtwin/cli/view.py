@@ -12,13 +12,15 @@ its tolerance sphere, and a "Play plan" button animates the plan.
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
 
 from armtwin.urdf import ArmtwinError
 
-from .common import add_robot_args, add_scene_arg, finite_float, positive_float, robot_from_args, scene_from_args
+from .common import (add_robot_args, add_scene_arg, finite_float, positive_float, positive_int, robot_from_args,
+                     scene_from_args)
 
 
 def register(sub) -> None:
@@ -27,7 +29,11 @@ def register(sub) -> None:
         description=__doc__.split("\n\n", 2)[2] if __doc__ else None,
     )
     add_robot_args(p)
-    add_scene_arg(p)
+    add_scene_arg(p, default=None)  # None: the policy's scene, else the family's default scene
+    for action in p._actions:
+        if action.dest == "scene":
+            action.help = ("scene TOML file, a built-in scene name, 'default' or 'none' (default: the policy's "
+                           "scene with --policy, else the robot family's default scene)")
     p.add_argument("--policy", metavar="P.npz", help="a policy file from 'armtwin train': draw and play its plan")
     p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
                    help="initial joint state (rad, or m for a prismatic joint; default: zeros within the limits)")
@@ -36,29 +42,27 @@ def register(sub) -> None:
     p.add_argument("--port", type=int, default=0, help="TCP port (default 0: any free port)")
     p.add_argument("--duration", type=positive_float, metavar="S",
                    help="close the view after S seconds (for scripts and tests; default: run until Ctrl-C)")
-    p.add_argument("--max-steps", type=int, default=500, help="longest plan to draw (default 500 steps)")
+    p.add_argument("--max-steps", type=positive_int, default=500, help="longest plan to draw (default 500 steps)")
     p.add_argument("--dt", type=positive_float, default=0.05, help="seconds per plan step when playing (default 0.05)")
     p.set_defaults(func=cmd_view)
 
 
 def policy_planner(path: str, ps, scene, max_steps: int = 500):
-    """A planner ``q -> (path_q, path_tcp)`` from a policy file, plus its goal and tolerance.
+    """From a policy file: a planner ``q -> (path_q, path_tcp)``, the goal, its tolerance and the scene.
 
-    Raises ArmtwinError when the file is for another robot or scene.
+    ``scene`` None takes the policy's own scene; a policy for another robot (URDF) or another
+    scene raises ArmtwinError.
     """
     from armtwin.rl import load_policy, rollout
 
     if max_steps < 1:
         raise ArmtwinError(f"--max-steps must be >= 1; got {max_steps}")
-    pol = load_policy(path)
-    params = getattr(pol, "params", None)
-    if params is not None and hasattr(params, "urdf_hash") and params.urdf_hash() != ps.urdf_hash():
-        raise ArmtwinError(f"policy {path} was trained for robot {params.name} with other lengths or limits; "
-                           f"expected one for {ps.name} (train it again with this robot)")
-    scene_hash = getattr(pol, "scene_hash", None)
-    if isinstance(scene_hash, str) and scene is not None and scene_hash != scene.hash():
-        raise ArmtwinError(f"policy {path} was trained in another scene than {scene.name}; "
-                           "expected the same --scene as for 'armtwin train'")
+    pol = load_policy(path, ps)
+    if scene is None:
+        scene = pol.scene()
+    elif scene.hash() != pol.scene_hash:
+        raise ArmtwinError(f"policy {path} was trained in another scene than {scene.name!r}; expected the "
+                           "scene it was trained in (leave out --scene to use it)")
     grid = pol.grid
     table_tcp = np.asarray(pol.tcp, dtype=float)
 
@@ -67,9 +71,7 @@ def policy_planner(path: str, ps, scene, max_steps: int = 500):
         states = rollout(pol.policy, pol.next_state, pol.outcome, int(start), max_steps)
         return grid.q(states), table_tcp[states]
 
-    goal = np.asarray(pol.goal, dtype=float).reshape(-1)[:3] if getattr(pol, "goal", None) is not None else None
-    tolerance = float(getattr(pol, "tolerance", 0.0) or 0.0)
-    return planner, goal, tolerance
+    return planner, np.asarray(pol.goal, dtype=float), float(pol.tolerance), scene
 
 
 def cmd_view(args) -> int:
@@ -77,14 +79,16 @@ def cmd_view(args) -> int:
     from armtwin.twin.view_controls import JointControls
 
     ps = robot_from_args(args)
-    scene = scene_from_args(args, ps)
+    scene = scene_from_args(args, ps) if args.scene is not None else None
     start = ps.check_q(args.start, "--start") if args.start is not None else None
     if not 0 <= args.port <= 65535:
         raise ArmtwinError(f"--port must be 0..65535 (0 = any free port); got {args.port}")
     planner = goal = None
     tolerance = 0.0
     if args.policy:
-        planner, goal, tolerance = policy_planner(args.policy, ps, scene, args.max_steps)
+        planner, goal, tolerance, scene = policy_planner(args.policy, ps, scene, args.max_steps)
+    elif scene is None:
+        scene = scene_from_args(argparse.Namespace(scene="default"), ps)
     with TwinView(ps, scene, host=args.host, port=args.port) as view:
         if goal is not None:
             view.add_point("goal", goal, tolerance)

@@ -1,0 +1,102 @@
+"""Transition tables as plain arrays, goal sets and outcomes (numpy only).
+
+A :class:`Table` holds what the twin says about a :class:`~armtwin.rl.grid.Grid`, and none of
+it depends on a goal: ``next_state`` (S, 6) int32, ``collides`` (S,) bool, ``motion_collides``
+(S, 6) bool (the motion between neighbours collides) and ``tcp`` (S, 3) float32. A goal adds
+``goal_states`` and ``outcomes``; only that part is recomputed for a new goal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armtwin.urdf import ArmtwinError
+
+from .grid import Grid
+from .planners import FAILURE, NEUTRAL, SUCCESS
+
+__all__ = ["Table", "goal_states", "outcomes", "SUCCESS", "FAILURE", "NEUTRAL"]
+
+
+@dataclass
+class Table:
+    """Goal-independent transition table of a grid (see the module docstring).
+
+    ``key`` is the sha256 cache key (URDF, scene, grid, held-object radius); ``meta`` holds
+    JSON-able provenance (robot name, URDF hash, scene hash, held radius, fill statistics).
+    """
+
+    grid: Grid
+    next_state: np.ndarray
+    collides: np.ndarray
+    motion_collides: np.ndarray
+    tcp: np.ndarray
+    key: str = ""
+    meta: dict = field(default_factory=dict)
+    _fail: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        S = self.grid.n_states
+        shapes = {"next_state": (S, 6), "collides": (S,), "motion_collides": (S, 6), "tcp": (S, 3)}
+        for name, shape in shapes.items():
+            arr = getattr(self, name)
+            if arr.shape != shape:
+                raise ArmtwinError(f"table array {name} has shape {arr.shape}; expected {shape}")
+        self.next_state = np.ascontiguousarray(self.next_state, dtype=np.int32)
+        self.collides = np.ascontiguousarray(self.collides, dtype=bool)
+        self.motion_collides = np.ascontiguousarray(self.motion_collides, dtype=bool)
+        self.tcp = np.ascontiguousarray(self.tcp, dtype=np.float32)
+        if self.next_state.min() < 0 or self.next_state.max() >= S:
+            raise ArmtwinError("table next_state refers to states outside the grid")
+
+    @property
+    def n_states(self) -> int:
+        return self.grid.n_states
+
+    def failure_mask(self) -> np.ndarray:
+        """(S, 6) bool: the move ends in a colliding state or its motion collides (stays never
+        fail). Computed once per table, reused for every goal."""
+        if self._fail is None:
+            own = np.arange(self.n_states, dtype=np.int32)[:, None]
+            stay = self.next_state == own
+            self._fail = (self.collides[self.next_state] | self.motion_collides) & ~stay
+        return self._fail
+
+
+def goal_states(table: Table, goal_xyz, tolerance) -> np.ndarray:
+    """(S,) bool: free (non-colliding) states whose TCP lies within ``tolerance`` (m) of
+    ``goal_xyz``. Raises ArmtwinError naming the nearest reachable TCP distance if none does."""
+    goal = np.asarray(goal_xyz, dtype=np.float64).reshape(-1)
+    if goal.shape != (3,) or not np.all(np.isfinite(goal)):
+        raise ArmtwinError(f"goal must be three finite numbers x y z (m); got {list(goal)}")
+    tolerance = float(tolerance)
+    if not tolerance > 0 or not np.isfinite(tolerance):
+        raise ArmtwinError(f"tolerance must be a positive distance (m); got {tolerance}")
+    d2 = np.sum((table.tcp - goal.astype(np.float32)) ** 2, axis=1)
+    free = ~table.collides
+    mask = (d2 <= np.float32(tolerance) ** 2) & free
+    if not mask.any():
+        if not free.any():
+            raise ArmtwinError("every grid state collides; no goal can be reached (check the scene)")
+        nearest = float(np.sqrt(d2[free].min()))
+        raise ArmtwinError(f"no collision-free grid state has its TCP within {tolerance:.4g} m of "
+                           f"goal {goal.round(4).tolist()}; the nearest reachable TCP is "
+                           f"{nearest:.4g} m away (raise --tolerance or --bins, or move the goal)")
+    return mask
+
+
+def outcomes(table: Table, goal_mask) -> np.ndarray:
+    """(S, 6) int8: FAILURE where the move collides (state or motion), SUCCESS where it enters
+    a goal state, NEUTRAL otherwise (also every stay at the grid's edge)."""
+    goal_mask = np.asarray(goal_mask, dtype=bool)
+    if goal_mask.shape != (table.n_states,):
+        raise ArmtwinError(f"goal mask must have shape ({table.n_states},); got {goal_mask.shape}")
+    fail = table.failure_mask()
+    own = np.arange(table.n_states, dtype=np.int32)[:, None]
+    enter = goal_mask[table.next_state] & (table.next_state != own)
+    out = np.zeros(fail.shape, dtype=np.int8)
+    out[enter] = SUCCESS
+    out[fail] = FAILURE
+    return out
