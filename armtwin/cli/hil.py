@@ -52,7 +52,11 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_measure)
 
     p = sub.add_parser("execute", help="run a planned path on the arm through the safety layer")
-    p.add_argument("policy", metavar="POLICY.npz", help="file with a joint path 'path_q' (N, 3) and the robot")
+    p.add_argument("policy", metavar="POLICY.npz",
+                   help="a policy file from 'armtwin train' (its path is rolled out from --start), or an .npz "
+                   "with a joint path 'path_q' (N, 3) and the robot")
+    p.add_argument("--start", nargs=3, type=float, metavar="Q",
+                   help="start joint state of the policy's rollout (default: the home pose)")
     p.add_argument("--robot", metavar="ROBOT", help="parameter set (default: the one stored in the file)")
     add_robot_args(p, positional=False)
     add_scene_arg(p)
@@ -228,20 +232,31 @@ def cmd_measure(args) -> int:
     return 0
 
 
-def _load_path(path: str):
+def _load_path(path: str, start=None):
+    """(path_q, robot name or ParameterSet or None, scene or None, goal or None) from ``path``."""
     from armtwin.cli.common import require_file
 
     require_file(path, "policy file")
     try:
-        data = np.load(path, allow_pickle=False)
+        with np.load(path, allow_pickle=False) as data:
+            files = list(data.files)
+            path_q = np.asarray(data["path_q"], dtype=float) if "path_q" in files else None
+            robot = str(data["robot"]) if "robot" in files else None
     except (OSError, ValueError) as exc:
         raise ArmtwinError(f"cannot read {path} as an .npz file: {exc}") from None
-    if "path_q" not in data.files:
-        raise ArmtwinError(f"{path} has no 'path_q' array; expected a planned joint path (N, 3) "
-                           f"(found {', '.join(data.files) or 'nothing'})")
-    path_q = np.asarray(data["path_q"], dtype=float)
-    robot = str(data["robot"]) if "robot" in data.files else None
-    return path_q, robot
+    if path_q is not None:
+        return path_q, robot, None, None
+    if "policy" not in files:
+        raise ArmtwinError(f"{path} has neither a policy nor a 'path_q' array; expected a policy file from "
+                           f"'armtwin train' or a planned joint path (N, 3) (found {', '.join(files) or 'nothing'})")
+    from armtwin.rl import load_policy, rollout
+
+    pol = load_policy(path)
+    ps = pol.ps
+    q0 = np.clip(np.zeros(3), ps.lower, ps.upper) if start is None else ps.check_q(start, "--start")
+    s0 = int(pol.grid.nearest(q0))
+    states = rollout(pol.policy, pol.next_state, pol.outcome, s0, max_steps=4 * int(pol.grid.bins.sum()))
+    return pol.grid.q(states), ps, pol.scene(), np.asarray(pol.goal, dtype=float)
 
 
 def cmd_execute(args) -> int:
@@ -250,7 +265,7 @@ def cmd_execute(args) -> int:
     from armtwin.bridge.mirror import Sampler
     from armtwin.twin import Twin
 
-    path_q, stored_robot = _load_path(args.policy)
+    path_q, stored_robot, stored_scene, goal = _load_path(args.policy, args.start)
     robot = args.robot or stored_robot
     if robot is None:
         raise ArmtwinError(f"{args.policy} names no robot; pass --robot ROBOT")
@@ -259,7 +274,6 @@ def cmd_execute(args) -> int:
         raise ArmtwinError(f"path_q must have shape (N, 3); got {path_q.shape}")
     for i, q in enumerate(path_q):
         ps.check_q(q, f"path point {i + 1}")
-    goal = None
     if args.goal:
         try:
             goal = np.asarray([float(v) for v in args.goal.split(",")], dtype=float)
@@ -267,7 +281,7 @@ def cmd_execute(args) -> int:
             goal = None
         if goal is None or goal.shape != (3,) or not np.all(np.isfinite(goal)):
             raise ArmtwinError(f"--goal must be X,Y,Z in metres; got {args.goal!r}")
-    scene = scene_from_args(args, ps)
+    scene = stored_scene if stored_scene is not None and args.scene == "default" else scene_from_args(args, ps)
     backend = _backend(args, ps, scene)
     log = SampleLog(args.log) if args.log else None
     try:

@@ -203,7 +203,7 @@ def cmd_explain(args) -> int:
         raise ArmtwinError(f"policy file {args.policy} not found; expected a .npz from "
                            f"'armtwin train'")
     pol = load_policy(args.policy)
-    ps = pol.params
+    ps = pol.ps
     if args.measurements:
         if args.zero_x is None:
             raise ArmtwinError("explain --measurements needs --zero-x METRES (TCP_x measured on "
