@@ -9,7 +9,8 @@ they come as a set of three. Lines starting with ``#`` are comments; a comment
 Every problem raises one ArmtwinError line naming the file, the row (the 1-based line number
 in the file, the header being row 1 when there are no comments) and the column.
 A joint value outside the robot's limits is an **error** (not a warning): such a row was taken
-on another robot, with another joint mapping, or is corrupt.
+on another robot, with another joint mapping, or is corrupt. Feedback noise at a limit is
+allowed for: a value up to ``LIMIT_SLACK`` (1 % of the joint's range) past a limit is accepted.
 """
 from __future__ import annotations
 
@@ -47,6 +48,10 @@ class Measurements:
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
+
+
+#: how far past a joint limit (fraction of the joint's range) a measured value may read
+LIMIT_SLACK = 0.01
 
 
 def _limits_of(limits):
@@ -158,7 +163,8 @@ def read_measurements(path, family, *, limits=None) -> Measurements:
         if lim is not None:
             for j in range(3):
                 v = vals[j]
-                if not (lim[0][j] - 1e-9 <= v <= lim[1][j] + 1e-9):
+                slack = LIMIT_SLACK * (lim[1][j] - lim[0][j])
+                if not (lim[0][j] - slack <= v <= lim[1][j] + slack):
                     u = _unit(family, j)
                     raise ArmtwinError(
                         f"{name}, row {row}, column 'q{j + 1}': {v:g} {u} is outside the joint "

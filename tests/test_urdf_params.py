@@ -113,3 +113,21 @@ def test_unknown_robot_and_missing_file(tmp_path):
 def test_check_q_rejects_bad_states(q, message):
     with pytest.raises(ArmtwinError, match=message):
         load_robot("hebi-rrr").check_q(q)
+
+
+def test_atomic_write_replaces_whole_files_with_the_usual_mode(tmp_path):
+    import os
+    import stat
+
+    from armtwin.urdf import atomic_write
+
+    target = tmp_path / "out.txt"
+    atomic_write(target, "first")
+    atomic_write(target, b"second")
+    assert target.read_text() == "second"
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~mask
+    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]   # no temporary file left behind
+    with pytest.raises(ArmtwinError, match="does not exist"):
+        atomic_write(tmp_path / "missing" / "x.txt", "x")

@@ -146,7 +146,11 @@ class DemoLoop:
             with st.stage("identify", "identifying the lengths and rewriting the URDF"):
                 zero_x = float(meas_tcp[0, 0])
                 fit = identify(fam, meas_q, meas_tcp, zero_x=zero_x, method="lstsq", nominal=self.twin_ps.lengths)
-                paper = identify(fam, meas_q[1:], meas_tcp[1:], zero_x=zero_x, method="per-point")
+                # the paper's per-point method, on the poses where its 3x3 system is well conditioned
+                from armtwin.identify.perpoint import SINGULAR_LIMIT, per_point_condition
+
+                good = np.flatnonzero(per_point_condition(fam, meas_q[1:]) < min(SINGULAR_LIMIT, 100.0)) + 1
+                paper = identify(fam, meas_q[good], meas_tcp[good], zero_x=zero_x, method="per-point")
                 urdf_out, params_out = self.out / "twin-corrected.urdf", self.out / "twin-corrected.toml"
                 rewrite_urdf(self.twin_ps.urdf(), fam, fit.parameters, urdf_out, force=True)
                 write_params(self.twin_ps, fit.parameters, params_out, force=True)
@@ -185,6 +189,7 @@ class DemoLoop:
             "std": dict(fit.std),
             "identification": fit.to_json(),
             "per_point_mean": {k: float(np.mean([d[k] for d in paper.per_point])) for k in fam.param_names},
+            "per_point_poses": len(paper.per_point),
             "tcp_error_before_m": before,
             "tcp_error_after_m": after,
             "measurement_noise_m": self.noise,

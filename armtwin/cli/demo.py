@@ -145,7 +145,7 @@ def text_report(r: dict) -> str:
         lines.append(f"{k:8s}{r['true'][k]:10.4f}{r['twin_initial'][k]:13.4f}{r['identified'][k]:12.4f}"
                      f"{r['std'].get(k, float('nan')):10.4f}{err:+10.4f}")
     lines.append("")
-    lines.append("per-point (paper's method, eqs. 5/8), mean over the measured poses: "
+    lines.append(f"per-point (paper's method, eqs. 5/8), mean over the {r['per_point_poses']} poses where its 3x3 system has condition < 100: "
                  + ", ".join(f"{k} = {v:.4f}" for k, v in r["per_point_mean"].items()))
     lines.append("")
     lines.append(f"{'target':8s}{'x':>8s}{'y':>8s}{'z':>8s}{'TCP error before':>19s}{'after':>10s}")
