@@ -104,7 +104,7 @@ def test_cli_measure_and_execute(tmp_path, capsys):
     assert len((tmp_path / "e.csv").read_text().splitlines()) > 10
     np.savez(pol, q=np.zeros(3))
     assert main(["execute", str(pol), "--backend", "sim"]) == 2
-    assert "no 'path_q'" in capsys.readouterr().err
+    assert "neither a policy nor a 'path_q'" in capsys.readouterr().err
 
 
 def test_cli_makeblock_without_port(capsys):

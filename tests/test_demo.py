@@ -49,3 +49,27 @@ def test_report_and_files(demo_report):
 
     corrected = load_robot(str(out / "twin-corrected.toml"))
     assert corrected.lengths == pytest.approx(r["identified"], abs=1e-12)
+
+
+def test_demo_view_draws_the_twin_over_the_true_arm(tmp_path, monkeypatch):
+    """--view: the view's robot is the true arm; the twin before/after are overlays."""
+    import armtwin.cli._demo_loop as loop_mod
+
+    seen = {}
+    original = loop_mod.DemoView.close
+
+    def close_and_record(self):
+        h = self.view.server.scene.get_handle_by_name
+        seen["before"] = h("/overlay/before/visual")
+        seen["after"] = h("/overlay/after/visual")
+        seen["target"] = h("/points/target_1/marker")
+        seen["runs"] = self.runs
+        original(self)
+
+    monkeypatch.setattr(loop_mod.DemoView, "close", close_and_record)
+    code = main(["demo", "--bins", "21", "--targets", "1", "--no-cache", "--out", str(tmp_path),
+                 "--view", "--view-hold", "0"])
+    assert code == 0
+    assert seen["runs"] == 2
+    assert seen["after"].visible and not seen["before"].visible
+    assert seen["target"] is not None

@@ -294,3 +294,29 @@ def test_cli_view_with_a_policy_checks_robot_and_scene(capsys, reach_policy):
     assert "trained for robot 'hebi-rrr'" in capsys.readouterr().err
     assert main(["view", "hebi-rrr", "--policy", str(reach_policy), "--scene", "none", "--duration", "0.2"]) == 2
     assert "another scene" in capsys.readouterr().err
+
+
+def test_overlay_of_another_twin_shows_the_kinematic_error(view_of):
+    longer = RRR.with_lengths({"l3": 0.30})
+    view = view_of(RRR, None)
+    view.add_overlay("twin", longer)
+    assert not node(view, "/overlay/twin/visual").visible
+    q = np.array([0.3, 0.4, -0.6])
+    view.set_overlay("twin", q)
+    assert node(view, "/overlay/twin/visual").visible
+    # the overlay's tcp link frame sits where the other robot's FK puts its TCP
+    tcp_frame = view._overlays["twin"][0]._urdf.get_transform("tcp", "base_link")
+    np.testing.assert_allclose(tcp_frame[:3, 3], longer.tcp(q), atol=1e-9)
+    view.set_overlay("twin", None)
+    assert not node(view, "/overlay/twin/visual").visible
+    with pytest.raises(ArmtwinError, match="no overlay named"):
+        view.set_overlay("other", q)
+    with pytest.raises(ArmtwinError, match="joints"):
+        view.add_overlay("scara", _renamed_joints())
+
+
+def _renamed_joints():
+    from dataclasses import replace
+
+    fam = replace(RRR.family, joint_names=("a", "b", "c"))
+    return replace(RRR, family=fam)

@@ -198,6 +198,7 @@ class TwinView:
         self._tcp_marker = s.scene.add_icosphere("/tcp", radius=max(0.012, 0.03 * reach), color=TCP_RGB)
         self._add_obstacles(s, reach)
         self._points: dict[str, tuple] = {}
+        self._overlays: dict[str, tuple] = {}
         self._path = None
         self._frame_camera(s)
         with s.gui.add_folder("Twin"):
@@ -295,6 +296,48 @@ class TwinView:
                                     opacity=0.25, position=p, visible=tolerance > 0)
         label = s.scene.add_label(f"{base}/label", f"{name} ±{tolerance * 1000:.0f} mm", position=p + [0, 0, 0.02])
         self._points[name] = (marker, tol, label)
+
+    def add_overlay(self, name: str, ps, rgba=(0.9, 0.2, 0.2, 0.45)) -> None:
+        """Another robot drawn over this one (e.g. a twin with other lengths), translucent ``rgba``.
+
+        It has the same joints as the view's robot; :meth:`set_overlay` poses or hides it. With the
+        overlay at the same joint state, the difference between the two drawings is the kinematic
+        error between the two descriptions.
+        """
+        import yourdfpy
+
+        _, ViserUrdf = _import_viser()
+        if not isinstance(name, str) or not name.strip() or "/" in name:
+            raise ArmtwinError(f"overlay name must be a non-empty string without '/'; got {name!r}")
+        if ps.family.joint_names != self.ps.family.joint_names:
+            raise ArmtwinError(f"overlay {name!r}: joints {ps.family.joint_names} differ from the view's "
+                               f"{self.ps.family.joint_names}")
+        self._check_open()
+        path = Path(self._tmp.name) / f"overlay-{_node_name(name)}.urdf"
+        path.write_text(ps.urdf(), encoding="utf-8")
+        urdf = yourdfpy.URDF.load(path, build_scene_graph=True, load_meshes=True,
+                                  build_collision_scene_graph=False, load_collision_meshes=False)
+        handle = ViserUrdf(self.server, urdf, root_node_name=f"/overlay/{_node_name(name)}",
+                           mesh_color_override=tuple(rgba))
+        handle.show_visual = False
+        names = list(urdf.actuated_joint_names)
+        self._overlays[name] = (handle, [names.index(j) for j in ps.family.joint_names], ps)
+
+    def set_overlay(self, name: str, q) -> None:
+        """Pose the overlay ``name`` at ``q`` (model joints, base to tip); None hides it."""
+        if name not in self._overlays:
+            raise ArmtwinError(f"no overlay named {name!r}; expected one of {sorted(self._overlays)}")
+        handle, index, _ = self._overlays[name]
+        self._check_open()
+        if q is None:
+            handle.show_visual = False
+            return
+        arr = _q_vec(q, f"overlay {name!r} joint state")
+        cfg = np.empty(3)
+        cfg[index] = arr
+        with self.server.atomic():
+            handle.update_cfg(cfg)
+            handle.show_visual = True
 
     def show_path(self, tcp_points) -> None:
         """Draw a polyline through ``tcp_points`` (N, 3) (m, base frame); an empty array removes it."""

@@ -70,6 +70,13 @@ def register(sub) -> None:
     p.add_argument("--out", default="armtwin-demo", metavar="DIR", help="output folder (default ./armtwin-demo)")
     p.add_argument("--no-cache", action="store_true", help="do not use the transition-table cache")
     p.add_argument("--json", action="store_true", help="print report.json to stdout instead of the text report")
+    p.add_argument("--view", action="store_true",
+                   help="show the runs in the live 3D view: the true arm with the twin before (red) and after "
+                   "(blue) correction drawn over it (needs armtwin[view])")
+    p.add_argument("--view-hold", type=finite_float, default=None, metavar="S",
+                   help="with --view: keep the view open S seconds at the end (default: until Ctrl-C)")
+    p.add_argument("--host", default="127.0.0.1", help="with --view: address to serve on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=0, help="with --view: port (default: a free one)")
     p.set_defaults(func=cmd_demo)
 
 
@@ -126,13 +133,29 @@ def cmd_demo(args) -> int:
         poses=args.poses, noise=args.noise, feedback_noise=args.feedback_noise, planner=args.planner,
         seed=args.seed, out=out, cache_dir=False if args.no_cache else None, stages=stages,
     )
-    report = loop.run()
+    demo_view = None
+    if args.view:
+        from ._demo_loop import DemoView
+
+        demo_view = DemoView(true_ps, loop.scene, targets, lambda: loop.tolerance, host=args.host, port=args.port)
+        loop.view = demo_view
+    try:
+        report = loop.run()
+        _finish(args, out, report)
+        if demo_view is not None:
+            demo_view.hold(args.view_hold)
+    finally:
+        if demo_view is not None:
+            demo_view.close()
+    return 0
+
+
+def _finish(args, out: Path, report: dict) -> None:
     atomic_write(out / "report.json", json.dumps(report, indent=2) + "\n")
     if args.json:
         print_json(report)
     else:
         print(text_report(report))
-    return 0
 
 
 def text_report(r: dict) -> str:

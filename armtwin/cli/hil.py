@@ -64,6 +64,8 @@ def register(sub) -> None:
     p.add_argument("--goal", metavar="X,Y,Z", help="goal TCP (m) to report the final distance to")
     p.add_argument("--log", metavar="FILE", help="log every cycle (.csv or .jsonl)")
     p.add_argument("--settle-tol", type=positive_float, default=0.01, metavar="RAD", help="settling tolerance")
+    p.add_argument("--view", action="store_true",
+                   help="follow the arm in the live 3D view, with a ghost of the commanded target (armtwin[view])")
     p.set_defaults(func=cmd_execute)
 
 
@@ -92,6 +94,19 @@ def _view(ps, scene):
     except ImportError as exc:
         raise ArmtwinError(f"the live view is not available ({exc}); install it with: pip install 'armtwin[view]'") from exc
     return TwinView(ps, scene)
+
+
+def _view_feed(view):
+    """An on_sample callback that streams samples to the view (never blocks): the arm, its
+    collision state, the bridge's status and a ghost of the last commanded target."""
+
+    def on_sample(s):
+        view.set_q([s["q1"], s["q2"], s["q3"]], s["collision"])
+        view.set_status(f"seq {s['seq']}  age {s['age'] * 1e3:.1f} ms  {','.join(s['flags']) or 'ok'}")
+        if "q_cmd" in s:
+            view.set_ghost(s["q_cmd"])
+
+    return on_sample
 
 
 def _status_printer():
@@ -162,11 +177,7 @@ def cmd_mirror(args) -> int:
     view = _view(ps, scene) if args.view else None
     backend = _backend(args, ps, scene)
     status = None if args.quiet else _status_printer()
-    on_sample = None
-    if view is not None:
-        def on_sample(s):
-            view.set_q([s["q1"], s["q2"], s["q3"]], s["collision"])
-            view.set_status(f"seq {s['seq']}  age {s['age'] * 1e3:.1f} ms  {','.join(s['flags']) or 'ok'}")
+    on_sample = _view_feed(view) if view is not None else None
     stats = None
     try:
         with Twin(ps, scene) as twin, backend:
@@ -284,11 +295,14 @@ def cmd_execute(args) -> int:
     scene = stored_scene if stored_scene is not None and args.scene == "default" else scene_from_args(args, ps)
     backend = _backend(args, ps, scene)
     log = SampleLog(args.log) if args.log else None
+    view = _view(ps, scene) if args.view else None
+    if view is not None and goal is not None:
+        view.add_point("goal", goal, 0.0)
     try:
         with Twin(ps, scene) as twin, backend:
             view_twin = Twin(ps, scene)          # mirroring must not disturb the safety twin
             try:
-                sampler = Sampler(view_twin, log=log)
+                sampler = Sampler(view_twin, log=log, on_sample=_view_feed(view) if view is not None else None)
                 arm = SafeArm(backend, twin)
                 measure_tcp = backend.measure_tcp if args.backend == "sim" else None
                 report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
@@ -298,6 +312,8 @@ def cmd_execute(args) -> int:
     finally:
         if log is not None:
             log.close()
+        if view is not None:
+            view.close()
     fmt = lambda v: "(" + ", ".join(f"{x:.4f}" for x in v) + ")"
     print(f"executed {len(path_q)} path points in {report.duration_s:.2f} s ({report.cycles} cycles)")
     print(f"final joints   {fmt(report.final_q)}   planned {fmt(report.planned_q)}")

@@ -112,7 +112,6 @@ def _play(args, ps, scene, path_q, points):
         except ImportError as exc:
             raise ArmtwinError(f"the live view is unavailable ({exc}); install it with: pip install 'armtwin[view]'") from None
         with TwinView(ps, scene) as view:
-            print(f"view: {view.url}", file=sys.stderr)
             for name, xyz, tol in points:
                 view.add_point(name, xyz, tol)
             view.show_path(np.array([ps.family.fk(q, ps.p) for q in path_q]))
