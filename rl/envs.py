@@ -84,6 +84,16 @@ class _TableEnv(gym.Env):
         cand = np.flatnonzero(free)
         return int(cand[self.np_random.integers(cand.size)])
 
+    def reset(self, *, seed=None, options=None):
+        """``start`` if given, else a random free state outside the first target region."""
+        super().reset(seed=seed)
+        self._t = 0
+        if self.start is not None:
+            self._s = self.start
+        else:
+            self._s = self._random_free(~self.table.collides & ~self._start_region())
+        return self._s, self._info()
+
 
 class ReachEnv(_TableEnv):
     """Move the TCP to a target point.
@@ -135,14 +145,8 @@ class ReachEnv(_TableEnv):
     def _info(self):
         return {"q": self.grid.q(self._s), "tcp": self.table.tcp[self._s].astype(float)}
 
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self._t = 0
-        if self.start is not None:
-            self._s = self.start
-        else:
-            self._s = self._random_free(~self.table.collides & ~self.goal_mask)
-        return self._s, self._info()
+    def _start_region(self):
+        return self.goal_mask
 
 
 class PickPlaceEnv(_TableEnv):
@@ -236,11 +240,5 @@ class PickPlaceEnv(_TableEnv):
                 self.twin.set_held(None)
         return None
 
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self._t = 0
-        if self.start is not None:
-            self._s = self.start
-        else:
-            self._s = self._random_free(~self.table.collides & ~self.pick_mask)
-        return self._s, self._info()
+    def _start_region(self):
+        return self.pick_mask

@@ -21,8 +21,10 @@ DEFAULT_BINS = 24
 
 
 def refine_ik(twin, q0, target):
-    """Joint state near ``q0`` whose model TCP is closest to ``target`` (within limits and
-    collision-free in the twin), or ``q0`` when the refinement would collide."""
+    """Joint state near ``q0`` whose model TCP is closest to ``target`` (the final "inaccuracy
+    compensation" approach): within limits, and with it and the straight joint-space approach
+    from ``q0`` collision-free in the twin. Returns ``(q, True)``, or ``(q0, False)`` when the
+    refinement would collide."""
     from scipy.optimize import least_squares
 
     ps = twin.params
@@ -31,7 +33,8 @@ def refine_ik(twin, q0, target):
     x0 = np.clip(np.asarray(q0, float), lo + 1e-9, hi - 1e-9)
     res = least_squares(lambda q: ps.family.fk(q, p) - target, x0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12)
     q = np.clip(res.x, lo, hi)
-    if twin.in_collision(q):
+    approach = x0 + np.linspace(0.0, 1.0, 12)[:, None] * (q - x0)
+    if twin.check_batch(approach)[0].any():
         return np.asarray(q0, float), False
     return q, True
 

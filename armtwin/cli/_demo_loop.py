@@ -77,17 +77,6 @@ class DemoLoop:
         raise ArmtwinError(f"no free grid state is reachable on a straight line from the arm's state "
                            f"{np.round(q, 3).tolist()}")
 
-    def _ik(self, ps, twin, target, q0):
-        """Refine the last grid state onto ``target`` with the model's FK (the final approach)."""
-        from scipy.optimize import least_squares
-
-        res = least_squares(lambda q: ps.tcp(q) - target, q0, bounds=(ps.lower, ps.upper), xtol=1e-12, ftol=1e-12)
-        q = np.clip(res.x, ps.lower, ps.upper)
-        # keep the approach only if it is free in the twin, at the end and along the way
-        steps = np.linspace(0.0, 1.0, 8)[:, None]
-        collides, _ = twin.check_batch(q0 + steps * (q - q0))
-        return q0 if collides.any() else q
-
     def _travel(self, arm, table, twin, goal_mask, target=None):
         """Plan on the table from the arm's joints into ``goal_mask``, refine onto ``target``, drive."""
         from armtwin.bridge import execute_path
@@ -96,7 +85,9 @@ class DemoLoop:
         q_now = np.clip(q_now, twin.params.lower, twin.params.upper)
         path = table.grid.q(self._plan_to(table, goal_mask, q_now, twin))
         if target is not None:
-            path = np.vstack([path, self._ik(twin.params, twin, target, path[-1])])
+            from armtwin.rl.pickplace import refine_ik
+
+            path = np.vstack([path, refine_ik(twin, path[-1], target)[0]])
         self._last_path = path
         return execute_path(arm, path, settle_tol=0.002)
 
