@@ -25,8 +25,13 @@ POSITION_LIMIT_BELOW, POSITION_LIMIT_ABOVE = 0, 4
 
 def import_hebi():
     """``import hebi`` or a clear ArmtwinError naming the extra to install."""
+    import contextlib
+    import io
+
     try:
-        import hebi
+        # hebi-py prints a notice about its optional keyboard helper (pynput) on stdout
+        with contextlib.redirect_stdout(io.StringIO()):
+            import hebi
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ArmtwinError("the hebi backend needs hebi-py; install it with: pip install 'armtwin[hebi]'") from exc
     return hebi
