@@ -13,8 +13,7 @@ FW = Path(__file__).resolve().parents[1] / "bridge" / "firmware"
 @pytest.fixture(scope="module")
 def checker(tmp_path_factory):
     gxx = shutil.which("g++")
-    if gxx is None:
-        pytest.skip("g++ not installed")
+    assert gxx, "g++ is needed to compile the firmware's parser (apt-get install g++)"
     exe = tmp_path_factory.mktemp("fw") / "protocol_check"
     subprocess.run([gxx, "-std=c++11", "-Wall", "-Wextra", "-Werror", "-O1", "-o", str(exe),
                     str(FW / "test" / "host_check" / "protocol_check.cpp"), str(FW / "src" / "protocol.cpp")],
@@ -51,3 +50,21 @@ def test_cpp_formats_lines_python_parses(checker):
     out = _run(checker, ["FMT 5 MOVE 1.00 2.00 3.00\n", "FMT 0 READY armtwin-mb 1\n", "FMT 7 OK\n"])
     assert out == [encode(5, "MOVE", "1.00", "2.00", "3.00").decode().strip(),
                    encode(0, "READY", "armtwin-mb", "1").decode().strip(), encode(7, "OK").decode().strip()]
+
+
+def test_gripper_firmware_reads_its_grip_argument(checker):
+    lines = [encode(5, "GRIP", a).decode() for a in ("OPEN", "CLOSE", "STATE", "HALF")]
+    out = _run(checker, lines)
+    assert [o.rsplit(" ", 1)[1] for o in out] == ["[open]", "[close]", "[state]", "[bad]"]
+
+
+@pytest.mark.parametrize("flags", [[], ["-DARMTWIN_GRIPPER"]], ids=["arm", "gripper"])
+def test_firmware_main_compiles_against_the_documented_apis(flags):
+    """src/main.cpp (both builds) against stub headers declaring Arduino's, MeSmartServo's and
+    Servo's documented APIs: catches typos and signature mistakes without a toolchain."""
+    gxx = shutil.which("g++")
+    assert gxx, "g++ is needed to compile the firmware's sources (apt-get install g++)"
+    stubs = FW / "test" / "host_check" / "stubs"
+    res = subprocess.run([gxx, "-std=c++11", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", *flags,
+                          "-I", str(stubs), str(FW / "src" / "main.cpp")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr

@@ -4,22 +4,49 @@
 // Every MeSmartServo call busy-waits up to ~1.2 s for the servo's answer and, on timeout,
 // getAngleRequest returns the last cached angle without an error flag. This firmware times
 // every call itself and answers "ERR TIMEOUT" instead of passing a stale value on.
+//
+// Built with -DARMTWIN_GRIPPER (PlatformIO env "gripper"), the same firmware drives the serial
+// gripper board instead: one hobby servo on pin ARMTWIN_GRIPPER_PIN, commanded with
+// GRIP OPEN|CLOSE|STATE (no smart servos on that board).
 #include <Arduino.h>
-#include <MeSmartServo.h>
 
 #include "protocol.h"
+
+#ifdef ARMTWIN_GRIPPER
+#include <Servo.h>
+#ifndef ARMTWIN_GRIPPER_PIN
+#define ARMTWIN_GRIPPER_PIN 9
+#endif
+#ifndef ARMTWIN_GRIPPER_OPEN_DEG
+#define ARMTWIN_GRIPPER_OPEN_DEG 20
+#endif
+#ifndef ARMTWIN_GRIPPER_CLOSED_DEG
+#define ARMTWIN_GRIPPER_CLOSED_DEG 110
+#endif
+Servo gripper;
+bool grip_closed = false;
+#else
+#include <MeSmartServo.h>
+#endif
 
 #ifndef ARMTWIN_SERVO_PORT
 #define ARMTWIN_SERVO_PORT PORT5
 #endif
 
+#ifdef ARMTWIN_GRIPPER
+static const char* FW_NAME = "armtwin-grip";
+static const uint8_t N_SERVOS = 0;            // the gripper board has no smart servos
+#else
 static const char* FW_NAME = "armtwin-mb";
-static const char* FW_VERSION = "1";
 static const uint8_t N_SERVOS = 3;            // daisy-chain ids 1..3, base to tip
+#endif
+static const char* FW_VERSION = "1";
 static const unsigned long CALL_TIMEOUT_MS = 200;   // a healthy servo answers in a few ms
 static const long ANGLE_LIMIT_DEG = 720;
 
+#ifndef ARMTWIN_GRIPPER
 MeSmartServo servos(ARMTWIN_SERVO_PORT);
+#endif
 at::LineBuffer rx;
 unsigned long watchdog_ms = 500;              // 0 disables
 unsigned long last_valid_ms = 0;
@@ -33,6 +60,39 @@ static void send_line(uint16_t seq, const char* verb, const char* args) {
 
 static void send_error(uint16_t seq, const char* code) { send_line(seq, "ERR", code); }
 
+#ifdef ARMTWIN_GRIPPER
+static void brake_all() { braked = true; }   // a hobby servo holds its last position
+
+static void handle(const at::Message& m) {
+  char args[at::MAX_LINE];
+  if (at::verb_is(m, "HELLO")) {
+    snprintf(args, sizeof args, "%s %s %u", FW_NAME, FW_VERSION, (unsigned)N_SERVOS);
+    send_line(m.seq, "HELLO", args);
+  } else if (at::verb_is(m, "GRIP")) {
+    if (m.argc != 1) return send_error(m.seq, "ARGS");
+    if (at::arg_is(m, 0, "OPEN")) {
+      gripper.write(ARMTWIN_GRIPPER_OPEN_DEG);
+      grip_closed = false;
+    } else if (at::arg_is(m, 0, "CLOSE")) {
+      gripper.write(ARMTWIN_GRIPPER_CLOSED_DEG);
+      grip_closed = true;
+    } else if (!at::arg_is(m, 0, "STATE")) {
+      return send_error(m.seq, "ARGS");
+    }
+    send_line(m.seq, "GRIP", grip_closed ? "CLOSED" : "OPEN");
+  } else if (at::verb_is(m, "WDOG")) {
+    float ms;
+    if (m.argc != 1 || !at::arg_float(m, 0, &ms)) return send_error(m.seq, "ARGS");
+    if (ms < 0 || ms > 60000) return send_error(m.seq, "RANGE");
+    watchdog_ms = (unsigned long)ms;
+    send_line(m.seq, "OK", "");
+  } else {
+    return send_error(m.seq, "UNKNOWN");
+  }
+  last_valid_ms = millis();
+  watchdog_armed = true;
+}
+#else
 static void brake_all() {
   for (uint8_t id = 1; id <= N_SERVOS; ++id) servos.setBreak(id, 1);
   braked = true;
@@ -95,14 +155,22 @@ static void handle(const at::Message& m) {
   last_valid_ms = millis();
   watchdog_armed = true;
 }
+#endif
 
 void setup() {
   Serial.begin(115200);
+#ifdef ARMTWIN_GRIPPER
+  gripper.attach(ARMTWIN_GRIPPER_PIN);
+  gripper.write(ARMTWIN_GRIPPER_OPEN_DEG);
+#else
   servos.begin(115200);
   delay(5);
   servos.assignDevIdRequest();
   delay(50);  // the library needs > 50 ms after assigning ids
-  send_line(0, "READY", "armtwin-mb 1");
+#endif
+  char banner[32];
+  snprintf(banner, sizeof banner, "%s %s", FW_NAME, FW_VERSION);
+  send_line(0, "READY", banner);
 }
 
 void loop() {

@@ -110,6 +110,8 @@ bool arg_float(const Message& m, int i, float* out) {
 
 bool verb_is(const Message& m, const char* v) { return strcmp(m.verb, v) == 0; }
 
+bool arg_is(const Message& m, int i, const char* s) { return i >= 0 && i < m.argc && strcmp(m.args[i], s) == 0; }
+
 bool LineBuffer::feed(char c) {
   if (c == '\n') {
     buf_[len_ < MAX_LINE ? len_ : MAX_LINE] = 0;

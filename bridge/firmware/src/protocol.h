@@ -40,6 +40,9 @@ bool arg_float(const Message& m, int i, float* out);
 // True if m.verb equals v.
 bool verb_is(const Message& m, const char* v);
 
+// True if argument i exists and equals s.
+bool arg_is(const Message& m, int i, const char* s);
+
 // Accumulates bytes into lines; overlong lines are flagged and dropped.
 class LineBuffer {
  public:

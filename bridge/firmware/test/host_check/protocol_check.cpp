@@ -1,5 +1,6 @@
 // Host check program for tests/test_bridge_firmware.py: reads lines on stdin and prints, per
-// line, "OK <seq> <VERB> <argc> <args...>" or "ERR <CODE>"; a line "FMT <seq> <VERB> [args]"
+// line, "OK <seq> <VERB> <argc> <args...>" (GRIP lines add how the gripper firmware reads its
+// argument: "[open]", "[close]", "[state]" or "[bad]") or "ERR <CODE>"; a line "FMT <seq> <VERB> [args]"
 // prints the formatted line instead (without its \r\n). Built with g++ from ../../src/protocol.cpp.
 #include <stdio.h>
 #include <string.h>
@@ -33,6 +34,10 @@ int main() {
     }
     printf("OK %u %s %d", (unsigned)msg.seq, msg.verb, msg.argc);
     for (int i = 0; i < msg.argc; ++i) printf(" %s", msg.args[i]);
+    // the GRIP argument as the gripper firmware reads it (at::arg_is)
+    if (at::verb_is(msg, "GRIP"))
+      printf(" [%s]", at::arg_is(msg, 0, "OPEN") ? "open" : at::arg_is(msg, 0, "CLOSE") ? "close"
+                      : at::arg_is(msg, 0, "STATE") ? "state" : "bad");
     printf("\n");
   }
   return 0;

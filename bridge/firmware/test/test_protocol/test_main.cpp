@@ -29,6 +29,16 @@ static void test_roundtrip() {
   TEST_ASSERT_EQUAL_FLOAT(-20.5f, f);
 }
 
+static void test_grip_argument() {
+  char line[at::MAX_LINE + 1];
+  size_t n = at::format(line, sizeof line, 3, "GRIP", "CLOSE");
+  at::Message m;
+  TEST_ASSERT_EQUAL(at::OK, at::parse(line, n, &m));
+  TEST_ASSERT_TRUE(at::arg_is(m, 0, "CLOSE"));
+  TEST_ASSERT_FALSE(at::arg_is(m, 0, "OPEN"));
+  TEST_ASSERT_FALSE(at::arg_is(m, 1, "CLOSE"));  // no second argument
+}
+
 static void test_bad_checksum() {
   char line[at::MAX_LINE + 1];
   size_t n = at::format(line, sizeof line, 7, "READ", "");
@@ -53,6 +63,7 @@ int main(int, char**) {
   UNITY_BEGIN();
   RUN_TEST(test_checksum_known);
   RUN_TEST(test_roundtrip);
+  RUN_TEST(test_grip_argument);
   RUN_TEST(test_bad_checksum);
   RUN_TEST(test_garbage);
   return UNITY_END();
