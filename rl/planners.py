@@ -142,6 +142,7 @@ class _Predecessors:
             _remember(next_state, "symmetric", self.symmetric)
         if self.symmetric:
             self.flip = (np.arange(A) ^ 1).astype(np.int8)
+            self._flips = np.empty(0, dtype=np.int8)
         else:
             csr = _cached(next_state, "csr")
             if csr is None:
@@ -172,15 +173,22 @@ class _Predecessors:
         self.scratch[u] = pos
         return self.scratch[u] == pos
 
-    def edges(self, F):
+    def edges(self, F, stays: bool = True):
+        """The edges ``(u, a)`` into the states ``F``; ``stays=False`` may also return the
+        reversed stays ``(f, a ^ 1)`` of states in F (callers that drop states of F anyway)."""
         if F.size == 0:
             return F, np.empty(0, dtype=np.int8)
         if self.symmetric:
             nb = self.next_state[F]
             A = nb.shape[1]
             u = nb.ravel()
+            if len(self._flips) < u.size:   # the reverse actions, tiled once and reused
+                self._flips = np.tile(self.flip, max(u.size // A, 2 * len(self._flips) // A))
+            a = self._flips[:u.size]
+            if not stays:
+                return u, a
+            a = a.copy()
             own = np.repeat(F, A)
-            a = np.tile(self.flip, F.size)
             stay = u == own   # a stay is its own reverse edge: (v, b) with next(v, b) = v
             a[stay] = np.tile(np.arange(A, dtype=np.int8), F.size)[stay]
             return u, a
@@ -332,7 +340,7 @@ def shortest_path(next_state, outcome, *, rewards=(1.0, -1.0, 0.0), gamma=0.95) 
     policy[F] = first_a
     d = 1
     while F.size:
-        u, a = preds.edges(F)
+        u, a = preds.edges(F, stays=False)   # F is reached: its own stays fail dist < 0
         ok = dist[u] < 0
         u, a = u[ok], a[ok]
         ok = outcome[u, a] == NEUTRAL

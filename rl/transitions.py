@@ -36,6 +36,7 @@ class Table:
     key: str = ""
     meta: dict = field(default_factory=dict)
     _fail: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _base: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
         S = self.grid.n_states
@@ -89,11 +90,33 @@ def goal_states(table: Table, goal_xyz, tolerance) -> np.ndarray:
 
 def outcomes(table: Table, goal_mask) -> np.ndarray:
     """(S, 6) int8: FAILURE where the move collides (state or motion), SUCCESS where it enters
-    a goal state, NEUTRAL otherwise (also every stay at the grid's edge)."""
+    a goal state, NEUTRAL otherwise (also every stay at the grid's edge).
+
+    Only the edges into the goal states depend on the goal: they are found from the goal states
+    through the grid's reverse moves (action ``a ^ 1`` undoes ``a``), so a new goal costs
+    O(goal states) on top of copying the goal-independent part.
+    """
     goal_mask = np.asarray(goal_mask, dtype=bool)
     if goal_mask.shape != (table.n_states,):
         raise ArmtwinError(f"goal mask must have shape ({table.n_states},); got {goal_mask.shape}")
     fail = table.failure_mask()
+    if table._base is None:
+        table._base = np.where(fail, np.int8(FAILURE), np.int8(NEUTRAL)).astype(np.int8)
+    out = table._base.copy()
+    goals = np.flatnonzero(goal_mask)
+    nb = table.next_state[goals]                                  # (G, 6)
+    for b in range(nb.shape[1]):
+        u = nb[:, b]
+        moved = u != goals
+        u, g, a = u[moved], goals[moved], b ^ 1
+        if not np.array_equal(table.next_state[u, a], g):         # not a grid table
+            return _outcomes_dense(table, goal_mask, fail)
+        ok = ~fail[u, a]
+        out[u[ok], a] = SUCCESS
+    return out
+
+
+def _outcomes_dense(table: Table, goal_mask, fail) -> np.ndarray:
     own = np.arange(table.n_states, dtype=np.int32)[:, None]
     enter = goal_mask[table.next_state] & (table.next_state != own)
     out = np.zeros(fail.shape, dtype=np.int8)

@@ -200,3 +200,19 @@ def test_goal_states_and_outcomes():
     assert out[4, 0] == NEUTRAL          # leaving the grid: stay, neutral even in a goal state
     with pytest.raises(ArmtwinError, match="nearest reachable TCP is 8.9 m away"):
         goal_states(table, (10, 0, 0), 0.01)
+
+
+def test_sparse_outcomes_equal_the_dense_definition():
+    """outcomes() finds the success edges from the goal states; it must equal the definition:
+    FAILURE where the move fails, else SUCCESS where it enters a goal state, else NEUTRAL."""
+    from armtwin.rl import Grid, Table, outcomes
+    from armtwin.rl.transitions import _outcomes_dense
+
+    rng = np.random.default_rng(7)
+    grid = Grid([0, 0, 0], [1, 1, 1], (6, 5, 7))
+    S = grid.n_states
+    table = Table(grid, grid.next_states(), rng.random(S) < 0.2, rng.random((S, 6)) < 0.1,
+                  rng.random((S, 3)).astype(np.float32))
+    for trial in range(5):
+        goal = rng.random(S) < 0.05 * (trial + 1)
+        np.testing.assert_array_equal(outcomes(table, goal), _outcomes_dense(table, goal, table.failure_mask()))
