@@ -355,33 +355,36 @@ def shortest_path(next_state, outcome, *, rewards=(1.0, -1.0, 0.0), gamma=0.95) 
     reach = dist > 0
     powers = rs * gamma ** np.arange(d, dtype=np.float64)
     value[reach] = powers[dist[reach] - 1]
-    # unreachable states: neutral successors are unreachable too; peel the doomed ones
-    U = np.flatnonzero(~reach)
+    # unreachable states: neutral successors are unreachable too; peel the doomed ones. A state
+    # doomed at depth k (forced to fail within k steps) is marked dist = -(k + 1) in place (dist
+    # is -1 for every unreachable state here), which keeps the working set small.
+    U = np.flatnonzero(~reach).astype(np.int32)
+    del reach
     if U.size:
-        nsU = next_state[U]
-        neutral = outcome[U] == NEUTRAL
-        depth = np.zeros(S, dtype=np.int32)
         open_ = np.ones(U.size, dtype=bool)
         k = 0
         while True:
             k += 1
             idx = np.flatnonzero(open_)
-            done = np.all(~neutral[idx] | (depth[nsU[idx]] > 0), axis=1)
+            rows = U[idx]
+            ns, neutral = next_state[rows], outcome[rows] == NEUTRAL
+            done = np.all(~neutral | (dist[ns] < -1), axis=1)
             new = idx[done]
             if new.size == 0:
                 break
             if k == 1:
                 policy[U[new]] = np.argmax(outcome[U[new]] == FAILURE, axis=1)
             else:
-                pick = neutral[new] & (depth[nsU[new]] == k - 1)
+                pick = neutral[done] & (dist[ns[done]] == -k)
                 policy[U[new]] = np.argmax(pick, axis=1)
-            depth[U[new]] = k
+            dist[U[new]] = -(k + 1)
             open_[new] = False
             value[U[new]] = rf * gamma ** (k - 1)
-        safe = np.flatnonzero(open_)
+            del ns, neutral
+        safe = U[np.flatnonzero(open_)]
         if safe.size:
-            pick = neutral[safe] & (depth[nsU[safe]] == 0) & ~reach[nsU[safe]]
-            policy[U[safe]] = np.argmax(pick, axis=1)
+            pick = (outcome[safe] == NEUTRAL) & (dist[next_state[safe]] == -1)
+            policy[safe] = np.argmax(pick, axis=1)
     return PlanResult(policy=policy, value=value, iterations=layers, planner="shortest")
 
 
