@@ -366,21 +366,25 @@ def shortest_path(next_state, outcome, *, rewards=(1.0, -1.0, 0.0), gamma=0.95) 
         while True:
             k += 1
             idx = np.flatnonzero(open_)
-            rows = U[idx]
-            ns, neutral = next_state[rows], outcome[rows] == NEUTRAL
-            done = np.all(~neutral | (dist[ns] < -1), axis=1)
-            new = idx[done]
-            if new.size == 0:
+            found = []
+            for start in range(0, idx.size, _CHUNK):   # chunks bound the temporaries
+                part = idx[start:start + _CHUNK]
+                rows = U[part]
+                ns, neutral = next_state[rows], outcome[rows] == NEUTRAL
+                done = np.all(~neutral | (dist[ns] < -1), axis=1)
+                if not done.any():
+                    continue
+                if k == 1:
+                    policy[rows[done]] = np.argmax(outcome[rows[done]] == FAILURE, axis=1)
+                else:
+                    policy[rows[done]] = np.argmax(neutral[done] & (dist[ns[done]] == -k), axis=1)
+                found.append(part[done])
+            if not found:
                 break
-            if k == 1:
-                policy[U[new]] = np.argmax(outcome[U[new]] == FAILURE, axis=1)
-            else:
-                pick = neutral[done] & (dist[ns[done]] == -k)
-                policy[U[new]] = np.argmax(pick, axis=1)
-            dist[U[new]] = -(k + 1)
+            new = np.concatenate(found)
+            dist[U[new]] = -(k + 1)     # after the sweep: this layer only sees earlier layers
             open_[new] = False
             value[U[new]] = rf * gamma ** (k - 1)
-            del ns, neutral
         safe = U[np.flatnonzero(open_)]
         if safe.size:
             pick = (outcome[safe] == NEUTRAL) & (dist[next_state[safe]] == -1)
