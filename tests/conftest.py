@@ -6,6 +6,26 @@ import numpy as np
 import pytest
 
 
+def pytest_configure(config):
+    """Transition-table caches go to a folder of this run, never into the user's ~/.cache
+    (set before collection, so module-level code and subprocesses see it too)."""
+    import os
+    import tempfile
+
+    if "ARMTWIN_TEST_CACHE" not in os.environ:
+        os.environ["ARMTWIN_TEST_CACHE"] = tempfile.mkdtemp(prefix="armtwin-test-cache-")
+        config._armtwin_cache = os.environ["ARMTWIN_TEST_CACHE"]
+    os.environ["XDG_CACHE_HOME"] = os.environ["ARMTWIN_TEST_CACHE"]
+
+
+def pytest_unconfigure(config):
+    import shutil
+
+    folder = getattr(config, "_armtwin_cache", None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def pytest_addoption(parser):
     parser.addoption("--hardware", action="store_true", default=False,
                      help="run tests marked 'hardware' (a real arm must be attached)")
