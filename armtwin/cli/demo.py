@@ -58,6 +58,8 @@ def register(sub) -> None:
                    help="grid bins, one value or one per joint (default per family)")
     p.add_argument("--targets", type=positive_int, default=4, metavar="K",
                    help="how many of the default pick/place targets to visit (default 4)")
+    p.add_argument("--target", nargs=3, type=finite_float, action="append", metavar=("X", "Y", "Z"),
+                   help="a target point (m, base frame) instead of the defaults (repeatable)")
     p.add_argument("--tolerance", type=positive_float, default=None, metavar="M",
                    help="goal tolerance of the planner (m; default: half the grid resolution)")
     p.add_argument("--poses", type=positive_int, default=12, metavar="K", help="measurement poses (default 12)")
@@ -118,7 +120,13 @@ def cmd_demo(args) -> int:
     bins = args.bins or DEFAULT_BINS.get(fam, (31, 31, 31))
     if len(bins) not in (1, 3):
         raise ArmtwinError(f"--bins takes one value or three; got {len(bins)}")
-    targets = DEFAULT_TARGETS[fam][: args.targets]
+    if args.target:
+        targets = [tuple(t) for t in args.target]
+    else:
+        if args.targets > len(DEFAULT_TARGETS[fam]):
+            raise ArmtwinError(f"--targets {args.targets}: there are {len(DEFAULT_TARGETS[fam])} default targets for "
+                               f"the {fam} family; expected at most that, or give your own with --target X Y Z")
+        targets = DEFAULT_TARGETS[fam][: args.targets]
     if args.noise < 0 or args.feedback_noise < 0:
         raise ArmtwinError("--noise and --feedback-noise must be >= 0")
     out = Path(args.out)
