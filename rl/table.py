@@ -545,7 +545,11 @@ def _fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
             near = near.reshape(P, b1 - 1, len(t)).transpose(1, 0, 2) & both[:, :, None]   # (b1-1, P, k)
             i_m, p_m = np.nonzero(near.any(axis=2))
             s = i_m * P + p_m
-            ok = state_clear(s, m) & state_clear(s + P, m)
+            # only samples the prune cannot clear need a PyBullet query (the ends included)
+            ok = np.ones(len(s), dtype=bool)
+            e0, e1 = near[i_m, p_m, 0], near[i_m, p_m, -1]
+            ok[e0] &= state_clear(s[e0], m)
+            ok[e1] &= state_clear(s[e1] + P, m)
             inner = near[i_m, p_m, 1:-1]
             ii, kk = np.nonzero(inner)
             Qs = Q[s[ii]].copy()
@@ -567,20 +571,21 @@ def _fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
             c_in, r_in, _, _ = arm_balls(twin, samples)
             plane_ok = (plane_clear(samples, m, c_in) >= m).reshape(len(p_up), len(t)).all(axis=1)
             checks += len(samples)
-            near = contact_possible(q1, c_in, r_in, boxes, margin=m + 1e-3)            # (p*k, b1)
-            near = near.reshape(len(p_up), len(t), b1).any(axis=1)                     # (p, b1)
+            near_k = contact_possible(q1, c_in, r_in, boxes, margin=m + 1e-3)          # (p*k, b1)
+            near_k = near_k.reshape(len(p_up), len(t), b1)
             hit = np.zeros((len(p_up), b1), dtype=bool)
             hit[~plane_ok] = True
-            pp, ii = np.nonzero(near & plane_ok[:, None])
+            pp, ii = np.nonzero(near_k.any(axis=1) & plane_ok[:, None])
             s = ii * P + p_up[pp]
             keep = free[s] & free[s + strides[j]]
             pp, ii, s = pp[keep], ii[keep], s[keep]
-            Qs = samples.reshape(len(p_up), len(t), 3)[pp].reshape(-1, 3).copy()
-            Qs[:, 0] = np.repeat(Q[s, 0], len(t))
-            cs = c_in.reshape(len(p_up), len(t), -1, 3)[pp].reshape(len(Qs), -1, 3)
-            ok = (obstacle_clear(Qs, m, balls_at(Qs, cs)) >= m).reshape(len(pp), len(t)).all(axis=1)
+            m_idx, k_idx = np.nonzero(near_k[pp, :, ii])       # the samples the prune cannot clear
+            Qs = samples.reshape(len(p_up), len(t), 3)[pp[m_idx], k_idx].copy()
+            Qs[:, 0] = Q[s[m_idx], 0]
+            cs = c_in.reshape(len(p_up), len(t), -1, 3)[pp[m_idx], k_idx]
+            bad = obstacle_clear(Qs, m, balls_at(Qs, cs)) < m
             checks += len(Qs)
-            hit[pp[~ok], ii[~ok]] = True
+            hit[pp[m_idx[bad]], ii[m_idx[bad]]] = True
             rows = np.flatnonzero(hit.ravel())
             s_hit = (rows % b1) * P + p_up[rows // b1]
             motion_up[s_hit, j] = True
