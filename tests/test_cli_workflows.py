@@ -42,3 +42,27 @@ def test_execute_rejects_a_file_without_policy_or_path(tmp_path):
     bad = tmp_path / "x.npz"
     np.savez(bad, other=np.zeros(3))
     assert main(["execute", str(bad), "--backend", "sim"]) == 2
+
+
+def test_nonlinear_identification_folds_joint_offsets_into_the_mapping(tmp_path, capsys):
+    """Encoders off by a few hundredths of a radian: the nonlinear fit recovers the offsets and
+    --write-params stores them as the parameter set's mapping offsets."""
+    from armtwin.urdf import load_robot
+
+    ps = load_robot("hebi-rrr")
+    rng = np.random.default_rng(3)
+    q_true = rng.uniform(ps.lower * 0.8, ps.upper * 0.8, size=(20, 3))
+    dq = np.array([0.02, -0.03, 0.015])
+    q_measured = q_true - dq                      # q_true = q_measured + offset
+    tcp = ps.tcp(q_true)
+    csv = tmp_path / "m.csv"
+    csv.write_text("q1,q2,q3,x,y,z\n" + "\n".join(",".join(repr(float(v)) for v in (*q, *x))
+                                                 for q, x in zip(q_measured, tcp)) + "\n")
+    out = tmp_path / "fixed.toml"
+    zero_x = float(ps.tcp(dq)[0])                 # the arm at its measured zero pose
+    assert main(["identify", "hebi-rrr", str(csv), "--method", "nonlinear", "--zero-x", repr(zero_x),
+                 "--write-params", str(out)]) == 0
+    fixed = load_robot(str(out))
+    np.testing.assert_allclose(fixed.mapping_offset, dq, atol=1e-6)
+    np.testing.assert_allclose(fixed.p, ps.p, atol=1e-6)
+    assert "mapping.offset" in capsys.readouterr().out

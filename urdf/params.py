@@ -96,6 +96,17 @@ class ParameterSet:
         _validate(ps)
         return ps
 
+    def with_mapping(self, *, offset=None, scale=None) -> "ParameterSet":
+        """A copy with the real->model joint mapping replaced (``q_model = scale * q_real + offset``)."""
+        n = self.family.n_joints
+        new = replace(
+            self,
+            mapping_offset=self.mapping_offset if offset is None else _vec(list(offset), n, "mapping.offset"),
+            mapping_scale=self.mapping_scale if scale is None else _vec(list(scale), n, "mapping.scale"),
+        )
+        _validate(new)
+        return new
+
     def check_q(self, q, what: str = "joint state") -> np.ndarray:
         """Return ``q`` as a float array, or raise ArmtwinError when it is malformed or out of limits."""
         arr = np.asarray(q, dtype=float) if _is_numeric(q) else None

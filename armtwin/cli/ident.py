@@ -118,7 +118,12 @@ def cmd_identify(args) -> int:
             raise ArmtwinError("--write-params and --write-urdf name the same file; expected two")
         _check_target(args.write_params, args.force,
                       inputs=(ps.source if os.path.isfile(str(ps.source)) else "", args.measurements))
-        text = ps.with_lengths(res.parameters).to_toml()
+        fitted = ps.with_lengths(res.parameters)
+        if res.offsets:
+            # the true model joint is the measured one plus the offset: fold it into the mapping
+            dq = np.array([res.offsets.get(f"q{j + 1}", 0.0) for j in range(fam.n_joints)])
+            fitted = fitted.with_mapping(offset=ps.mapping_offset + dq)
+        text = fitted.to_toml()
         outs.append((args.write_params, text, "parameter set"))
     if args.json:
         print_json(res.to_json())
@@ -131,7 +136,16 @@ def cmd_identify(args) -> int:
         log.write(f"wrote {what} {path}\n")
         for line in format_changes(ps.lengths, res.parameters):
             log.write(line + "\n")
+        if what == "parameter set" and res.offsets:
+            log.write("  mapping.offset: " + ", ".join(f"{v:+.5f}" for v in ps.mapping_offset) + " -> "
+                      + ", ".join(f"{v:+.5f}" for v in load_offsets(data)) + "\n")
     return 0
+
+
+def load_offsets(toml_text: str) -> np.ndarray:
+    from armtwin.urdf import parse_robot_toml
+
+    return parse_robot_toml(toml_text).mapping_offset
 
 
 # --------------------------------------------------------------------------- suggest-poses
