@@ -60,37 +60,32 @@ static void send_line(uint16_t seq, const char* verb, const char* args) {
 
 static void send_error(uint16_t seq, const char* code) { send_line(seq, "ERR", code); }
 
+// What a handler did with a message: not its verb, rejected (an ERR line was sent), or done.
+// Only a done command counts as valid for the watchdog.
+enum Handled { NOT_MINE, REJECTED, DONE };
+
+static Handled reject(uint16_t seq, const char* code) {
+  send_error(seq, code);
+  return REJECTED;
+}
+
 #ifdef ARMTWIN_GRIPPER
 static void brake_all() { braked = true; }   // a hobby servo holds its last position
 
-static void handle(const at::Message& m) {
-  char args[at::MAX_LINE];
-  if (at::verb_is(m, "HELLO")) {
-    snprintf(args, sizeof args, "%s %s %u", FW_NAME, FW_VERSION, (unsigned)N_SERVOS);
-    send_line(m.seq, "HELLO", args);
-  } else if (at::verb_is(m, "GRIP")) {
-    if (m.argc != 1) return send_error(m.seq, "ARGS");
-    if (at::arg_is(m, 0, "OPEN")) {
-      gripper.write(ARMTWIN_GRIPPER_OPEN_DEG);
-      grip_closed = false;
-    } else if (at::arg_is(m, 0, "CLOSE")) {
-      gripper.write(ARMTWIN_GRIPPER_CLOSED_DEG);
-      grip_closed = true;
-    } else if (!at::arg_is(m, 0, "STATE")) {
-      return send_error(m.seq, "ARGS");
-    }
-    send_line(m.seq, "GRIP", grip_closed ? "CLOSED" : "OPEN");
-  } else if (at::verb_is(m, "WDOG")) {
-    float ms;
-    if (m.argc != 1 || !at::arg_float(m, 0, &ms)) return send_error(m.seq, "ARGS");
-    if (ms < 0 || ms > 60000) return send_error(m.seq, "RANGE");
-    watchdog_ms = (unsigned long)ms;
-    send_line(m.seq, "OK", "");
-  } else {
-    return send_error(m.seq, "UNKNOWN");
+static Handled handle_device(const at::Message& m) {
+  if (!at::verb_is(m, "GRIP")) return NOT_MINE;
+  if (m.argc != 1) return reject(m.seq, "ARGS");
+  if (at::arg_is(m, 0, "OPEN")) {
+    gripper.write(ARMTWIN_GRIPPER_OPEN_DEG);
+    grip_closed = false;
+  } else if (at::arg_is(m, 0, "CLOSE")) {
+    gripper.write(ARMTWIN_GRIPPER_CLOSED_DEG);
+    grip_closed = true;
+  } else if (!at::arg_is(m, 0, "STATE")) {
+    return reject(m.seq, "ARGS");
   }
-  last_valid_ms = millis();
-  watchdog_armed = true;
+  send_line(m.seq, "GRIP", grip_closed ? "CLOSED" : "OPEN");
+  return DONE;
 }
 #else
 static void brake_all() {
@@ -107,33 +102,30 @@ static bool read_angle(uint8_t id, long* deg) {
   return true;
 }
 
-static void handle(const at::Message& m) {
+static Handled handle_device(const at::Message& m) {
   char args[at::MAX_LINE];
-  if (at::verb_is(m, "HELLO")) {
-    snprintf(args, sizeof args, "%s %s %u", FW_NAME, FW_VERSION, (unsigned)N_SERVOS);
-    send_line(m.seq, "HELLO", args);
-  } else if (at::verb_is(m, "MOVE")) {
-    if (m.argc != N_SERVOS && m.argc != N_SERVOS + 1) return send_error(m.seq, "ARGS");
+  if (at::verb_is(m, "MOVE")) {
+    if (m.argc != N_SERVOS && m.argc != N_SERVOS + 1) return reject(m.seq, "ARGS");
     float a[N_SERVOS + 1];
     a[N_SERVOS] = 10.0f;  // rpm
     for (int i = 0; i < m.argc; ++i)
-      if (!at::arg_float(m, i, &a[i])) return send_error(m.seq, "ARGS");
+      if (!at::arg_float(m, i, &a[i])) return reject(m.seq, "ARGS");
     for (uint8_t i = 0; i < N_SERVOS; ++i)
-      if (a[i] > ANGLE_LIMIT_DEG || a[i] < -ANGLE_LIMIT_DEG) return send_error(m.seq, "RANGE");
-    if (!(a[N_SERVOS] > 0.0f && a[N_SERVOS] <= 50.0f)) return send_error(m.seq, "RANGE");
+      if (a[i] > ANGLE_LIMIT_DEG || a[i] < -ANGLE_LIMIT_DEG) return reject(m.seq, "RANGE");
+    if (!(a[N_SERVOS] > 0.0f && a[N_SERVOS] <= 50.0f)) return reject(m.seq, "RANGE");
     for (uint8_t i = 0; i < N_SERVOS; ++i) {
       unsigned long t0 = millis();
       bool ok = servos.moveTo(i + 1, lround(a[i]), a[N_SERVOS]);
-      if (!ok || millis() - t0 > CALL_TIMEOUT_MS) return send_error(m.seq, "TIMEOUT");
+      if (!ok || millis() - t0 > CALL_TIMEOUT_MS) return reject(m.seq, "TIMEOUT");
     }
     braked = false;
     send_line(m.seq, "OK", "");
   } else if (at::verb_is(m, "READ")) {
-    if (m.argc != 0) return send_error(m.seq, "ARGS");
+    if (m.argc != 0) return reject(m.seq, "ARGS");
     long deg[N_SERVOS];
     unsigned long t_read = millis();
     for (uint8_t i = 0; i < N_SERVOS; ++i)
-      if (!read_angle(i + 1, &deg[i])) return send_error(m.seq, "TIMEOUT");
+      if (!read_angle(i + 1, &deg[i])) return reject(m.seq, "TIMEOUT");
     unsigned long age = millis() - t_read;    // oldest angle's age at the reply
     snprintf(args, sizeof args, "%ld.00 %ld.00 %ld.00 %lu", deg[0], deg[1], deg[2], age);
     send_line(m.seq, "ANG", args);
@@ -143,19 +135,43 @@ static void handle(const at::Message& m) {
   } else if (at::verb_is(m, "BRAKE")) {
     brake_all();
     send_line(m.seq, "OK", "");
+  } else {
+    return NOT_MINE;
+  }
+  return DONE;
+}
+#endif
+
+// The verbs every build answers.
+static Handled handle_common(const at::Message& m) {
+  char args[at::MAX_LINE];
+  if (at::verb_is(m, "HELLO")) {
+    snprintf(args, sizeof args, "%s %s %u", FW_NAME, FW_VERSION, (unsigned)N_SERVOS);
+    send_line(m.seq, "HELLO", args);
   } else if (at::verb_is(m, "WDOG")) {
     float ms;
-    if (m.argc != 1 || !at::arg_float(m, 0, &ms)) return send_error(m.seq, "ARGS");
-    if (ms < 0 || ms > 60000) return send_error(m.seq, "RANGE");
+    if (m.argc != 1 || !at::arg_float(m, 0, &ms)) return reject(m.seq, "ARGS");
+    if (ms < 0 || ms > 60000) return reject(m.seq, "RANGE");
     watchdog_ms = (unsigned long)ms;
     send_line(m.seq, "OK", "");
   } else {
-    return send_error(m.seq, "UNKNOWN");
+    return NOT_MINE;
   }
-  last_valid_ms = millis();
-  watchdog_armed = true;
+  return DONE;
 }
-#endif
+
+static void handle(const at::Message& m) {
+  Handled h = handle_common(m);
+  if (h == NOT_MINE) h = handle_device(m);
+  if (h == NOT_MINE) {
+    send_error(m.seq, "UNKNOWN");
+    return;
+  }
+  if (h == DONE) {
+    last_valid_ms = millis();
+    watchdog_armed = true;
+  }
+}
 
 void setup() {
   Serial.begin(115200);
