@@ -9,6 +9,7 @@ imported lazily.
 from .grid import N_ACTIONS, Grid, action_of
 from .planners import (FAILURE, NEUTRAL, PLANNERS, SUCCESS, PlanResult, evaluate_policy, plan,
                        policy_iteration, rollout, shortest_path, value_iteration)
+from .paths import entry_state, plan_path
 from .transitions import Table, goal_states, outcomes
 
 _LAZY = {
@@ -23,7 +24,7 @@ _LAZY = {
 }
 
 __all__ = ["FAILURE", "Grid", "NEUTRAL", "N_ACTIONS", "PLANNERS", "PlanResult", "SUCCESS", "Table",
-           "action_of", "evaluate_policy", "goal_states", "outcomes", "plan", "policy_iteration",
+           "action_of", "entry_state", "evaluate_policy", "plan_path", "goal_states", "outcomes", "plan", "policy_iteration",
            "rollout", "shortest_path", "value_iteration", *_LAZY]
 
 

@@ -14,8 +14,8 @@ import numpy as np
 from armtwin.urdf import ArmtwinError
 
 from .grid import Grid
-from .planners import NEUTRAL, rollout, shortest_path
-from .transitions import goal_states, outcomes
+from .paths import plan_path
+from .transitions import goal_states
 
 DEFAULT_BINS = 24
 
@@ -33,27 +33,20 @@ def refine_ik(twin, q0, target):
     x0 = np.clip(np.asarray(q0, float), lo + 1e-9, hi - 1e-9)
     res = least_squares(lambda q: ps.family.fk(q, p) - target, x0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12)
     q = np.clip(res.x, lo, hi)
-    approach = x0 + np.linspace(0.0, 1.0, 12)[:, None] * (q - x0)
-    if twin.check_batch(approach)[0].any():
+    if segment_checker(twin)(x0, q):
         return np.asarray(q0, float), False
     return q, True
 
 
-def _plan_segment(twin, table, grid, start_q, goal_mask, max_steps):
-    s0 = int(grid.nearest(start_q))
-    if table.collides[s0]:
-        raise ArmtwinError(f"joint state {np.round(start_q, 4).tolist()} is next to a colliding grid "
-                           f"state; expected a free start (try more --bins)")
-    if goal_mask[s0]:
-        return np.array([s0]), NEUTRAL
-    out = outcomes(table, goal_mask)
-    res = shortest_path(table.next_state, out)
-    if res.value[s0] <= 0:
-        raise ArmtwinError("the target cannot be reached from "
-                           f"{np.round(start_q, 4).tolist()} without a collision in this scene")
-    path = rollout(res.policy, table.next_state, out, s0, max_steps)
-    last = out[path[-2], res.policy[path[-2]]] if len(path) > 1 else NEUTRAL
-    return path, last
+def segment_checker(twin, samples: int = 12):
+    """``segment_collides(q_a, q_b)``: whether the straight joint-space segment collides in ``twin``."""
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+
+    def segment_collides(q_a, q_b) -> bool:
+        q_a = np.asarray(q_a, dtype=float)
+        return bool(twin.check_batch(q_a + t * (np.asarray(q_b, dtype=float) - q_a))[0].any())
+
+    return segment_collides
 
 
 def pick_and_place(twin, pick, place, *, home=None, bins=DEFAULT_BINS, tolerance=0.03, held_radius=0.02,
@@ -86,10 +79,10 @@ def pick_and_place(twin, pick, place, *, home=None, bins=DEFAULT_BINS, tolerance
     q = home
     for name, target, table, holding in (("pick", pick, free_table, False), ("place", place, held_table, True)):
         mask = goal_states(table, target, tolerance)
-        path, _ = _plan_segment(twin, table, grid, q, mask, max_steps)
+        twin.set_held(held_radius if holding else None)
+        path = plan_path(table, mask, q, segment_collides=segment_checker(twin), max_steps=max_steps)
         path_q.extend(grid.q(path))
         q_grid = grid.q(path[-1])
-        twin.set_held(held_radius if holding else None)
         q, refined = refine_ik(twin, q_grid, target)
         if refined:
             path_q.append(q)
@@ -104,10 +97,7 @@ def pick_and_place(twin, pick, place, *, home=None, bins=DEFAULT_BINS, tolerance
     mask[home_s] = True
     if free_table.collides[home_s]:
         raise ArmtwinError("the grid state nearest home collides; expected a free home (try more --bins)")
-    if int(grid.nearest(q)) == home_s:
-        path = np.array([home_s])
-    else:
-        path, _ = _plan_segment(twin, free_table, grid, q, mask, max_steps)
+    path = plan_path(free_table, mask, q, segment_collides=segment_checker(twin), max_steps=max_steps)
     path_q.extend(grid.q(path))
     path_q.append(home)
     stop("home", home, twin.tcp(home), len(path) - 1, True)

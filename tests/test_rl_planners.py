@@ -216,3 +216,32 @@ def test_sparse_outcomes_equal_the_dense_definition():
     for trial in range(5):
         goal = rng.random(S) < 0.05 * (trial + 1)
         np.testing.assert_array_equal(outcomes(table, goal), _outcomes_dense(table, goal, table.failure_mask()))
+
+
+def test_entry_state_and_plan_path_from_between_grid_states():
+    """A pose between grid states joins the nearest free neighbour the segment check allows,
+    and the planned path ends in the goal; no path is a clear error."""
+    from armtwin.rl import Grid, Table, entry_state, plan_path
+    from armtwin.urdf import ArmtwinError
+
+    grid = Grid([0, 0, 0], [4, 4, 4], 5)                      # unit steps
+    S = grid.n_states
+    collides = np.zeros(S, dtype=bool)
+    collides[grid.encode([1, 1, 1])] = True
+    table = Table(grid, grid.next_states(), collides, np.zeros((S, 6), bool), np.zeros((S, 3), np.float32))
+    q = np.array([1.1, 1.0, 1.0])                              # next to the colliding state
+    s = entry_state(table, q)
+    assert not collides[s] and np.abs(grid.q(s) - q).max() <= 1.0
+    blocked = grid.q(s)
+    s2 = entry_state(table, q, segment_collides=lambda a, b: np.allclose(b, blocked))
+    assert s2 != s and not collides[s2]
+    goal = np.zeros(S, dtype=bool)
+    goal[grid.encode([4, 4, 4])] = True
+    path = plan_path(table, goal, q)
+    assert goal[path[-1]] and not collides[path].any()
+    assert all(int(np.abs(grid.decode(a) - grid.decode(b)).sum()) == 1 for a, b in zip(path, path[1:]))
+    walled = collides.copy()
+    walled[grid.encode([[4, 4, 3], [4, 3, 4], [3, 4, 4]])] = True
+    table2 = Table(grid, grid.next_states(), walled, np.zeros((S, 6), bool), np.zeros((S, 3), np.float32))
+    with pytest.raises(ArmtwinError, match="cannot be reached"):
+        plan_path(table2, goal, q)

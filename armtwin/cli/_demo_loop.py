@@ -37,45 +37,12 @@ class DemoLoop:
         return build_table(twin, grid, cache_dir=self.cache_dir)
 
     def _plan_to(self, table, goal_mask, q_from, twin=None):
-        """States from the grid state nearest ``q_from`` into ``goal_mask`` (planned on the table)."""
-        from armtwin.rl import SUCCESS, outcomes, plan, rollout
+        """Grid states from the arm's joints ``q_from`` into ``goal_mask``, planned on the table."""
+        from armtwin.rl.paths import plan_path
+        from armtwin.rl.pickplace import segment_checker
 
-        out = outcomes(table, goal_mask)
-        s0 = self._start_state(table, q_from, twin)
-        if goal_mask[s0]:
-            return np.array([s0])
-        res = plan(self.planner, table.next_state, out)
-        path = rollout(res.policy, table.next_state, out, s0, max_steps=4 * int(np.sum(table.grid.bins)))
-        a_last = None
-        if len(path) >= 2:
-            moves = np.flatnonzero(table.next_state[path[-2]] == path[-1])
-            a_last = int(moves[0]) if len(moves) else None
-        if a_last is None or out[path[-2], a_last] != SUCCESS:
-            raise ArmtwinError("the planner found no collision-free path to the goal in the twin's grid")
-        return path
-
-    @staticmethod
-    def _start_state(table, q, twin=None) -> int:
-        """The free grid state nearest ``q`` among the grid cell's corners and neighbours that the
-        arm reaches on a collision-free straight line (an IK-refined pose sits between grid states,
-        next to an obstacle perhaps)."""
-        grid = table.grid
-        base = np.rint((np.asarray(q) - grid.lower) / grid.step_size).astype(np.int64)
-        offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
-        idx = base + offsets
-        idx = idx[np.all((idx >= 0) & (idx < grid.bins), axis=1)]
-        states = grid.encode(idx)
-        states = states[~table.collides[states]]
-        if len(states) == 0:
-            raise ArmtwinError(f"the arm's state {np.round(q, 3).tolist()} is in collision in the twin "
-                               "and has no free grid state next to it")
-        dist = np.linalg.norm((grid.q(states) - q) / grid.step_size, axis=1)
-        steps = np.linspace(0.0, 1.0, 12)[:, None]
-        for s in states[np.argsort(dist)]:
-            if twin is None or not twin.check_batch(q + steps * (grid.q(s) - q))[0].any():
-                return int(s)
-        raise ArmtwinError(f"no free grid state is reachable on a straight line from the arm's state "
-                           f"{np.round(q, 3).tolist()}")
+        return plan_path(table, goal_mask, q_from, planner=self.planner,
+                         segment_collides=None if twin is None else segment_checker(twin))
 
     def _travel(self, arm, table, twin, goal_mask, target=None):
         """Plan on the table from the arm's joints into ``goal_mask``, refine onto ``target``, drive."""
