@@ -10,7 +10,6 @@ Run: python benchmarks/bench_planning.py [--quick]
 """
 
 import argparse
-import os
 import resource
 import sys
 import tempfile

@@ -453,10 +453,6 @@ def _rotate_z(centers, angles):
     return out
 
 
-def _owner(twin, radii) -> np.ndarray:
-    return arm_balls(twin, np.clip(np.zeros((1, 3)), twin.params.lower, twin.params.upper))[2]
-
-
 def _samples(n: int) -> np.ndarray:
     """Interior fractions of a motion with n interior samples."""
     return np.arange(1, n + 1) / (n + 1)
@@ -503,7 +499,7 @@ def _fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
     q1 = Q[::P, 0] - q1_ref                          # joint-1 values, relative to the reference
     plane_q = Q[:P].copy()
     plane_q[:, 0] = q1_ref
-    centers, radii, _, axis_dist = arm_balls(twin, plane_q)
+    centers, radii, owner, axis_dist = arm_balls(twin, plane_q)
     boxes = _obstacle_boxes(twin)
     plane_twin = _plane_twin(twin)
     checks = P
@@ -521,7 +517,7 @@ def _fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
         free = ~collides
         idx = grid.decode(np.arange(S))
         strides = grid.strides()
-        obstacle_clear = Clearance(twin, self_pairs=False, ground=False).use_balls(radii, _owner(twin, radii))
+        obstacle_clear = Clearance(twin, self_pairs=False, ground=False).use_balls(radii, owner)
         cache: dict[float, np.ndarray] = {}
 
         def balls_at(states_q, plane_centers):
@@ -560,7 +556,7 @@ def _fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
             np.logical_or.at(bad, ii[~inner_ok], True)
             motion_up[s[bad], 0] = True
         # joints 2 and 3: self and ground on the plane, obstacles through the prune
-        plane_clear = Clearance(plane_twin).use_balls(radii, _owner(twin, radii))
+        plane_clear = Clearance(plane_twin).use_balls(radii, owner)
         for j in (1, 2):
             m = need[j]
             p_up = np.flatnonzero(idx[:P, j] < grid.bins[j] - 1)

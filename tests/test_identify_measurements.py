@@ -3,7 +3,6 @@ nothing written)."""
 
 import json
 
-import numpy as np
 import pytest
 
 from armtwin.cli import main

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from armtwin.rl import Grid, goal_states, outcomes, plan, rollout, shortest_path, value_iteration
+from armtwin.rl import Grid, goal_states, outcomes, plan, rollout, shortest_path
 from armtwin.rl.policy_io import load_policy, save_policy
 from armtwin.rl.table import build_table
 from armtwin.urdf import ArmtwinError, load_robot

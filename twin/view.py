@@ -323,6 +323,11 @@ class TwinView:
         names = list(urdf.actuated_joint_names)
         self._overlays[name] = (handle, [names.index(j) for j in ps.family.joint_names], ps)
 
+    @property
+    def overlays(self) -> tuple[str, ...]:
+        """Names of the overlays added so far."""
+        return tuple(self._overlays)
+
     def set_overlay(self, name: str, q) -> None:
         """Pose the overlay ``name`` at ``q`` (model joints, base to tip); None hides it."""
         if name not in self._overlays:

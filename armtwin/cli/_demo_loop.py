@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtwin.urdf import ArmtwinError, atomic_write
-
 
 class DemoLoop:
     """One run of the correction loop; :meth:`run` returns the report (JSON-able dict)."""
@@ -264,7 +262,7 @@ class DemoView:
         name = "before" if self.runs == 0 else "after"
         self.runs += 1
         for other in self.COLORS:
-            if other != name and other in v._overlays:
+            if other != name and other in v.overlays:
                 v.set_overlay(other, None)
         v.add_overlay(name, twin_ps, self.COLORS[name])
         for k, target in enumerate(self.targets):

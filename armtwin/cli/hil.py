@@ -89,10 +89,8 @@ def _backend(args, ps, scene):
 
 
 def _view(ps, scene):
-    try:
-        from armtwin.twin.view import TwinView
-    except ImportError as exc:
-        raise ArmtwinError(f"the live view is not available ({exc}); install it with: pip install 'armtwin[view]'") from exc
+    from armtwin.twin.view import TwinView   # a missing viser is an ArmtwinError naming the extra
+
     return TwinView(ps, scene)
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
@@ -107,10 +106,8 @@ def cmd_train(args) -> int:
 
 def _play(args, ps, scene, path_q, points):
     if args.view:
-        try:
-            from armtwin.twin.view import TwinView
-        except ImportError as exc:
-            raise ArmtwinError(f"the live view is unavailable ({exc}); install it with: pip install 'armtwin[view]'") from None
+        from armtwin.twin.view import TwinView   # a missing viser is an ArmtwinError naming the extra
+
         with TwinView(ps, scene) as view:
             for name, xyz, tol in points:
                 view.add_point(name, xyz, tol)
