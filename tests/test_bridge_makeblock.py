@@ -129,7 +129,8 @@ def test_reconnect_to_a_board_that_came_back_under_another_name(emu):
         assert b.read().valid
     finally:
         b.close()
-        holder.get("new") and holder["new"].stop()
+        if "new" in holder:
+            holder["new"].stop()
 
 
 def test_unexpected_ready_requires_rehome(emu):

@@ -47,8 +47,12 @@ def chromium() -> str:
     pytest.fail("headless Chromium is needed for the browser test: apt-get install -y chromium")
 
 
-def screenshot(url: str, profile, timeout: float = 90.0) -> np.ndarray:
+def screenshot(url: str, profile, timeout: float = 90.0, ready=lambda: True) -> np.ndarray:
     """Open ``url`` in headless Chromium and screenshot it once the picture stops changing.
+
+    ``ready()`` must also hold before a picture counts as settled (the test waits for the
+    viewer's camera to report the final canvas size: the first camera update can come before
+    the device-metrics override has resized the page).
 
     Chromium is driven over its DevTools protocol (``Page.captureScreenshot``) rather than
     ``--screenshot``: software WebGL can need seconds for its first frames on a busy machine,
@@ -86,7 +90,7 @@ def screenshot(url: str, profile, timeout: float = 90.0) -> np.ndarray:
                 while (reply := json.loads(ws.recv(timeout=30))).get("id") != shots:
                     pass
                 png = base64.b64decode(reply["result"]["data"])
-                if png == previous and shots > 2:
+                if png == previous and shots > 2 and ready():
                     break
                 previous = png
                 time.sleep(0.4)
@@ -168,7 +172,8 @@ def test_browser_draws_the_arm_and_obstacles_where_the_twin_has_them(make_twin, 
         view.set_q(q)
         frame = view.flush()
         assert not frame.collision
-        img = screenshot(view.url, tmp_path)
+        img = screenshot(view.url, tmp_path,
+                         ready=lambda: bool(cameras) and (cameras[-1][3], cameras[-1][4]) == (WIDTH, HEIGHT))
         assert got_camera.is_set(), "the browser never reported its camera: did it connect?"
     cam = cameras[-1]
     assert img.shape[:2] == (HEIGHT, WIDTH) == (cam[4], cam[3])  # the camera saw the screenshot's canvas
