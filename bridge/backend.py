@@ -67,6 +67,10 @@ class BaseBackend:
 
     n_joints = 3
     connected = False
+    #: the finest joint step the device commands and reports, per model joint (rad, or m for a
+    #: prismatic joint); None: finer than any tolerance asked of it. The safety layer never waits
+    #: for a joint to settle closer to its target than this allows.
+    resolution: "np.ndarray | None" = None
 
     def clock(self) -> float:
         return time.monotonic()

@@ -197,6 +197,11 @@ class MakeblockBackend(BaseBackend):
 
     wait_limit_s: float | None = None
 
+    @property
+    def resolution(self) -> np.ndarray:
+        """Whole servo degrees through the mapping (model units per joint)."""
+        return np.radians(1.0) * np.abs(np.asarray(self.mapping.scale, dtype=float))
+
     def __init__(self, ps=None, port: str = "", *, mapping: JointMapping | None = None,
                  speed_rpm: float | None = None, watchdog_ms: int = 500, **link_options):
         if mapping is None:

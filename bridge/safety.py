@@ -272,7 +272,7 @@ class SafeArm:
         waypoints = [self.sanitize(w) for w in waypoints]
         if not waypoints:
             raise BridgeFault("command", "a path needs at least one joint state")
-        tol = _per_joint(settle_tol, 3, "settle_tol")
+        tol = self.settle_floor(_per_joint(settle_tol, 3, "settle_tol"))
         clock, sleep = self.backend.clock, self.backend.sleep
         t_start = clock()
         i, settled = 0, 0
@@ -308,6 +308,15 @@ class SafeArm:
             raise
         finally:
             self._moving = False
+
+    def settle_floor(self, tol) -> np.ndarray:
+        """``tol`` per joint, raised to what the device can settle to: a device that commands and
+        reports in steps (``backend.resolution``: whole degrees on a Makeblock servo) stops up to
+        half a step from a target between steps, so no joint is asked to come closer than 0.6 of
+        a step."""
+        tol = np.broadcast_to(np.asarray(tol, dtype=float), (3,)).copy()
+        res = getattr(self.backend, "resolution", None)
+        return tol if res is None else np.maximum(tol, 0.6 * np.asarray(res, dtype=float))
 
     def move_to(self, q, *, settle_tol=0.01, timeout_s: float = 10.0) -> JointState:
         """Move to ``q`` (ramped at ``max_step`` per cycle) and wait until every joint is within

@@ -91,3 +91,32 @@ def test_mirroring_the_simulated_arm_shows_a_collision_free_sweep(robot, tmp_pat
     with open(log, newline="") as f:
         still = np.array([[float(r["q1"]), float(r["q2"]), float(r["q3"])] for r in csv.DictReader(f)])
     assert np.ptp(still, axis=0).max() < 1e-9
+
+
+def test_measure_on_the_makeblock_board_settles_at_whole_servo_degrees(tmp_path, capsys):
+    """The servos move to and report whole degrees: a pose between two degrees is reached to
+    within half a degree (8.7 mrad), more than measure's default 5 mrad settling tolerance. The
+    safety layer settles a joint no closer than its device's step allows (it used to time out:
+    'did not reach ... within 35 s')."""
+    from armtwin.bridge import FirmwareEmulator
+    from armtwin.urdf import load_robot
+
+    ps = load_robot("makeblock-rrp")
+    pose = np.array([np.radians(8.45), np.radians(-9.45), -0.002])      # 0.45 degree from a whole one
+    poses, tcp = tmp_path / "poses.csv", tmp_path / "tcp.csv"
+    poses.write_text("q1,q2,q3\n" + ",".join(repr(float(v)) for v in pose) + "\n")
+    tcp.write_text(",".join(repr(float(v)) for v in ps.family.fk(pose, ps.p)) + "\n")
+    out = tmp_path / "meas.csv"
+    emu = FirmwareEmulator(watchdog_ms=500).start()
+    try:
+        code = main(["measure", "makeblock-rrp", "--backend", "makeblock", "--port", emu.port, "--poses", str(poses),
+                     "--tcp", str(tcp), "-o", str(out)])
+    finally:
+        emu.stop()
+    assert code == 0, capsys.readouterr().err
+    with open(out, newline="") as f:
+        rows = [r for r in csv.DictReader(f)]
+    got = np.array([float(rows[0][k]) for k in ("q1", "q2", "q3")])
+    assert len(rows) == 1
+    assert np.all(np.abs(got[:2] - pose[:2]) <= np.radians(0.5) + 1e-9)      # the whole degree next to the pose
+    assert np.abs(np.degrees(got[:2]) - np.round(np.degrees(got[:2]))).max() < 1e-6

@@ -102,10 +102,10 @@ def test_the_makeblock_board_drives_its_gripper_over_the_arm_link():
     """A task piece on the Makeblock backend: the gripper commands go over the arm's own serial
     link (the emulator built with the gripper), between the motions."""
     from armtwin.bridge import FirmwareEmulator, MakeblockBackend, SafeArm, open_gripper
-    from armtwin.cli.arm_task import settle_for
     from armtwin.twin import Twin, load_scene
     from armtwin.urdf import load_robot
     from armtwin.workflows.pick_place import run_task, split_at_events
+    from armtwin.workflows.travel import settle_tolerance
 
     ps = load_robot("makeblock-rrp")
     emu = FirmwareEmulator(gripper=True, watchdog_ms=0).start()
@@ -115,7 +115,7 @@ def test_the_makeblock_board_drives_its_gripper_over_the_arm_link():
             gripper = open_gripper(backend)
             path = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, -0.002], [0.1, 0.0, -0.004]])
             r = run_task(SafeArm(backend, twin), gripper, split_at_events(path, [(1, "close"), (2, "open")]),
-                         held_radius=0.01, settle_tol=settle_for("makeblock", ps))
+                         held_radius=0.01, settle_tol=settle_tolerance(ps, 0.0005))   # finer than a degree
         grips = [m.args for m in emu.received if m.verb == "GRIP"]
         moves = [m for m in emu.received if m.verb == "MOVE"]
     finally:

@@ -14,17 +14,6 @@ def add_gripper_arg(p) -> None:
                    "backend simulates its gripper, a Makeblock board without this option is asked itself")
 
 
-def settle_for(backend: str, ps) -> np.ndarray:
-    """Per-joint settling tolerances of a task's legs: about 0.5 mm at the TCP, but never finer
-    than a Makeblock servo can report (whole degrees: 0.6 degree through the mapping)."""
-    from armtwin.workflows.travel import settle_tolerance
-
-    tol = settle_tolerance(ps, 0.0005)
-    if backend == "makeblock":
-        tol = np.maximum(tol, np.radians(0.6) * np.abs(ps.mapping_scale))
-    return tol
-
-
 def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, sampler=None) -> dict:
     """Open the backend of ``args`` and its gripper, drive ``path_q`` with the gripper ``events``
     through the safety layer (every cycle handed to ``sampler``, a mirror
@@ -34,6 +23,7 @@ def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place
     from armtwin.bridge import SafeArm, SimGripper, open_gripper
     from armtwin.twin import Twin
     from armtwin.workflows.pick_place import run_task, split_at_events
+    from armtwin.workflows.travel import settle_tolerance
 
     from .hil import backend_from_args
 
@@ -49,7 +39,7 @@ def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place
             arm = SafeArm(backend, twin)
             report = run_task(arm, gripper, split_at_events(path_q, events), held_radius=held_radius, pick=pick,
                               place=place, measure_tcp=backend.true_tcp if sim else None,
-                              settle_tol=settle_for(args.backend, ps), on_sample=on_sample)
+                              settle_tol=settle_tolerance(ps, 0.0005), on_sample=on_sample)
             if isinstance(gripper, SimGripper) and pick is not None:
                 report["object_final_m"] = [float(v) for v in np.asarray(gripper.object_positions()[0])]
         finally:
