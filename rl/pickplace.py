@@ -92,6 +92,8 @@ class TaskPlan:
     home: np.ndarray
     held_radius: float
     approach: tuple[float, float] = field(default=(APPROACH_M, APPROACH_M))
+    #: m: the radius of the regions around the pre-grasp and pre-place points
+    tolerance: float = 0.03
 
     def path_q(self) -> np.ndarray:
         """Every joint state of the motion legs, in order (N, 3)."""
@@ -151,14 +153,17 @@ def _above(twin, point, approach, what) -> tuple[np.ndarray, float]:
 
 
 def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int, int] | Grid" = DEFAULT_BINS,
-                    tolerance=0.03, held_radius=0.02, approach=APPROACH_M, cache_dir=None, planner="shortest",
+                    tolerance=None, held_radius=None, approach=APPROACH_M, cache_dir=None, planner="shortest",
                     max_steps=10_000) -> TaskPlan:
     """Plan the task on ``twin`` (see the module docstring); raises ArmtwinError naming the point
-    or leg that cannot be done."""
+    or leg that cannot be done. ``tolerance`` and ``held_radius`` (m) default to the robot
+    family's task defaults (``Family.task_tolerance``, ``Family.task_held_radius``)."""
     from .table import build_table
     from .targets import check_target
 
     ps = twin.params
+    tolerance = ps.family.task_tolerance if tolerance is None else float(tolerance)
+    held_radius = ps.family.task_held_radius if held_radius is None else float(held_radius)
     pick, place = vec3(pick, "pick point"), vec3(place, "place point")
     home = ps.home if home is None else ps.check_q(home, what="home")
     if not approach > 0:
@@ -209,11 +214,12 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
     back = path_to_pose(free_table, q, home, planner=planner, segment_collides=segment_checker(twin),
                         max_steps=max_steps)
     legs.append(Leg("home", back, target=ps.tcp(home)))
-    return TaskPlan(legs, pick, place, np.asarray(home, float), float(held_radius), (heights[0], heights[1]))
+    return TaskPlan(legs, pick, place, np.asarray(home, float), float(held_radius), (heights[0], heights[1]),
+                    tolerance)
 
 
 def pick_and_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int, int] | Grid" = DEFAULT_BINS,
-                   tolerance=0.03, held_radius=0.02, cache_dir=None, max_steps=10_000, approach=APPROACH_M,
+                   tolerance=None, held_radius=None, cache_dir=None, max_steps=10_000, approach=APPROACH_M,
                    planner="shortest"):
     """Plan and run the task on ``twin``; returns ``(stops, path_q)``.
 

@@ -38,6 +38,29 @@ def test_execute_rolls_the_policy_out_on_the_simulated_arm(policy, capsys):
     assert "error 0.0 mm" in out    # the simulated arm is the twin's own robot
 
 
+@pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
+def test_train_plans_to_the_family_goal_tolerance_of_the_reach_env(robot, tmp_path, capsys):
+    """train's goal radius defaults to the robot family's task tolerance, the one Reach-v0 uses:
+    on makeblock-rrp (a 7 cm linear stroke) a 3 cm radius let 'reached the goal' end 29 mm off."""
+    import gymnasium as gym
+
+    from armtwin.urdf import load_robot
+
+    tasks = load_robot(robot).family.tasks
+    assert tasks is not None
+    out = tmp_path / "reach.npz"
+    assert main(["train", robot, "--goal", *map(str, tasks.goal), "--bins", "16", "-o", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    env = gym.make("armtwin/Reach-v0", robot=robot, bins=16)
+    try:
+        assert summary["tolerance"] == env.unwrapped.tolerance == tasks.tolerance
+    finally:
+        env.close()
+    assert main(["run", str(out), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["reached"] and r["distance"] <= tasks.tolerance
+
+
 def test_execute_rejects_a_file_without_policy_or_path(tmp_path):
     bad = tmp_path / "x.npz"
     np.savez(bad, other=np.zeros(3))

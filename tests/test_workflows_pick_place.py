@@ -37,6 +37,10 @@ def test_pick_place_in_the_twin_and_on_the_simulated_arm(robot, tmp_path, capsys
     events = r["gripper"]
     assert [e["action"] for e in events] == ["close", "open"] and events[0]["grasped"] is True
     assert 0 < events[0]["t"] < events[1]["t"] < r["seconds"]
+    from armtwin.urdf import load_robot
+
+    with np.load(task) as saved:           # the family's held sphere (makeblock-rrp's is half hebi-rrr's)
+        assert float(saved["held_radius"]) == load_robot(robot).family.task_held_radius
     place = [float(v) for v in TASKS[robot][5:8]]
     assert np.linalg.norm(np.array(r["object_final_m"]) - place) < 0.002       # the object was carried there
     # the task file: execute runs the same path with the gripper

@@ -13,7 +13,6 @@ from .common import (_Number, add_force_arg, add_robot_args, add_scene_arg, chec
                      require_file, robot_from_args, scene_from_args, seed_int)
 
 DEFAULT_BINS = 24
-DEFAULT_TOLERANCE = 0.03
 #: at most this many frames in a --render animation
 GIF_FRAMES = 60
 
@@ -50,7 +49,8 @@ def register(sub) -> None:
     p.add_argument("--pick", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
     p.add_argument("--place", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
     p.add_argument("--home", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"))
-    p.add_argument("--held-radius", type=positive_float, default=0.02, help="held sphere radius (m)")
+    p.add_argument("--held-radius", type=positive_float, default=None,
+                   help="held sphere radius (m) (default: the robot family's, 0.02 for rrr, 0.01 for rrp)")
     p.add_argument("--approach", type=positive_float, default=0.04, metavar="M",
                    help="height of the pre-grasp and pre-place points above the pick and place points (m, default "
                    "0.04; shortened when out of reach)")
@@ -104,8 +104,8 @@ def _grid_args(p, per_joint: bool = False):
                        help=f"grid bins per joint: one value, or one per joint (default {DEFAULT_BINS})")
     else:
         p.add_argument("--bins", type=positive_int, default=DEFAULT_BINS, help=f"grid bins per joint (default {DEFAULT_BINS})")
-    p.add_argument("--tolerance", type=positive_float, default=DEFAULT_TOLERANCE,
-                   help=f"goal radius (m) (default {DEFAULT_TOLERANCE})")
+    p.add_argument("--tolerance", type=positive_float, default=None,
+                   help="goal radius (m) (default: the robot family's, 0.03 for rrr, 0.015 for rrp)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the table cache")
 
 
@@ -152,6 +152,7 @@ def cmd_train(args) -> int:
         raise ArmtwinError(f"--samples: {ps.name} has no [uncertainty]; expected the lengths' standard errors "
                            "(identify --write-params writes them; --set uncertainty.std.l2=0.002 sets one by hand)")
     grid = _grid(ps, args.bins)
+    tolerance = ps.family.task_tolerance if args.tolerance is None else args.tolerance
     t0 = time.perf_counter()
     with Twin(ps.with_uncertainty(None), scene) as twin:    # the table does not depend on the uncertainty
         from armtwin.rl.targets import check_target
@@ -171,11 +172,11 @@ def cmd_train(args) -> int:
     robust = args.robust or 0.0
     planned = table if probs is None else robust_table(table, probs, robust)
     try:
-        mask = goal_states(planned, args.goal, args.tolerance)
+        mask = goal_states(planned, args.goal, tolerance)
     except ArmtwinError:
         if probs is None:
             raise
-        n_goal = int(goal_states(table, args.goal, args.tolerance).sum())    # the nominal error, if that fails too
+        n_goal = int(goal_states(table, args.goal, tolerance).sum())    # the nominal error, if that fails too
         raise ArmtwinError(f"--robust {robust:g}: all {n_goal} free grid states within --tolerance of the goal collide "
                            f"in more than {robust:g} of the {probs.samples} sampled twins; expected a larger --robust or "
                            "--tolerance, or smaller standard errors (identify the arm)") from None
@@ -183,11 +184,11 @@ def cmd_train(args) -> int:
     rewards = (1.0, -1.0, 0.0)
     res = plan(args.planner, planned.next_state, out, rewards=rewards, gamma=args.gamma)
     t2 = time.perf_counter()
-    save_policy(args.output, ps=ps, scene=scene, table=table, goal=args.goal, tolerance=args.tolerance,
+    save_policy(args.output, ps=ps, scene=scene, table=table, goal=args.goal, tolerance=tolerance,
                 outcome=out, result=res, gamma=args.gamma, rewards=rewards, goal_mask=mask, probabilities=probs,
                 robust=robust if probs is not None else None)
     summary = {"output": args.output, "robot": ps.name, "scene": scene.name, "states": grid.n_states,
-               "colliding_states": int(table.collides.sum()), "goal_states": int(mask.sum()),
+               "colliding_states": int(table.collides.sum()), "tolerance": tolerance, "goal_states": int(mask.sum()),
                "reachable_states": int((res.value > 0).sum()), "planner": res.planner,
                "iterations": res.iterations, "table_seconds": round(t1 - t0, 3), "plan_seconds": round(t2 - t1, 3)}
     if client is not None or args.samples:
@@ -200,7 +201,8 @@ def cmd_train(args) -> int:
         print_json(summary)
     else:
         print(f"{ps.name} in scene {scene.name}: {grid.n_states} states ({grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}), "
-              f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region")
+              f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region "
+              f"(within {1000 * tolerance:g} mm)")
         if probs is not None:
             print(f"{probs.samples} sampled twins (seed {probs.seed}): {summary['uncertain_states']} states collide in "
                   f"some of them; the plan treats {summary['avoided_states']} more states (probability > {robust:g}) "
@@ -348,7 +350,7 @@ def cmd_pick_place(args) -> int:
 
         result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
                             place=plan.place)
-    _play(args, ps, scene, path_q, [("pick", args.pick, args.tolerance), ("place", args.place, args.tolerance)])
+    _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
         print_json(dict(result, stops=stops, path_length=len(path_q)))
     else:

@@ -59,6 +59,10 @@ class DemoDefaults:
     bins: tuple[int, int, int]
 
 
+#: m: the goal radius and held sphere of a family without task defaults (``Family.tasks``)
+TASK_TOLERANCE_M, TASK_HELD_RADIUS_M = 0.03, 0.02
+
+
 @dataclass(frozen=True)
 class TaskDefaults:
     """The Gymnasium tasks' defaults for this family: Reach's ``goal``, PickPlace's ``pick`` and
@@ -155,6 +159,18 @@ class Family:
     def link_shapes(self, lengths: Mapping[str, float], geometry: Mapping[str, Any]) -> dict[str, Shape]:
         """The collision (and visual) primitive of every link, in that link's frame."""
         return self.shapes_fn(lengths, geometry)
+
+    @property
+    def task_tolerance(self) -> float:
+        """The radius (m) of a goal region when none is given: the family's task default
+        (``tasks.tolerance``), else :data:`TASK_TOLERANCE_M`."""
+        return TASK_TOLERANCE_M if self.tasks is None else float(self.tasks.tolerance)
+
+    @property
+    def task_held_radius(self) -> float:
+        """The radius (m) of the sphere a task carries when none is given: ``tasks.held_radius``,
+        else :data:`TASK_HELD_RADIUS_M`."""
+        return TASK_HELD_RADIUS_M if self.tasks is None else float(self.tasks.held_radius)
 
     def camera(self, lengths: Mapping[str, float]) -> dict:
         """A three-quarter view (target, distance, yaw, pitch) that frames the arm's reach."""
