@@ -44,6 +44,7 @@ def test_train_plans_to_the_family_goal_tolerance_of_the_reach_env(robot, tmp_pa
     on makeblock-rrp (a 7 cm linear stroke) a 3 cm radius let 'reached the goal' end 29 mm off."""
     import gymnasium as gym
 
+    from armtwin.rl.envs import ReachEnv
     from armtwin.urdf import load_robot
 
     tasks = load_robot(robot).family.tasks
@@ -53,7 +54,9 @@ def test_train_plans_to_the_family_goal_tolerance_of_the_reach_env(robot, tmp_pa
     summary = json.loads(capsys.readouterr().out)
     env = gym.make("armtwin/Reach-v0", robot=robot, bins=16)
     try:
-        assert summary["tolerance"] == env.unwrapped.tolerance == tasks.tolerance
+        reach = env.unwrapped
+        assert isinstance(reach, ReachEnv)
+        assert summary["tolerance"] == reach.tolerance == tasks.tolerance
     finally:
         env.close()
     assert main(["run", str(out), "--json"]) == 0

@@ -22,10 +22,27 @@ def _json(capsys):
     return json.loads(capsys.readouterr().out)
 
 
+def _border_pixels(gif) -> np.ndarray:
+    """The two outermost pixel rows and columns of every frame of ``gif``, (N, 3) RGB."""
+    from PIL import Image
+
+    out = []
+    with Image.open(gif) as im:
+        for i in range(getattr(im, "n_frames", 1)):
+            im.seek(i)
+            a = np.asarray(im.convert("RGB"))
+            out += [a[:2].reshape(-1, 3), a[-2:].reshape(-1, 3), a[:, :2].reshape(-1, 3), a[:, -2:].reshape(-1, 3)]
+    return np.concatenate(out)
+
+
 @pytest.mark.parametrize("robot", sorted(TASKS))
 def test_pick_place_in_the_twin_and_on_the_simulated_arm(robot, tmp_path, capsys):
-    assert main(["pick-place", robot, *TASKS[robot], "--json"]) == 0
+    gif = tmp_path / "task.gif"
+    assert main(["pick-place", robot, *TASKS[robot], "--json", "--render", str(gif)]) == 0
     r = _json(capsys)
+    # the camera is fitted to the whole task: no frame cuts the arm, an obstacle or the object
+    # (the border is the light table and sky only; hebi-rrr's raised arm used to leave the picture)
+    assert _border_pixels(gif).min() > 180
     assert r["ok"] and [s["name"] for s in r["stops"]] == LEGS
     assert r["pick_error_m"] < 1e-4 and r["place_error_m"] < 1e-4
     assert [e["action"] for e in r["gripper"]] == ["close", "open"]

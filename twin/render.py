@@ -7,6 +7,8 @@ from ._bullet import pb
 
 from armtwin.errors import ArmtwinError
 
+from .camera import FOV_DEG
+
 
 _RED = (0.9, 0.1, 0.1, 1.0)
 
@@ -25,7 +27,7 @@ def render_rgb(twin, width: int = 640, height: int = 480, highlight: bool = True
         cameraTargetPosition=cam["target"], distance=cam["distance"], yaw=cam["yaw"],
         pitch=cam["pitch"], roll=0.0, upAxisIndex=2, physicsClientId=c,
     )
-    proj = pb.computeProjectionMatrixFOV(fov=45.0, aspect=width / height, nearVal=0.01, farVal=20.0, physicsClientId=c)
+    proj = pb.computeProjectionMatrixFOV(fov=FOV_DEG, aspect=width / height, nearVal=0.01, farVal=20.0, physicsClientId=c)
     recolored: list[tuple[int, tuple]] = []
     if highlight:
         hit_links = {n for pair in twin.contacts() for n in pair if n in twin.link_index}

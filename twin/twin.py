@@ -209,6 +209,19 @@ class Twin:
         self._maybe_set(q)
         return np.array(self._tcp_now(), dtype=float)
 
+    def link_bounds(self, q=None) -> np.ndarray:
+        """(L, 2, 3): the world-frame axis-aligned box (min, max) of every robot link's collision
+        shapes, the base first (what a picture of the arm must hold)."""
+        self._maybe_set(q)
+        c, rid = self.client, self.robot_id
+        return np.array([pb.getAABB(rid, i, physicsClientId=c) for i in sorted(self.link_name)], dtype=float)
+
+    def obstacle_bounds(self) -> np.ndarray:
+        """(K, 2, 3): the axis-aligned box (min, max) of every obstacle of the scene (not the table)."""
+        boxes = [pb.getAABB(bid, -1, physicsClientId=self.client) for name, bid in self.obstacle_ids.items()
+                 if name != GROUND_NAME]
+        return np.array(boxes, dtype=float).reshape(-1, 2, 3)
+
     @property
     def held_id(self) -> int | None:
         """PyBullet body id of the held sphere, or None."""

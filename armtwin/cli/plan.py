@@ -13,8 +13,6 @@ from .common import (_Number, add_force_arg, add_robot_args, add_scene_arg, chec
                      require_file, robot_from_args, scene_from_args, seed_int)
 
 DEFAULT_BINS = 24
-#: at most this many frames in a --render animation
-GIF_FRAMES = 60
 
 
 def register(sub) -> None:
@@ -242,35 +240,12 @@ def _hold(seconds):
 
 
 def _render(args, twin, path_q, points=(), held=None, held_radius=None):
-    """The animation: ``points`` ``(xyz, rgba)`` drawn as markers; with ``held`` (N,) bool over
-    ``path_q`` the object is drawn at the first point until it is gripped, at the TCP while it
-    is carried and at the second point once released."""
-    if not args.render:
-        return
-    from armtwin.io import check_output_path, save_gif
+    if args.render:
+        from armtwin.io import check_output_path
+        from armtwin.workflows.animation import save_path_animation
 
-    check_output_path(args.render, force=True, what="animation")
-    idx = np.linspace(0, len(path_q) - 1, min(len(path_q), GIF_FRAMES)).round().astype(int)
-    marks = [twin.add_marker(xyz, 0.006, rgba) for xyz, rgba in points]
-    lying, phase, frames = None, None, []
-    try:
-        for i in idx:
-            carried = held is not None and bool(held[i])
-            now = None if held is None else ("carried" if carried else ("before" if not held[:i].any() else "after"))
-            if now != phase and held is not None and held_radius is not None:
-                if lying is not None:
-                    twin.remove_marker(lying)
-                    lying = None
-                if now != "carried":
-                    lying = twin.add_marker(points[0 if now == "before" else 1][0], held_radius, OBJECT_RGBA)
-                phase = now
-            twin.set_held(held_radius if carried else None)
-            frames.append(twin.render(path_q[i], width=320, height=240, highlight=False))
-    finally:
-        twin.set_held(None)
-        for m in marks + ([lying] if lying is not None else []):
-            twin.remove_marker(m)
-    save_gif(frames, args.render)
+        check_output_path(args.render, force=True, what="animation")
+        save_path_animation(twin, path_q, args.render, points, held, held_radius)
 
 
 def cmd_run(args) -> int:
@@ -312,7 +287,6 @@ def cmd_run(args) -> int:
 
 
 GOAL_RGBA, PICK_RGBA, PLACE_RGBA = (0.1, 0.8, 0.2, 1.0), (0.95, 0.6, 0.1, 1.0), (0.2, 0.4, 0.95, 1.0)
-OBJECT_RGBA = (0.2, 0.75, 0.3, 1.0)
 
 
 def cmd_pick_place(args) -> int:

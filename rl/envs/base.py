@@ -20,6 +20,7 @@ import numpy as np
 from gymnasium import spaces
 
 from armtwin.errors import ArmtwinError
+from armtwin.twin.camera import FOV_DEG, fit_camera
 from armtwin.urdf import load_robot
 
 from ..grid import N_ACTIONS, Grid
@@ -34,8 +35,6 @@ REWARD_MODES = ("sparse", "dense")
 #: the trail drawn by ``render`` holds at most this many TCP positions per episode
 MAX_TRAIL = 1000
 _TRAIL_RGBA = (0.85, 0.2, 0.85, 1.0)
-_FOV_DEG = 45.0          # twin.render's vertical field of view
-_VIEW = {"yaw": 50.0, "pitch": -28.0}
 
 
 def as_xyz(value, what: str) -> np.ndarray:
@@ -297,7 +296,7 @@ class TableEnv(gym.Env):
 
     def _pixel(self) -> float:
         """The size (m) of one pixel at the camera's target."""
-        return 2.0 * self.camera["distance"] * math.tan(math.radians(_FOV_DEG / 2)) / self.height
+        return 2.0 * self.camera["distance"] * math.tan(math.radians(FOV_DEG / 2)) / self.height
 
     def _sync_markers(self):
         twin, d, px = self.twin, self._drawn, self._pixel()
@@ -339,33 +338,6 @@ class TableEnv(gym.Env):
 
     def _target_markers(self) -> list:
         raise NotImplementedError
-
-
-def fit_camera(points, width: int, height: int, yaw: float = _VIEW["yaw"], pitch: float = _VIEW["pitch"],
-               margin: float = 0.1) -> dict:
-    """A camera dict (target, distance, yaw, pitch; PyBullet's yaw-pitch convention) whose view
-    holds every point of ``points`` (N, 3), with ``margin`` (a fraction of the distance) around
-    them, in a ``width`` x ``height`` picture with twin.render's vertical field of view."""
-    cy, sy = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-    cp, sp = math.cos(math.radians(pitch)), math.sin(math.radians(pitch))
-    rot = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]]) @ \
-        np.array([[1.0, 0.0, 0.0], [0.0, cp, -sp], [0.0, sp, cp]])
-    fwd, up = rot @ np.array([0.0, 1.0, 0.0]), rot @ np.array([0.0, 0.0, 1.0])
-    right = np.cross(fwd, up)
-    tan_v = math.tan(math.radians(_FOV_DEG / 2)) / (1.0 + margin)
-    tan_h = tan_v * width / height
-    pts = np.asarray(points, dtype=np.float64)
-    target = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    for _ in range(4):      # distance that holds every point, then centre the picture on them
-        rel = pts - target
-        x, y, z = rel @ right, rel @ up, rel @ fwd
-        dist = float(max(np.max(np.abs(x) / tan_h - z), np.max(np.abs(y) / tan_v - z), 1e-3))
-        depth = dist + z
-        u, v = x / depth, y / depth
-        target = target + dist * (0.5 * (u.max() + u.min()) * right + 0.5 * (v.max() + v.min()) * up)
-    rel = pts - target
-    dist = float(max(np.max(np.abs(rel @ right) / tan_h - rel @ fwd), np.max(np.abs(rel @ up) / tan_v - rel @ fwd)))
-    return {"target": tuple(float(c) for c in target), "distance": dist, "yaw": float(yaw), "pitch": float(pitch)}
 
 
 def sparse_rewards(outcome, rewards) -> np.ndarray:
