@@ -121,8 +121,11 @@ def open_client(workers: int | None = None, scheduler: str | None = None, *, qui
         cluster = client = None
         try:
             if address is None:
+                # no dashboard; the scheduler's HTTP server (health checks) on a free port, so a busy
+                # 8787 (another cluster, a notebook) is no "Port 8787 is already in use" warning
                 cluster = distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                                    processes=True, dashboard_address=None,
+                                                   scheduler_kwargs={"dashboard": False, "dashboard_address": ":0"},
                                                    silence_logs=logging.CRITICAL if quiet else logging.WARNING)
                 client = distributed.Client(cluster, timeout=timeout)
             else:

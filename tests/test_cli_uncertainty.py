@@ -90,8 +90,26 @@ def test_a_loose_threshold_plans_the_nominal_policy(tmp_path, capsys):
 
 
 def test_two_local_workers_write_the_serial_file(tmp_path, capsys, sampled):
-    out, summary = _train(tmp_path, "two.npz", *STD, "--samples", "4", "--seed", "3", "--workers", "2",
-                          capsys=capsys)
+    """... and say nothing about ports when Dask's usual dashboard port 8787 is taken (another
+    cluster, a notebook): the local cluster serves no dashboard and puts its HTTP server on a
+    free port (it used to warn 'Port 8787 is already in use')."""
+    import socket
+    import warnings
+
+    blocker = socket.socket()
+    try:
+        blocker.bind(("", 8787))
+        blocker.listen()
+    except OSError:          # already taken by something else: the same situation
+        pass
+    try:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            out, summary = _train(tmp_path, "two.npz", *STD, "--samples", "4", "--seed", "3", "--workers", "2",
+                                  capsys=capsys)
+    finally:
+        blocker.close()
+    assert not [w for w in seen if "in use" in str(w.message)], [str(w.message) for w in seen]
     assert summary["workers"] == 2
     a, b = load_policy(out), load_policy(sampled[0])
     for name in ("collision_probability", "motion_collision_probability", "policy", "value", "collides"):
