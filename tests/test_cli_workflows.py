@@ -39,9 +39,10 @@ def test_execute_rolls_the_policy_out_on_the_simulated_arm(policy, capsys):
 
 
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
-def test_train_plans_to_the_family_goal_tolerance_of_the_reach_env(robot, tmp_path, capsys):
+def test_train_and_explain_follow_the_robot_family(robot, tmp_path, capsys):
     """train's goal radius defaults to the robot family's task tolerance, the one Reach-v0 uses:
-    on makeblock-rrp (a 7 cm linear stroke) a 3 cm radius let 'reached the goal' end 29 mm off."""
+    on makeblock-rrp (a 7 cm linear stroke) a 3 cm radius let 'reached the goal' end 29 mm off;
+    explain quoted robot 1's figures for both robots."""
     import gymnasium as gym
 
     from armtwin.rl.envs import ReachEnv
@@ -62,6 +63,10 @@ def test_train_plans_to_the_family_goal_tolerance_of_the_reach_env(robot, tmp_pa
     assert main(["run", str(out), "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["reached"] and r["distance"] <= tasks.tolerance
+    # explain compares with the paper's Table 1 row of the same robot (makeblock-rrp is robot 2)
+    assert main(["explain", str(out), "--samples", "4"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("largest average deviation"))
+    assert f"(paper, robot {1 if robot == 'hebi-rrr' else 2}:" in line
 
 
 def test_execute_rejects_a_file_without_policy_or_path(tmp_path):

@@ -31,6 +31,7 @@ def test_the_default_demo_corrects_the_twin(robot, tmp_path):
     assert before.min() > 0.01 and after.max() < 0.005 and after.max() * 4 < before.min()
     for k, true in r["true"].items():
         assert abs(r["identified"][k] - true) < 0.0015, k
+    assert r["robot"] == r["identification"]["robot"] == robot       # the arm measured, not its family
     # identification shrinks the path states that collide in some twins drawn from the uncertainty
     u = r["uncertain_path_states"]
     assert u["after"]["uncertain"] == 0 < u["before"]["uncertain"] and u["before"]["states"] > 50

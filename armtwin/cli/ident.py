@@ -242,7 +242,8 @@ def cmd_explain(args) -> int:
         if res.skipped:
             sys.stdout.write(f"({res.skipped} sampled poses skipped: singular per-point system)\n")
         worst = max(res.avg_dev_pct.values())
-        sys.stdout.write(f"largest average deviation {worst:.3g} % (paper, robot 1: 0.03-0.25 %)\n")
+        paper = ps.family.paper_deviation
+        sys.stdout.write(f"largest average deviation {worst:.3g} %" + (f" (paper, {paper})" if paper else "") + "\n")
         sys.stdout.write(_risk_line(risk) + "\n")
     if args.plot:
         sys.stderr.write(f"wrote plot {args.plot}\n")

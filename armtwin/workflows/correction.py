@@ -154,6 +154,7 @@ class CorrectionLoop:
             with st.stage("identify", "identifying the lengths and rewriting the URDF"):
                 zero_x = float(meas_tcp[0, 0])
                 fit = identify(fam, meas_q, meas_tcp, zero_x=zero_x, method="lstsq", nominal=self.twin_ps.lengths)
+                fit.robot = self.true_ps.name
                 # the paper's per-point method, on the poses where its 3x3 system is well conditioned
                 from armtwin.identify.perpoint import SINGULAR_LIMIT, per_point_condition
 

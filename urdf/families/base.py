@@ -109,6 +109,8 @@ class Family:
     invariant: Invariant | None = None
     demo: DemoDefaults | None = None
     tasks: TaskDefaults | None = None
+    #: the paper's Table 1 average deviations for this family's robot (``explain`` compares), if any
+    paper_deviation: str | None = None
     joint_names: tuple[str, ...] = field(default=JOINT_NAMES)
 
     @cached_property

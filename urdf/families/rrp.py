@@ -71,4 +71,6 @@ FAMILY = Family(
     ),
     tasks=TaskDefaults(goal=(0.17, 0.05, -0.09), pick=(0.15, -0.06, -0.10), place=(0.08, 0.12, -0.07),
                         tolerance=0.015, held_radius=0.01),
+    # the paper's Table 1: the average deviation of lengths derived from simulated operation
+    paper_deviation="robot 2: 3.3e-14-3.5e-13 %",
 )

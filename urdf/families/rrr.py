@@ -70,4 +70,6 @@ FAMILY = Family(
     ),
     tasks=TaskDefaults(goal=(0.3, 0.0, 0.2), pick=(0.3, -0.1, 0.1), place=(0.15, 0.3, 0.15),
                         tolerance=0.03, held_radius=0.02),
+    # the paper's Table 1: the average deviation of lengths derived from simulated operation
+    paper_deviation="robot 1: 0.035-0.25 %",
 )
