@@ -22,10 +22,27 @@ def _json(capsys):
     return json.loads(capsys.readouterr().out)
 
 
+def _border_pixels(gif) -> np.ndarray:
+    """The two outermost pixel rows and columns of every frame of ``gif``, (N, 3) RGB."""
+    from PIL import Image
+
+    out = []
+    with Image.open(gif) as im:
+        for i in range(getattr(im, "n_frames", 1)):
+            im.seek(i)
+            a = np.asarray(im.convert("RGB"))
+            out += [a[:2].reshape(-1, 3), a[-2:].reshape(-1, 3), a[:, :2].reshape(-1, 3), a[:, -2:].reshape(-1, 3)]
+    return np.concatenate(out)
+
+
 @pytest.mark.parametrize("robot", sorted(TASKS))
 def test_pick_place_in_the_twin_and_on_the_simulated_arm(robot, tmp_path, capsys):
-    assert main(["pick-place", robot, *TASKS[robot], "--json"]) == 0
+    gif = tmp_path / "task.gif"
+    assert main(["pick-place", robot, *TASKS[robot], "--json", "--render", str(gif)]) == 0
     r = _json(capsys)
+    # the camera is fitted to the whole task: no frame cuts the arm, an obstacle or the object
+    # (the border is the light table and sky only; hebi-rrr's raised arm used to leave the picture)
+    assert _border_pixels(gif).min() > 180
     assert r["ok"] and [s["name"] for s in r["stops"]] == LEGS
     assert r["pick_error_m"] < 1e-4 and r["place_error_m"] < 1e-4
     assert [e["action"] for e in r["gripper"]] == ["close", "open"]
@@ -37,6 +54,10 @@ def test_pick_place_in_the_twin_and_on_the_simulated_arm(robot, tmp_path, capsys
     events = r["gripper"]
     assert [e["action"] for e in events] == ["close", "open"] and events[0]["grasped"] is True
     assert 0 < events[0]["t"] < events[1]["t"] < r["seconds"]
+    from armtwin.urdf import load_robot
+
+    with np.load(task) as saved:           # the family's held sphere (makeblock-rrp's is half hebi-rrr's)
+        assert float(saved["held_radius"]) == load_robot(robot).family.task_held_radius
     place = [float(v) for v in TASKS[robot][5:8]]
     assert np.linalg.norm(np.array(r["object_final_m"]) - place) < 0.002       # the object was carried there
     # the task file: execute runs the same path with the gripper
@@ -102,10 +123,10 @@ def test_the_makeblock_board_drives_its_gripper_over_the_arm_link():
     """A task piece on the Makeblock backend: the gripper commands go over the arm's own serial
     link (the emulator built with the gripper), between the motions."""
     from armtwin.bridge import FirmwareEmulator, MakeblockBackend, SafeArm, open_gripper
-    from armtwin.cli.arm_task import settle_for
     from armtwin.twin import Twin, load_scene
     from armtwin.urdf import load_robot
     from armtwin.workflows.pick_place import run_task, split_at_events
+    from armtwin.workflows.travel import settle_tolerance
 
     ps = load_robot("makeblock-rrp")
     emu = FirmwareEmulator(gripper=True, watchdog_ms=0).start()
@@ -115,7 +136,7 @@ def test_the_makeblock_board_drives_its_gripper_over_the_arm_link():
             gripper = open_gripper(backend)
             path = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, -0.002], [0.1, 0.0, -0.004]])
             r = run_task(SafeArm(backend, twin), gripper, split_at_events(path, [(1, "close"), (2, "open")]),
-                         held_radius=0.01, settle_tol=settle_for("makeblock", ps))
+                         held_radius=0.01, settle_tol=settle_tolerance(ps, 0.0005))   # finer than a degree
         grips = [m.args for m in emu.received if m.verb == "GRIP"]
         moves = [m for m in emu.received if m.verb == "MOVE"]
     finally:
