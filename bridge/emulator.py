@@ -3,6 +3,10 @@
 It speaks the line protocol of :mod:`armtwin.bridge.protocol` on the leader side of a
 pseudo-terminal pair (``os.openpty``, follower in raw mode), so the host driver opens
 ``emulator.port`` with a real ``serial.Serial`` and pyserial's own code runs unchanged.
+Like a MegaPi with auto-reset (DTR), the emulated board restarts when the host opens the port:
+on Linux the leader runs in packet mode (``TIOCPKT``) and pyserial's input flush on open
+arrives as a ``TIOCPKT_FLUSHREAD`` event, after which READY follows ``boot_delay_s`` later. Where
+packet mode is unavailable the board boots once, at :meth:`start`.
 
 The emulated servos move towards their targets at the commanded speed (MS-12A:
 ``moveTo(id, angle_deg, speed_rpm)``), report whole degrees like ``getAngleRequest``, and
@@ -15,8 +19,11 @@ nothing), and the methods :meth:`reboot` (prints READY again, as after a brown-o
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import select
+import struct
+import termios
 import threading
 import time
 import tty
@@ -26,6 +33,8 @@ from .protocol import encode, format_number, parse
 
 FIRMWARE_NAME = "armtwin-mb"
 FIRMWARE_VERSION = "1"
+_TIOCPKT = getattr(termios, "TIOCPKT", None)
+_TIOCPKT_FLUSHREAD = 0x01                 # <linux/tty.h>: the follower's input queue was flushed
 
 
 class FirmwareEmulator:
@@ -57,6 +66,7 @@ class FirmwareEmulator:
         self._leader, self._follower = os.openpty()
         tty.setraw(self._follower)
         self.port = os.ttyname(self._follower)
+        self._packet = _enable_packet_mode(self._leader)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._boot_state()
@@ -162,6 +172,14 @@ class FirmwareEmulator:
                 return
             if not chunk:
                 return
+            if self._packet:
+                if chunk[0] != 0:             # a control event, no data
+                    if chunk[0] & _TIOCPKT_FLUSHREAD:
+                        with self.lock:       # the host opened the port: DTR resets the board
+                            self._boot_state()
+                        buf = b""
+                    continue
+                chunk = chunk[1:]
             buf += chunk
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
@@ -238,3 +256,14 @@ class FirmwareEmulator:
                 raise ProtocolError("ARGS", "GRIP takes OPEN, CLOSE or STATE")
             return ("GRIP", self.grip_state)
         raise ProtocolError("UNKNOWN", v)
+
+
+def _enable_packet_mode(fd: int) -> bool:
+    """Put a pty leader into packet mode (Linux); False where the platform has none."""
+    if _TIOCPKT is None:
+        return False
+    try:
+        fcntl.ioctl(fd, _TIOCPKT, struct.pack("i", 1))
+    except OSError:
+        return False
+    return True

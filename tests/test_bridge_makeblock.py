@@ -179,3 +179,21 @@ def test_serial_gripper():
             assert exc.value.kind == "rehome"
     finally:
         e.stop()
+
+
+def test_opening_the_port_resets_the_board_like_dtr(emu):
+    """A MegaPi restarts when the host opens its port and then says READY; so does the emulator,
+    so the host need not wait out its READY timeout (the READY sent at start was flushed by
+    pyserial's open)."""
+    import serial
+
+    from armtwin.bridge.protocol import parse
+
+    emu.braked = True                                # state a reset clears
+    for _ in range(2):                               # every open is a reset
+        boots = emu.boots
+        with serial.Serial(emu.port, 115200, timeout=2.0) as ser:
+            msg = parse(ser.readline().decode().strip())
+            assert (msg.seq, msg.verb, msg.args[0]) == (0, "READY", "armtwin-mb")
+        assert emu.boots == boots + 1
+        assert not emu.braked
