@@ -94,7 +94,7 @@ def status_text(sample: dict) -> str:
     """The one-line live status of a sample."""
     flags = ",".join(sample["flags"]) or "-"
     return (f"seq {sample['seq']:>7}  q=({sample['q1']:+.3f},{sample['q2']:+.3f},{sample['q3']:+.3f})  "
-            f"tcp=({sample['x']:+.3f},{sample['y']:+.3f},{sample['z']:+.3f}) m  age {sample['age'] * 1e3:5.1f} ms  "
+            f"tcp=({sample['x']:+.3f},{sample['y']:+.3f},{sample['z']:+.3f}) m  age {max(sample['age'], 0.0) * 1e3:5.1f} ms  "
             f"{'COLLISION' if sample['collision'] else 'clear'}  {'ok' if sample['valid'] else 'NO FEEDBACK'}  {flags}")
 
 

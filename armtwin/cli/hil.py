@@ -133,7 +133,7 @@ def _view_feed(view):
 
     def on_sample(s):
         view.set_q([s["q1"], s["q2"], s["q3"]], s["collision"])
-        view.set_status(f"seq {s['seq']}  age {s['age'] * 1e3:.1f} ms  {','.join(s['flags']) or 'ok'}")
+        view.set_status(f"seq {s['seq']}  age {max(s['age'], 0.0) * 1e3:.1f} ms  {','.join(s['flags']) or 'ok'}")
         if "q_cmd" in s:
             view.set_ghost(s["q_cmd"])
 
@@ -308,7 +308,7 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
     if r["pick_error_m"] is not None and r["place_error_m"] is not None:
         print(f"grasp {1000 * r['pick_error_m']:.1f} mm from the pick point, release {1000 * r['place_error_m']:.1f} mm "
               "from the place point")
-    if goal is not None and r["gripper"]:
+    elif goal is not None and r["gripper"]:
         print(f"distance to goal {np.linalg.norm(np.asarray(r['gripper'][-1]['tcp']) - goal) * 1000:.1f} mm")
     return 0 if r["ok"] else 1
 
