@@ -176,6 +176,36 @@ def test_markers_are_drawn_but_never_collide(make_twin):
     np.testing.assert_array_equal(twin.render(q, width=160, height=120), before)
 
 
+@pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
+def test_overlay_points_are_discs_in_sight_and_rings_when_hidden(make_twin, robot):
+    """``render(points=...)``: a point in open air is a filled disc; a point inside an obstacle
+    (its surface is nearer the camera) is a ring, so a target behind the arm or a post still shows."""
+    from armtwin.twin.camera import fit_camera
+
+    ps = load_robot(robot)
+    scene = load_scene("default", ps.family.name)
+    twin = make_twin(ps, scene)
+    inside = np.asarray(max(scene.obstacles, key=lambda ob: ob.position[2]).position, dtype=float)
+    in_air = inside + [0.0, 0.0, 0.4]                       # above every obstacle and the arm
+    magenta = (1.0, 0.0, 1.0)
+    cam = fit_camera(np.vstack([inside, in_air, twin.tcp(ps.home)]), 240, 180)
+    plain = twin.render(ps.home, width=240, height=180, highlight=False, camera=cam)
+
+    def blob(xyz):
+        img = twin.render(ps.home, width=240, height=180, highlight=False, camera=cam,
+                          points=[(xyz, 0.02, magenta)])
+        mask = (img[:, :, 0] > 240) & (img[:, :, 1] < 15) & (img[:, :, 2] > 240)
+        assert mask.sum() >= 8, f"no disc drawn for {xyz}"
+        v, u = np.argwhere(mask).mean(axis=0).round().astype(int)
+        return mask, bool(mask[v, u])
+
+    assert not ((plain[:, :, 0] > 240) & (plain[:, :, 1] < 15) & (plain[:, :, 2] > 240)).any()
+    _, centre_filled = blob(in_air)
+    assert centre_filled
+    _, centre_hidden = blob(inside)
+    assert not centre_hidden
+
+
 def test_mesh_verdicts_do_not_depend_on_the_order_of_checks(make_twin, tmp_path):
     """A concave mesh's contact manifold can miss a shallow penetration depending on the state
     checked before; the twin also asks the distance to every mesh fresh, so a state's verdict is

@@ -395,15 +395,16 @@ class Twin:
         pb.removeBody(marker_id, physicsClientId=self.client)
 
     def render(self, q=None, width: int = 640, height: int = 480, highlight: bool = True,
-               camera: dict | None = None) -> np.ndarray:
+               camera: dict | None = None, points=()) -> np.ndarray:
         """An RGB image (height, width, 3) uint8 of the twin, rendered headless (TinyRenderer).
 
-        Links in collision are drawn red when ``highlight`` is set.
+        Links in collision are drawn red when ``highlight`` is set; ``points`` ``(xyz, radius_m,
+        rgb)`` are drawn as discs over the picture, as rings where the arm or an obstacle hides them.
         """
         from .render import render_rgb
 
         self._maybe_set(q)
-        return render_rgb(self, width, height, highlight=highlight, camera=camera)
+        return render_rgb(self, width, height, highlight=highlight, camera=camera, points=points)
 
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:

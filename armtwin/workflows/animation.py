@@ -47,14 +47,14 @@ def path_camera(twin, path_q, points=(), held=None, held_radius=None, width: int
 def path_frames(twin, path_q, points=(), held=None, held_radius=None, *, width: int = 320, height: int = 240,
                 max_frames: int = MAX_FRAMES) -> list[np.ndarray]:
     """Pictures (height, width, 3) of ``path_q`` (N, 3) in ``twin``: ``points`` ``(xyz, rgba)``
-    drawn as markers; with ``held`` (N,) bool over ``path_q`` the object (radius
-    ``held_radius``) lies at the first point until it is gripped, moves with the TCP while it is
-    carried and lies at the second point once released."""
+    drawn as discs over the picture (rings where something hides them); with ``held`` (N,) bool
+    over ``path_q`` the object (radius ``held_radius``) lies at the first point until it is
+    gripped, moves with the TCP while it is carried and lies at the second point once released."""
     path_q = np.asarray(path_q, dtype=float).reshape(-1, 3)
     idx = frame_indices(len(path_q), max_frames)
     camera = path_camera(twin, path_q[idx], [xyz for xyz, _ in points],
                          None if held is None else np.asarray(held, dtype=bool)[idx], held_radius, width, height)
-    marks = [twin.add_marker(xyz, MARKER_RADIUS_M, rgba) for xyz, rgba in points]
+    overlay = [(xyz, MARKER_RADIUS_M, rgba[:3]) for xyz, rgba in points]    # stay visible behind the arm
     lying, phase, frames = None, None, []
     try:
         for i in idx:
@@ -68,11 +68,12 @@ def path_frames(twin, path_q, points=(), held=None, held_radius=None, *, width: 
                     lying = twin.add_marker(points[0 if now == "before" else 1][0], held_radius, OBJECT_RGBA)
                 phase = now
             twin.set_held(held_radius if carried else None)
-            frames.append(twin.render(path_q[i], width=width, height=height, highlight=False, camera=camera))
+            frames.append(twin.render(path_q[i], width=width, height=height, highlight=False, camera=camera,
+                                      points=overlay))
     finally:
         twin.set_held(None)
-        for m in marks + ([lying] if lying is not None else []):
-            twin.remove_marker(m)
+        if lying is not None:
+            twin.remove_marker(lying)
     return frames
 
 

@@ -141,7 +141,7 @@ class CorrectionLoop:
                 st.note(f"{int(table.collides.sum())} of {table.n_states} states collide; one bin step moves the "
                         f"TCP at most {1000 * resolution:.1f} mm")
             arm = SafeArm(sim, twin)
-            with st.stage("execute_before", f"planning and executing {len(self.targets)} targets on the arm"):
+            with st.stage("execute_before", f"planning and executing {len(self.targets)} target{'s' if len(self.targets) != 1 else ''} on the arm"):
                 before, finals_before = self._visit_targets(twin, table, arm, sim)
                 st.note("TCP error " + ", ".join(f"{1000 * e:.1f}" for e in before) + " mm")
                 prior = self.twin_ps.uncertainty
@@ -283,12 +283,9 @@ class CorrectionLoop:
     def _render_at_target(self, twin, final) -> np.ndarray:
         """The twin at the arm's final joints for target 1: target green, measured TCP red."""
         q, measured = final
-        marks = [twin.add_marker(self.targets[0], 0.012, (0.1, 0.8, 0.2, 1.0)),
-                 twin.add_marker(measured, 0.008, (0.9, 0.1, 0.1, 1.0))]
-        img = twin.render(np.clip(q, twin.params.lower, twin.params.upper), width=480, height=360, highlight=False)
-        for m in marks:
-            twin.remove_marker(m)
-        return img
+        points = [(self.targets[0], 0.012, (0.1, 0.8, 0.2)), (measured, 0.008, (0.9, 0.1, 0.1))]
+        return twin.render(np.clip(q, twin.params.lower, twin.params.upper), width=480, height=360,
+                           highlight=False, points=points)
 
     def _picture(self, before: np.ndarray, after: np.ndarray) -> None:
         from PIL import Image, ImageDraw
