@@ -320,16 +320,46 @@ def _parse(path, data: dict, ps):
         value = levels.astype(np.float64)[code]
     if not np.all(np.isfinite(value)):
         raise ValueError("value holds non-finite numbers")
+    probabilities = _probabilities(data, meta, S)
     outcome = None
     if "outcome" in data:
         outcome = _array(data, "outcome", "i", (S, 6))
         if not np.all(np.isin(outcome, (SUCCESS, FAILURE, NEUTRAL))):
             raise ValueError(f"outcome holds codes other than {SUCCESS}, {FAILURE}, {NEUTRAL} (success, failure, neutral)")
+    if outcome is not None or probabilities:
+        outcome = _checked_outcome(table, goal_mask, outcome, probabilities)
     return PolicyFile(grid=grid, ps_toml=_text(data, "ps_toml"), urdf_hash=urdf_hash, scene_data=scene,
                       scene_hash=scene_hash, goal=goal, tolerance=_number(meta, "tolerance", 0.0, open_=True),
                       planner=planner, gamma=_number(meta, "gamma", 0.0, 1.0, open_=True), rewards=rewards,
                       table=table, goal_mask=goal_mask, policy=policy.astype(np.int8), value=value, outcome=outcome,
-                      **_probabilities(data, meta, S))
+                      **probabilities)
+
+
+def _checked_outcome(table: Table, goal_mask: np.ndarray, stored, probabilities: dict) -> np.ndarray:
+    """The outcomes a plan of this file follows, checked against its table: a stored ``outcome``
+    never calls free a move the table says collides, and with collision probabilities it is the
+    one ``train`` planned on (:func:`~armtwin.rl.uncertainty.robust_table` at the stored
+    ``robust`` threshold), so neither the outcomes nor the probabilities can be edited apart."""
+    nominal = outcomes(table, goal_mask)
+    got = nominal if stored is None else stored
+    freed = (nominal == FAILURE) & (got != FAILURE)
+    if freed.any():
+        s, a = (int(v[0]) for v in np.nonzero(freed))
+        raise ValueError(f"outcome calls {int(freed.sum())} colliding moves free (state {s}, action {a} first); "
+                         "expected a failure wherever the table collides")
+    if probabilities:
+        from .uncertainty import CollisionProbabilities, robust_table
+
+        u = probabilities["uncertainty"]
+        probs = CollisionProbabilities(probabilities["collision_probability"],
+                                       probabilities["motion_collision_probability"], u["samples"], u["seed"],
+                                       np.zeros((u["samples"], 0)))
+        want = outcomes(robust_table(table, probs, u["robust"]), goal_mask)
+        if not np.array_equal(got, want):
+            n = int(np.count_nonzero(got != want))
+            raise ValueError(f"outcome differs in {n} moves from the robust plan's (the collision probabilities at "
+                             f"threshold {u['robust']:g}); expected the outcomes 'train --samples' stored")
+    return np.array(got, dtype=np.int8)
 
 
 def _probabilities(data: dict, meta: dict, S: int) -> dict:

@@ -80,13 +80,16 @@ def policy_planner(path: str, ps, scene, max_steps: int = 500):
 
 
 def plan_risk(pol):
-    """(S,) per state: the larger of its collision probability and its planned move's (None for
-    a policy trained without --samples)."""
+    """(S,) per state: the larger of its collision probability and its planned move's, and 1
+    where the nominal table says the state or that move collides (None for a policy trained
+    without --samples)."""
     if pol.collision_probability is None:
         return None
     S = pol.grid.n_states
-    move = pol.motion_collision_probability[np.arange(S), pol.policy.astype(np.int64)]
-    return np.maximum(pol.collision_probability, move)
+    rows, action = np.arange(S), pol.policy.astype(np.int64)
+    risk = np.maximum(pol.collision_probability, pol.motion_collision_probability[rows, action])
+    nominal = np.asarray(pol.collides, dtype=bool) | np.asarray(pol.table.failure_mask())[rows, action]
+    return np.where(nominal, np.float32(1.0), risk)
 
 
 def cmd_view(args) -> int:
