@@ -116,10 +116,17 @@ def _file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True):
+#: how the files that hold a scene as data name themselves: (noun, made, the command that makes them)
+_HOLDERS = {"policy": ("policy", "trained", "armtwin train"), "task": ("task", "planned", "armtwin pick-place -o")}
+
+
+def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True, holder: str = "policy"):
     """Rebuild a scene from :func:`scene_data`; ArmtwinError when the data is malformed, the
-    scene's hash differs from ``want_hash``, or (with ``files``) a mesh file is missing or changed."""
+    scene's hash differs from ``want_hash``, or (with ``files``) a mesh file is missing or changed.
+    ``holder`` (``"policy"`` or ``"task"``) names the file in the messages."""
     from armtwin.twin import Obstacle, Scene
+
+    noun, made, command = _HOLDERS[holder]
 
     try:
         obstacles = []
@@ -137,20 +144,20 @@ def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True
         scene = Scene(name=str(data["name"]), obstacles=tuple(obstacles), ground_z=None if gz is None else float(gz),
                       source="<policy file>")
     except (KeyError, TypeError, ValueError) as exc:
-        raise ArmtwinError(f"the policy file's scene is damaged (bad {exc}); expected the scene data "
-                           "'armtwin train' writes") from None
+        raise ArmtwinError(f"the {noun} file's scene is damaged (bad {exc}); expected the scene data "
+                           f"'{command}' writes") from None
     if want_hash is not None and scene.hash() != want_hash:
-        raise ArmtwinError("the policy file's scene does not match its stored scene hash; the file is damaged")
+        raise ArmtwinError(f"the {noun} file's scene does not match its stored scene hash; the file is damaged")
     for ob in scene.obstacles if files else ():
         if ob.shape != "mesh":
             continue
         path = Path(ob.mesh_file or "")
         if not path.is_file():
-            raise ArmtwinError(f"the policy's scene needs mesh file {path} (obstacle {ob.name!r}); it is not "
-                               "there any more: expected it where the scene was trained")
+            raise ArmtwinError(f"the {noun}'s scene needs mesh file {path} (obstacle {ob.name!r}); it is not "
+                               f"there any more: expected it where the scene was {made}")
         if _file_sha256(path) != ob.mesh_sha256:
-            raise ArmtwinError(f"mesh file {path} (obstacle {ob.name!r}) changed since the policy was trained; "
-                               "expected the same mesh (retrain the policy)")
+            raise ArmtwinError(f"mesh file {path} (obstacle {ob.name!r}) changed since the {noun} was {made}; "
+                               f"expected the same mesh ({'retrain the policy' if holder == 'policy' else 'plan it again'})")
     return scene
 
 

@@ -82,23 +82,28 @@ def run_task(arm, gripper, pieces, *, held_radius: float | None, pick=None, plac
             "final_q": [float(v) for v in arm.read().q]}
 
 
-#: the ``format`` entry of a task file
-TASK_FORMAT = "armtwin-task-1"
+#: the ``format`` entry of a task file; files of ``TASK_FORMATS`` are read
+TASK_FORMAT = "armtwin-task-2"
+TASK_FORMATS = ("armtwin-task-1", TASK_FORMAT)
 
 
 def save_task(path, plan, ps, scene) -> None:
     """Write ``plan`` (a :class:`~armtwin.rl.pickplace.TaskPlan`) as a path file ``execute``
-    takes: ``path_q`` (N, 3), the parameter set and scene (TOML), the gripper events
-    (``gripper_index``, ``gripper_action``), ``held_radius``, ``pick`` and ``place`` (atomic)."""
+    takes: ``path_q`` (N, 3), the parameter set (TOML), the scene as data with its hash (mesh
+    files by absolute path and checksum, as a policy file holds it:
+    :func:`armtwin.rl.policy_io.scene_data`), the gripper events (``gripper_index``,
+    ``gripper_action``), ``held_radius``, ``pick`` and ``place`` (atomic)."""
     import io
+    import json
 
     from armtwin.io import atomic_write
+    from armtwin.rl.policy_io import scene_data
 
     events = plan.gripper_events()
     buf = io.BytesIO()
     np.savez(buf, format=np.array(TASK_FORMAT), path_q=plan.path_q(), robot=np.array(ps.name),
-             ps_toml=np.array(ps.to_toml()), scene_toml=np.array(getattr(scene, "toml_text", "") or ""),
-             scene_name=np.array(scene.name), gripper_index=np.array([i for i, _ in events], dtype=np.int64),
+             ps_toml=np.array(ps.to_toml()), scene=np.array(json.dumps(scene_data(scene))),
+             scene_hash=np.array(scene.hash()), gripper_index=np.array([i for i, _ in events], dtype=np.int64),
              gripper_action=np.array([a for _, a in events]), held_radius=np.array(plan.held_radius),
              pick=plan.pick, place=plan.place)
     atomic_write(path, buf.getvalue())

@@ -134,8 +134,8 @@ def load_path(path: str, start=None) -> PathFile:
             files = list(data.files)
             path_q = np.asarray(data["path_q"], dtype=float) if "path_q" in files else None
             robot = str(data["robot"]) if "robot" in files else None
-            extra = {k: data[k] for k in ("ps_toml", "scene_toml", "gripper_index", "gripper_action", "held_radius",
-                                          "pick", "place") if k in files}
+            extra = {k: data[k] for k in ("format", "ps_toml", "scene", "scene_hash", "scene_toml", "gripper_index",
+                                          "gripper_action", "held_radius", "pick", "place") if k in files}
     except (OSError, ValueError, EOFError) as exc:
         raise ArmtwinError(f"cannot read {path} as an .npz file ({type(exc).__name__}); expected a policy "
                            "file from 'armtwin train' or a joint path") from None
@@ -159,15 +159,18 @@ def _task_file(path, path_q, robot, extra) -> PathFile:
     """A joint path file, with what a task file from ``armtwin pick-place -o`` adds."""
     from armtwin.values import vec3
 
-    ps, scene = robot, None
+    from armtwin.workflows.pick_place import TASK_FORMATS
+
+    ps = robot
+    fmt = str(extra["format"]) if "format" in extra else None
+    if fmt is not None and fmt not in TASK_FORMATS:
+        raise ArmtwinError(f"{path}: task file format {fmt!r}; expected one of {', '.join(TASK_FORMATS)} "
+                           "(written by 'armtwin pick-place -o')")
     if "ps_toml" in extra:
         from armtwin.urdf.params import parse_robot_toml
 
         ps = parse_robot_toml(str(extra["ps_toml"]), f"{path} (robot)")
-    if str(extra.get("scene_toml", "")):
-        from armtwin.twin import parse_scene
-
-        scene = parse_scene(str(extra["scene_toml"]), f"{path} (scene)")
+    scene = _stored_scene(path, extra)
     index = np.asarray(extra.get("gripper_index", np.zeros(0)), dtype=np.int64).reshape(-1)
     action = [str(a) for a in np.asarray(extra.get("gripper_action", np.zeros(0, dtype=str))).reshape(-1)]
     if len(index) != len(action) or any(a not in ("close", "open") for a in action) or \
@@ -180,3 +183,41 @@ def _task_file(path, path_q, robot, extra) -> PathFile:
     pick = vec3(extra["pick"], f"{path}: pick") if "pick" in extra else None
     place = vec3(extra["place"], f"{path}: place") if "place" in extra else None
     return PathFile(path_q, ps, scene, place, tuple(zip(index.tolist(), action)), held, pick, place)
+
+
+def _stored_scene(path, extra: dict):
+    """The scene a path file carries: as data with its hash (mesh files by absolute path and
+    checksum, checked), or as the TOML text older task files held (without mesh obstacles: their
+    relative paths would resolve against the folder ``execute`` runs in); None without one."""
+    import json
+
+    if "scene" in extra:
+        from armtwin.rl.policy_io import scene_from_data
+
+        try:
+            data = json.loads(str(extra["scene"]))
+        except ValueError:
+            data = None
+        if not isinstance(data, dict) or "scene_hash" not in extra:
+            raise ArmtwinError(f"{path}: the task file's scene is damaged; expected the scene data and scene_hash "
+                               "'armtwin pick-place -o' writes")
+        try:
+            return scene_from_data(data, str(extra["scene_hash"]), holder="task")
+        except ArmtwinError as exc:
+            raise ArmtwinError(f"{path}: {exc}") from None
+    text = str(extra.get("scene_toml", ""))
+    if not text:
+        return None
+    import tomllib
+
+    from armtwin.twin import parse_scene
+
+    try:
+        raw = tomllib.loads(text).get("obstacle", [])
+    except tomllib.TOMLDecodeError:
+        raw = []                            # parse_scene names the error
+    if isinstance(raw, list) and any(isinstance(o, dict) and o.get("shape") == "mesh" for o in raw):
+        raise ArmtwinError(f"{path}: an older task file whose scene has mesh obstacles (their files are not "
+                           "pinned); expected a task file of the current format: plan it again with "
+                           "'armtwin pick-place ... -o'")
+    return parse_scene(text, f"{path} (scene)")
