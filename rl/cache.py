@@ -47,6 +47,9 @@ def table_key(twin, grid: Grid, motion_resolution: float = MOTION_RESOLUTION) ->
 
 
 def cache_path(cache_dir, key) -> Path:
+    if isinstance(cache_dir, bool) or not isinstance(cache_dir, (str, os.PathLike)):
+        raise ArmtwinError(f"cache_dir is {cache_dir!r}; expected a folder (a path), None for the default cache "
+                           "or False for none")
     return Path(cache_dir) / f"table-{key[:40]}.npz"
 
 

@@ -46,6 +46,8 @@ class Grid:
             else np.asarray(bins)
         if bins_arr.shape != (N_JOINTS,):
             raise ArmtwinError(f"bins must be one int or {N_JOINTS} ints; got {list(np.ravel(bins))}")
+        if bins_arr.dtype.kind not in "iuf":        # a bool, a string, None: not a count
+            raise ArmtwinError(f"bins is {bins!r}; expected one whole number >= 2 or {N_JOINTS} of them")
         if not np.all(np.equal(np.mod(bins_arr, 1), 0)):
             raise ArmtwinError(f"bins must be whole numbers; got {list(bins_arr)}")
         bins_arr = bins_arr.astype(np.int64)
@@ -167,3 +169,44 @@ class Grid:
 
     def __repr__(self) -> str:
         return f"Grid(lower={self.lower.tolist()}, upper={self.upper.tolist()}, bins={self.shape})"
+
+
+# --------------------------------------------------------------------------- what a table costs
+#: the largest transition table (grid states) armtwin builds, and what one state costs
+MAX_TABLE_STATES = 50_000_000
+TABLE_BYTES_PER_STATE = 400
+
+
+def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BYTES_PER_STATE) -> None:
+    """Refuse, before any work, a grid whose table would not fit: the number of states and the
+    estimated bytes against the limits (``MAX_TABLE_STATES``; half the machine's memory)."""
+    need = int(n_states) * int(bytes_per_state)
+    limit = _memory_limit_bytes()
+    if n_states > MAX_TABLE_STATES or need > limit:
+        raise ArmtwinError(
+            f"{what}: {n_states:,} grid states need about {_gib(need)} "
+            f"({bytes_per_state} B per state); the limit is {MAX_TABLE_STATES:,} states and {_gib(limit)} "
+            "(half this machine's memory); expected fewer bins")
+
+
+def check_table_grid(ps, grid: Grid) -> None:
+    """What every table fill checks before any work (build_table, the sampled fills, the
+    environments through them): the grid within ``ps``'s joint limits and a table that fits."""
+    if np.any(grid.lower < ps.lower - 1e-9) or np.any(grid.upper > ps.upper + 1e-9):
+        raise ArmtwinError(f"grid {grid.lower.tolist()}..{grid.upper.tolist()} exceeds the joint limits "
+                           f"{ps.lower.tolist()}..{ps.upper.tolist()}")
+    check_grid_cost(grid.n_states, f"bins {' x '.join(map(str, grid.shape))}")
+
+
+def _memory_limit_bytes() -> int:
+    import os
+
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        total = 8 << 30
+    return int(total // 2)
+
+
+def _gib(n: int) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.0f} MiB"

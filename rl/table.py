@@ -24,7 +24,7 @@ from .cache import cache_path, default_cache_dir, load_cached, save_cached, tabl
 from .derive import chain_tcp, grid_tcp, states_q
 from .fill_generic import fill_generic
 from .fill_rotational import fill_rotational
-from .grid import Grid
+from .grid import Grid, check_table_grid
 from .motion import MOTION_RESOLUTION
 from .transitions import Table
 
@@ -40,9 +40,7 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
     ``motions=False`` skips the motion checks (no motion collides but at colliding ends; never
     cached)."""
     ps = twin.params
-    if np.any(grid.lower < ps.lower - 1e-9) or np.any(grid.upper > ps.upper + 1e-9):
-        raise ArmtwinError(f"grid {grid.lower.tolist()}..{grid.upper.tolist()} exceeds the joint limits "
-                           f"{ps.lower.tolist()}..{ps.upper.tolist()}")
+    check_table_grid(ps, grid)
     if not motion_resolution > 0:
         raise ArmtwinError(f"motion_resolution must be > 0 m; got {motion_resolution}")
     tcp_fn = partial(grid_tcp, ps, grid)

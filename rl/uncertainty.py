@@ -31,7 +31,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 from .fill_tasks import FillTask, PackedFill, run_fill
-from .grid import Grid
+from .grid import Grid, check_table_grid
 from .motion import MOTION_RESOLUTION
 from .transitions import Table
 
@@ -142,13 +142,6 @@ def accumulate(grid: Grid):
     return add, result
 
 
-def _check_grid(ps, grid: Grid) -> None:
-    """Before any task starts: the grid within the joint limits (what build_table checks)."""
-    if np.any(grid.lower < ps.lower - 1e-9) or np.any(grid.upper > ps.upper + 1e-9):
-        raise ArmtwinError(f"grid {grid.lower.tolist()}..{grid.upper.tolist()} exceeds the joint limits "
-                           f"{ps.lower.tolist()}..{ps.upper.tolist()}")
-
-
 def collision_probabilities(ps, scene, grid: Grid, samples: int, *, seed: int = 0, client=None,
                             held_radius: float | None = None, motion_resolution: float = MOTION_RESOLUTION,
                             progress=None) -> CollisionProbabilities:
@@ -162,7 +155,7 @@ def collision_probabilities(ps, scene, grid: Grid, samples: int, *, seed: int = 
     from .cluster import run_tasks
 
     scene = load_scene(scene, family=ps.family.name)
-    _check_grid(ps, grid)
+    check_table_grid(ps, grid)
     tasks = sample_tasks(ps, scene, grid, samples, seed, held_radius=held_radius, motion_resolution=motion_resolution)
     add, result = accumulate(grid)
     for _, fill in run_tasks(run_fill, tasks, client, progress=progress, desc="sampled twins",
@@ -191,7 +184,7 @@ def fill_tables(twin, grid: Grid, samples: int = 0, *, uncertainty=None, seed: i
     ps = twin.params
     if samples and uncertainty is None and ps.uncertainty is None:
         draw_lengths(ps, samples)                       # the error that says how to give one
-    _check_grid(ps, grid)
+    check_table_grid(ps, grid)
     if client is None and not samples:
         return build_table(twin, grid, cache_dir=cache_dir, progress=progress), None
     key = table_key(twin, grid, MOTION_RESOLUTION)

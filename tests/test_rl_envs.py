@@ -195,7 +195,7 @@ def test_reach_reset_options_are_honoured():
     collides = int(np.flatnonzero(base.table.collides)[0])
     for options, match in (({"start": collides}, "collides"), ({"begin": 0}, "unknown reset option 'begin'"),
                            ({"start": base.n_states}, "outside"), ({"start": [0.0, 9.0, 0.0]}, "outside"),
-                           ({"goal": (2.0, 0.0, 0.0)}, "nearest reachable TCP"), ({"goal": (1, 2)}, "three finite")):
+                           ({"goal": (2.0, 0.0, 0.0)}, "out of reach"), ({"goal": (1, 2)}, "three finite")):
         with pytest.raises(ArmtwinError, match=match):
             env.reset(options=options)
     assert np.allclose(base.goal, new_goal)           # a rejected goal changes nothing
@@ -271,7 +271,7 @@ def test_family_defaults_are_reachable_and_bad_goals_rejected(robot):
         assert np.mean(value[starts] > 0) > 0.75
         env.close()
     far = (0.3, 0.0, 0.2) if robot == "makeblock-rrp" else (0.17, 0.05, -0.09)   # the other family's goal
-    with pytest.raises(ArmtwinError, match=rf"goal \[.*\] for {robot}: no collision-free grid state"):
+    with pytest.raises(ArmtwinError, match=rf"goal \(.*\) m (is out of reach of {robot}|.*obstacle 'ground')"):
         ReachEnv(robot=robot, goal=far)
     with pytest.raises(ArmtwinError, match="pick point"):
         PickPlaceEnv(robot=robot, pick=far)

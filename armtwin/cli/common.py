@@ -103,35 +103,11 @@ def int_range(low: int, high: int, name: str = "int_range") -> _Number:
     return _Number(name, integer=True, ge=low, le=high)
 
 
-#: the largest transition table (grid states) a command builds, and what one state costs
-MAX_TABLE_STATES = 50_000_000
-TABLE_BYTES_PER_STATE = 400
+def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int | None = None) -> None:
+    """:func:`armtwin.rl.grid.check_grid_cost` (imported when a command needs it, not for ``--help``)."""
+    from armtwin.rl.grid import TABLE_BYTES_PER_STATE, check_grid_cost as check
 
-
-def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BYTES_PER_STATE) -> None:
-    """Refuse, before any work, a grid whose table would not fit: the number of states and the
-    estimated bytes against the limits (``MAX_TABLE_STATES``; half the machine's memory)."""
-    need = int(n_states) * int(bytes_per_state)
-    limit = _memory_limit_bytes()
-    if n_states > MAX_TABLE_STATES or need > limit:
-        raise ArmtwinError(
-            f"{what}: {n_states:,} grid states need about {_gib(need)} "
-            f"({bytes_per_state} B per state); the limit is {MAX_TABLE_STATES:,} states and {_gib(limit)} "
-            "(half this machine's memory); expected fewer bins")
-
-
-def _memory_limit_bytes() -> int:
-    import os
-
-    try:
-        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        total = 8 << 30
-    return int(total // 2)
-
-
-def _gib(n: int) -> str:
-    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.0f} MiB"
+    check(n_states, what, bytes_per_state=TABLE_BYTES_PER_STATE if bytes_per_state is None else bytes_per_state)
 
 
 def add_force_arg(parser: argparse.ArgumentParser, what: str = "existing output files") -> None:

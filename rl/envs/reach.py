@@ -144,7 +144,10 @@ class ReachEnv(TableEnv):
             raise
 
     def _set_goal(self, goal) -> None:
+        from ..targets import check_target
+
         goal = as_xyz(goal, "goal")
+        check_target(self.twin, goal, "goal")          # clear of the obstacles, reachable freely: as train's
         what = f"goal {np.round(goal, 4).tolist()} for {self.twin.params.name}"
         try:
             mask = goal_states(self.table, goal, self.tolerance)
