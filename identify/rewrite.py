@@ -220,15 +220,22 @@ def identified_params(ps, lengths, *, offsets=None, name: str | None = None, cov
     ``<name>-identified``, so a corrected set is never mistaken for the nominal one.
     ``covariance`` (m^2, the family's parameter order; an ``Identification``'s) becomes the
     set's ``[uncertainty]``; without it the set carries none (the old one described the old lengths)."""
+    from armtwin.errors import ArmtwinError
     from armtwin.urdf import LengthUncertainty
 
-    new = ps.with_lengths({k: float(lengths[k]) for k in ps.family.param_names},
-                          name=name or (ps.name if ps.name.endswith("-identified") else f"{ps.name}-identified"))
     names = tuple(ps.family.param_names)
-    new = new.with_uncertainty(None if covariance is None else LengthUncertainty(names, np.array(covariance, float)))
-    if offsets:
-        dq = np.array([float(offsets.get(f"q{j + 1}", 0.0)) for j in range(ps.family.n_joints)])
-        new = new.with_mapping(offset=ps.mapping_offset + dq)
+    try:
+        new = ps.with_lengths({k: float(lengths[k]) for k in names},
+                              name=name or (ps.name if ps.name.endswith("-identified") else f"{ps.name}-identified"))
+        new = new.with_uncertainty(None if covariance is None else LengthUncertainty(names, np.array(covariance, float)))
+        if offsets:
+            dq = np.array([float(offsets.get(f"q{j + 1}", 0.0)) for j in range(ps.family.n_joints)])
+            new = new.with_mapping(offset=ps.mapping_offset + dq)
+    except ArmtwinError as exc:
+        detail = str(exc).split(": ", 1)[1] if str(exc).startswith(str(ps.source)) else str(exc)
+        raise ArmtwinError(f"the identified lengths of {ps.name} make no valid parameter set ({detail}); expected "
+                           "measurements that pin the lengths down: more poses, spread over the joint ranges "
+                           "(armtwin suggest-poses)") from None
     return new
 
 

@@ -14,9 +14,8 @@ import sys
 import threading
 import time
 
-from armtwin.errors import ArmtwinError
 
-from .common import add_command, finite_float
+from .common import add_command, int_range, nonnegative_float
 
 FAULTS = ("garble", "silent", "reboot", "unplug")
 #: replies corrupted by --fault garble
@@ -32,9 +31,9 @@ def register(sub) -> None:
     p.add_argument("device", choices=("makeblock",), help="what to emulate (the Makeblock board)")
     p.add_argument("--gripper", action="store_true", help="the board also answers GRIP OPEN|CLOSE|STATE")
     p.add_argument("--fault", choices=FAULTS, help="inject a fault after --after seconds")
-    p.add_argument("--after", type=finite_float, default=5.0, metavar="S",
+    p.add_argument("--after", type=nonnegative_float, default=5.0, metavar="S",
                    help="seconds from start until --fault (default 5)")
-    p.add_argument("--watchdog-ms", type=int, default=500, metavar="MS",
+    p.add_argument("--watchdog-ms", type=int_range(0, 60000, "watchdog-ms"), default=500, metavar="MS",
                    help="the firmware's default watchdog (the host sets its own at connect; default 500)")
 
 
@@ -52,10 +51,6 @@ def _inject(emu, kind: str) -> None:
 def cmd_emulate(args) -> int:
     from armtwin.bridge import FirmwareEmulator
 
-    if args.fault is not None and not args.after >= 0:
-        raise ArmtwinError(f"--after must be >= 0 seconds; got {args.after}")
-    if not 0 <= args.watchdog_ms <= 60000:
-        raise ArmtwinError(f"--watchdog-ms must be 0..60000; got {args.watchdog_ms}")
     stop = threading.Event()
 
     def on_signal(signum, frame):

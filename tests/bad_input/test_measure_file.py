@@ -106,3 +106,19 @@ def test_a_measurement_file_that_is_not_one(cli, tmp_path):
     out.write_bytes(("\ufeff" + HEADER + _row(POSES[0])).encode())      # a byte-order mark is fine
     cli(*_measure_argv(tmp_path, out), status=0)
     assert len(out.read_text(encoding="utf-8-sig").splitlines()) == 5
+
+
+@pytest.mark.parametrize("robot,seed", [("hebi-rrr", 3), ("makeblock-rrp", 4)])
+def test_a_fit_that_makes_no_valid_set_is_named_as_the_fit(cli, tmp_path, robot, seed):
+    """Three noisy poses with joints 2 and 3 nearly still: the fit's standard error (hebi-rrr) or
+    a length (makeblock-rrp) is implausible. The message once blamed the built-in robot."""
+    ps = load_robot(robot)
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(ps.lower, ps.upper, (3, 3))
+    q[:, 1:] *= 0.05
+    tcp = ps.tcp(q) + rng.normal(0, 0.004, (3, 3))
+    (tmp_path / "m.csv").write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, [*a, *b])) + "\n"
+                                                            for a, b in zip(q, tcp)))
+    _, err = cli("identify", robot, tmp_path / "m.csv", "--write-params", tmp_path / "out.toml")
+    assert f"the identified lengths of {robot} make no valid parameter set" in err and "more poses" in err
+    assert "built-in robot" not in err and not (tmp_path / "out.toml").exists()

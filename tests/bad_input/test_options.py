@@ -72,6 +72,9 @@ CASES = [
     (["demo", "--tolerance", "0"], "--tolerance"),
     (["demo", "--poses", "0"], "--poses"),
     (["demo", "--target", "0", "nan", "0"], "--target"),
+    (["emulate", "makeblock", "--after", "-1"], "--after"),
+    (["emulate", "makeblock", "--watchdog-ms", "1.5"], "--watchdog-ms"),
+    (["emulate", "makeblock", "--watchdog-ms", "70000"], "--watchdog-ms"),
 ]
 
 
