@@ -50,7 +50,7 @@ def test_emulate_prints_its_port_first_and_stops_on_sigterm():
 def test_emulate_rejects_a_bad_fault_time():
     proc = subprocess.run([sys.executable, "-m", "armtwin", "emulate", "makeblock", "--fault", "silent", "--after",
                            "-1"], capture_output=True, text=True, timeout=30)
-    assert proc.returncode == 2 and proc.stderr.startswith("armtwin: error: --after")
+    assert proc.returncode == 2 and proc.stderr.startswith("armtwin: error: argument --after: expected")
 
 
 def test_execute_drives_the_makeblock_linear_axis_through_the_lead_screw(tmp_path, capsys):

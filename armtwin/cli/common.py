@@ -116,12 +116,13 @@ def add_force_arg(parser: argparse.ArgumentParser, what: str = "existing output 
 
 def check_output(args, path, *inputs, what: str = "output", stream: bool = False):
     """:func:`armtwin.io.check_output_path` for ``path`` with the command's ``--force`` and its
-    inputs (the robot file, the scene file and any ``inputs`` given); None passes through."""
+    inputs (the robot file, the scene file, a Dask scheduler file and any ``inputs`` given); None
+    passes through."""
     from armtwin.io import check_output_path
 
     if path is None:
         return None
-    srcs = [getattr(args, "robot", None), getattr(args, "scene", None), *inputs]
+    srcs = [getattr(args, "robot", None), getattr(args, "scene", None), getattr(args, "scheduler", None), *inputs]
     return check_output_path(path, force=bool(getattr(args, "force", False)), inputs=srcs, what=what,
                              stream=stream)
 

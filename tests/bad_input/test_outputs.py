@@ -90,6 +90,7 @@ def test_an_input_is_never_overwritten_even_with_force(cli, files, tmp_path):
     urdf.write_text(PS.urdf())
     robot_as_log = f / "robot.csv"                     # a TOML named .csv: a valid robot and a log name
     robot_as_log.write_text(PS.to_toml())
+    (f / "sched.json").write_text('{"address": "tcp://127.0.0.1:1"}')      # a Dask scheduler file
     path_as_log = f / "path.jsonl"
     with open(path_as_log, "wb") as fh:
         np.savez(fh, path_q=np.zeros((2, 3)), robot="hebi-rrr")
@@ -97,6 +98,8 @@ def test_an_input_is_never_overwritten_even_with_force(cli, files, tmp_path):
         ["run", f / "p.npz", "--render", f / "p.npz"],
         ["train", f / "r.toml", "--goal", "0.3", "0.0", "0.2", "-o", f / "r.toml"],
         ["train", "hebi-rrr", "--scene", f / "s.toml", "--goal", "0.3", "0.0", "0.2", "-o", f / "s.toml"],
+        ["train", "hebi-rrr", "--goal", "0.3", "0.0", "0.2", "--samples", "2", "--scheduler", f / "sched.json",
+         "-o", f / "sched.json"],
         ["urdf", f / "r.toml", "-o", f / "r.toml"],
         ["render", "hebi-rrr", "--scene", f / "s.toml", "-o", f / "s.toml"],
         ["explain", f / "p.npz", "--plot", f / "p.npz"],
