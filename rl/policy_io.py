@@ -116,10 +116,17 @@ def _file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True):
+#: how the files that hold a scene as data name themselves: (noun, made, the command that makes them)
+_HOLDERS = {"policy": ("policy", "trained", "armtwin train"), "task": ("task", "planned", "armtwin pick-place -o")}
+
+
+def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True, holder: str = "policy"):
     """Rebuild a scene from :func:`scene_data`; ArmtwinError when the data is malformed, the
-    scene's hash differs from ``want_hash``, or (with ``files``) a mesh file is missing or changed."""
+    scene's hash differs from ``want_hash``, or (with ``files``) a mesh file is missing or changed.
+    ``holder`` (``"policy"`` or ``"task"``) names the file in the messages."""
     from armtwin.twin import Obstacle, Scene
+
+    noun, made, command = _HOLDERS[holder]
 
     try:
         obstacles = []
@@ -137,20 +144,20 @@ def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True
         scene = Scene(name=str(data["name"]), obstacles=tuple(obstacles), ground_z=None if gz is None else float(gz),
                       source="<policy file>")
     except (KeyError, TypeError, ValueError) as exc:
-        raise ArmtwinError(f"the policy file's scene is damaged (bad {exc}); expected the scene data "
-                           "'armtwin train' writes") from None
+        raise ArmtwinError(f"the {noun} file's scene is damaged (bad {exc}); expected the scene data "
+                           f"'{command}' writes") from None
     if want_hash is not None and scene.hash() != want_hash:
-        raise ArmtwinError("the policy file's scene does not match its stored scene hash; the file is damaged")
+        raise ArmtwinError(f"the {noun} file's scene does not match its stored scene hash; the file is damaged")
     for ob in scene.obstacles if files else ():
         if ob.shape != "mesh":
             continue
         path = Path(ob.mesh_file or "")
         if not path.is_file():
-            raise ArmtwinError(f"the policy's scene needs mesh file {path} (obstacle {ob.name!r}); it is not "
-                               "there any more: expected it where the scene was trained")
+            raise ArmtwinError(f"the {noun}'s scene needs mesh file {path} (obstacle {ob.name!r}); it is not "
+                               f"there any more: expected it where the scene was {made}")
         if _file_sha256(path) != ob.mesh_sha256:
-            raise ArmtwinError(f"mesh file {path} (obstacle {ob.name!r}) changed since the policy was trained; "
-                               "expected the same mesh (retrain the policy)")
+            raise ArmtwinError(f"mesh file {path} (obstacle {ob.name!r}) changed since the {noun} was {made}; "
+                               f"expected the same mesh ({'retrain the policy' if holder == 'policy' else 'plan it again'})")
     return scene
 
 
@@ -320,16 +327,46 @@ def _parse(path, data: dict, ps):
         value = levels.astype(np.float64)[code]
     if not np.all(np.isfinite(value)):
         raise ValueError("value holds non-finite numbers")
+    probabilities = _probabilities(data, meta, S)
     outcome = None
     if "outcome" in data:
         outcome = _array(data, "outcome", "i", (S, 6))
         if not np.all(np.isin(outcome, (SUCCESS, FAILURE, NEUTRAL))):
             raise ValueError(f"outcome holds codes other than {SUCCESS}, {FAILURE}, {NEUTRAL} (success, failure, neutral)")
+    if outcome is not None or probabilities:
+        outcome = _checked_outcome(table, goal_mask, outcome, probabilities)
     return PolicyFile(grid=grid, ps_toml=_text(data, "ps_toml"), urdf_hash=urdf_hash, scene_data=scene,
                       scene_hash=scene_hash, goal=goal, tolerance=_number(meta, "tolerance", 0.0, open_=True),
                       planner=planner, gamma=_number(meta, "gamma", 0.0, 1.0, open_=True), rewards=rewards,
                       table=table, goal_mask=goal_mask, policy=policy.astype(np.int8), value=value, outcome=outcome,
-                      **_probabilities(data, meta, S))
+                      **probabilities)
+
+
+def _checked_outcome(table: Table, goal_mask: np.ndarray, stored, probabilities: dict) -> np.ndarray:
+    """The outcomes a plan of this file follows, checked against its table: a stored ``outcome``
+    never calls free a move the table says collides, and with collision probabilities it is the
+    one ``train`` planned on (:func:`~armtwin.rl.uncertainty.robust_table` at the stored
+    ``robust`` threshold), so neither the outcomes nor the probabilities can be edited apart."""
+    nominal = outcomes(table, goal_mask)
+    got = nominal if stored is None else stored
+    freed = (nominal == FAILURE) & (got != FAILURE)
+    if freed.any():
+        s, a = (int(v[0]) for v in np.nonzero(freed))
+        raise ValueError(f"outcome calls {int(freed.sum())} colliding moves free (state {s}, action {a} first); "
+                         "expected a failure wherever the table collides")
+    if probabilities:
+        from .uncertainty import CollisionProbabilities, robust_table
+
+        u = probabilities["uncertainty"]
+        probs = CollisionProbabilities(probabilities["collision_probability"],
+                                       probabilities["motion_collision_probability"], u["samples"], u["seed"],
+                                       np.zeros((u["samples"], 0)))
+        want = outcomes(robust_table(table, probs, u["robust"]), goal_mask)
+        if not np.array_equal(got, want):
+            n = int(np.count_nonzero(got != want))
+            raise ValueError(f"outcome differs in {n} moves from the robust plan's (the collision probabilities at "
+                             f"threshold {u['robust']:g}); expected the outcomes 'train --samples' stored")
+    return np.array(got, dtype=np.int8)
 
 
 def _probabilities(data: dict, meta: dict, S: int) -> dict:
