@@ -177,16 +177,20 @@ MAX_TABLE_STATES = 50_000_000
 TABLE_BYTES_PER_STATE = 400
 
 
-def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BYTES_PER_STATE) -> None:
+def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BYTES_PER_STATE,
+                    tables: int = 1) -> None:
     """Refuse, before any work, a grid whose table would not fit: the number of states and the
-    estimated bytes against the limits (``MAX_TABLE_STATES``; half the machine's memory)."""
-    need = int(n_states) * int(bytes_per_state)
+    estimated bytes against the limits (``MAX_TABLE_STATES``; half the machine's memory).
+    ``tables``: how many fills this machine holds at once (local Dask workers and this process)."""
+    need = int(n_states) * int(bytes_per_state) * int(tables)
     limit = _memory_limit_bytes()
     if n_states > MAX_TABLE_STATES or need > limit:
+        at_once = f", {tables} tables at once" if tables > 1 else ""
+        fewer = "fewer bins or fewer --workers" if tables > 1 else "fewer bins"
         raise ArmtwinError(
             f"{what}: {n_states:,} grid states need about {_gib(need)} "
-            f"({bytes_per_state} B per state); the limit is {MAX_TABLE_STATES:,} states and {_gib(limit)} "
-            "(half this machine's memory); expected fewer bins")
+            f"({bytes_per_state} B per state{at_once}); the limit is {MAX_TABLE_STATES:,} states and {_gib(limit)} "
+            f"(half this machine's memory); expected {fewer}")
 
 
 def check_table_grid(ps, grid: Grid) -> None:

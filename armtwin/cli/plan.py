@@ -82,17 +82,20 @@ def _uncertainty_args(p):
                        help="fill on an existing Dask cluster: its scheduler tcp://HOST:PORT, or a scheduler file")
 
 
-def _cluster(args):
-    """The Dask client the fills run on (None: this process)."""
+def _cluster(args, grid):
+    """The Dask client the fills of ``grid`` run on (None: this process)."""
     import contextlib
     import os
 
     from armtwin.rl.cluster import open_client
+    from armtwin.rl.grid import check_grid_cost
 
     if args.scheduler is not None:
         return open_client(scheduler=args.scheduler, quiet=True)
     # default with --samples: the cores, but no more processes than fills (the nominal one and K)
     n = args.workers if args.workers is not None else (min(os.cpu_count() or 1, args.samples + 1) if args.samples else 1)
+    if n > 1:       # each local worker holds one fill while this process holds the nominal table
+        check_grid_cost(grid.n_states, f"bins {' x '.join(map(str, grid.shape))} on {n} local workers", tables=n + 1)
     return open_client(workers=n, quiet=True) if n > 1 else contextlib.nullcontext(None)
 
 
@@ -156,7 +159,7 @@ def cmd_train(args) -> int:
         from armtwin.rl.targets import check_target
 
         check_target(twin, args.goal, "goal")
-        with _cluster(args) as client:
+        with _cluster(args, grid) as client:
             workers = 0 if client is None else len(client.scheduler_info()["workers"])
             if client is not None and workers == 0:
                 import sys

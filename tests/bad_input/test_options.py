@@ -91,6 +91,8 @@ def test_a_bad_number_names_its_option(cli, tmp_path, monkeypatch, argv, option)
     (TRAIN + ["--bins", "1000"], "1,000,000,000 grid states"),
     (["suggest-poses", "hebi-rrr", "-n", "3", "--bins", "2000"], "8,000,000,000 grid states"),
     (["demo", "--bins", "1000", "--no-cache"], "1,000,000,000 grid states"),
+    (TRAIN + ["--bins", "100", "--set", "uncertainty.std.l3=0.002", "--samples", "8", "--workers", "4096"],
+     "4097 tables at once"),          # every local worker holds a fill of its own
     (["render", "hebi-rrr", "-o", "x.png", "--size", "100000x10"], "--size must be 1..4096"),
     (["render", "hebi-rrr", "-o", "x.png", "--size", "0x0"], "--size must be 1..4096"),
 ])
