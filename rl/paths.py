@@ -43,7 +43,7 @@ def entry_state(table, q, segment_collides=None, reachable=None) -> int:
     where = np.round(q, 4).tolist()
     if len(states) == 0:
         raise ArmtwinError(f"joint state {where} has no free grid state next to it; "
-                           "expected a free start (try more --bins)")
+                           "expected a free start (try more bins)")
     if reachable is not None:
         states = states[np.asarray(reachable, dtype=bool)[states]]
         if len(states) == 0:
@@ -68,7 +68,7 @@ def pose_goal(table, q, segment_collides=None) -> np.ndarray:
         mask[s] = True
     if not mask.any():
         raise ArmtwinError(f"joint state {np.round(q, 4).tolist()} cannot be joined from any free grid state next to "
-                           "it on a straight line; expected a free pose away from the obstacles (try more --bins)")
+                           "it on a straight line; expected a free pose away from the obstacles (try more bins)")
     return mask
 
 

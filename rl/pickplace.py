@@ -210,7 +210,7 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
         q = up[-1]
     twin.set_held(None)
     if free_table.collides[int(grid.nearest(home))]:
-        raise ArmtwinError("the grid state nearest home collides; expected a free home (try more --bins)")
+        raise ArmtwinError("the grid state nearest home collides; expected a free home (try more bins)")
     back = path_to_pose(free_table, q, home, planner=planner, segment_collides=segment_checker(twin),
                         max_steps=max_steps)
     legs.append(Leg("home", back, target=ps.tcp(home)))

@@ -155,7 +155,7 @@ def goal_states(table: Table, goal_xyz, tolerance) -> np.ndarray:
         nearest = float(np.sqrt(d2.min()))
         raise ArmtwinError(f"no collision-free grid state has its TCP within {tolerance:.4g} m of "
                            f"goal {goal.round(4).tolist()}; the nearest reachable TCP is "
-                           f"{nearest:.4g} m away (raise --tolerance or --bins, or move the goal)")
+                           f"{nearest:.4g} m away (raise the tolerance, use more bins, or move the goal)")
     return mask
 
 
