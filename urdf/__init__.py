@@ -4,7 +4,8 @@ The bottom layer of armtwin: nothing here imports PyBullet.
 """
 
 from .families import FAMILIES, JOINT_NAMES, LINK_NAMES, Family, get_family, register_family
-from .params import GEOMETRY_KEYS, LengthUncertainty, ParameterSet, apply_overrides, builtin_robots, load_robot, parse_robot_toml
+from .params import GEOMETRY_KEYS, ParameterSet, apply_overrides, builtin_robots, load_robot, parse_robot_toml
+from .uncertainty import LengthUncertainty
 from .writer import joint_origins, link_shapes, urdf_text
 
 __all__ = [

@@ -42,6 +42,8 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 from .families import Family, get_family
+from .toml_fields import need_keys, need_table, read_float, read_str, read_text, read_vec, toml_list, toml_num, toml_str
+from .uncertainty import LengthUncertainty, check_uncertainty, parse_uncertainty
 
 #: collision geometry keys, their meaning and whether they are per-link lists
 GEOMETRY_KEYS: dict[str, str] = {
@@ -127,8 +129,8 @@ class ParameterSet:
         n = self.family.n_joints
         new = replace(
             self,
-            mapping_offset=self.mapping_offset if offset is None else _vec(list(offset), n, "mapping.offset"),
-            mapping_scale=self.mapping_scale if scale is None else _vec(list(scale), n, "mapping.scale"),
+            mapping_offset=self.mapping_offset if offset is None else read_vec(list(offset), n, "mapping.offset"),
+            mapping_scale=self.mapping_scale if scale is None else read_vec(list(scale), n, "mapping.scale"),
         )
         _validate(new)
         return new
@@ -178,24 +180,24 @@ class ParameterSet:
     def to_toml(self) -> str:
         """TOML text that ``load_robot`` reads back to an equal parameter set."""
         fam = self.family
-        out = [f"name = {_q(self.name)}", f"family = {_q(fam.name)}"]
+        out = [f"name = {toml_str(self.name)}", f"family = {toml_str(fam.name)}"]
         if self.description:
-            out.append(f"description = {_q(self.description)}")
+            out.append(f"description = {toml_str(self.description)}")
         out += ["", "[lengths]  # metres"]
-        out += [f"{k} = {_num(self.lengths[k])}" for k in fam.param_names]
+        out += [f"{k} = {toml_num(self.lengths[k])}" for k in fam.param_names]
         units = ", ".join(fam.joint_unit(j) for j in range(fam.n_joints))
         out += ["", f"[limits]  # per joint, base to tip ({units})"]
         for key in _LIMIT_KEYS:
-            out.append(f"{key} = {_list(getattr(self, key))}")
+            out.append(f"{key} = {toml_list(getattr(self, key))}")
         if self.tracking is not None:
-            out.append(f"tracking = {_list(self.tracking)}")
+            out.append(f"tracking = {toml_list(self.tracking)}")
         out += ["", "[geometry]  # collision shapes, metres"]
         for key in GEOMETRY_KEYS:
             val = self.geometry[key]
-            out.append(f"{key} = {_list(val) if isinstance(val, (list, tuple, np.ndarray)) else _num(val)}")
+            out.append(f"{key} = {toml_list(val) if isinstance(val, (list, tuple, np.ndarray)) else toml_num(val)}")
         out += ["", "[mapping]  # q_model = scale * q_real + offset"]
-        out.append(f"scale = {_list(self.mapping_scale)}")
-        out.append(f"offset = {_list(self.mapping_offset)}")
+        out.append(f"scale = {toml_list(self.mapping_scale)}")
+        out.append(f"offset = {toml_list(self.mapping_offset)}")
         if self.uncertainty is not None:
             out += ["", *self.uncertainty.toml_lines()]
         return "\n".join(out) + "\n"
@@ -229,42 +231,42 @@ def parse_robot_toml(text: str, source: str = "<string>") -> ParameterSet:
     except tomllib.TOMLDecodeError as exc:
         raise ArmtwinError(f"{source}: not valid TOML ({exc})") from None
     where = source
-    _keys(data, _TOP_KEYS, {"name", "family", "lengths", "limits", "geometry"}, where)
+    need_keys(data, _TOP_KEYS, {"name", "family", "lengths", "limits", "geometry"}, where)
     try:
-        family = get_family(_str(data["family"], f"{where}: family"))
+        family = get_family(read_str(data["family"], f"{where}: family"))
     except ArmtwinError as exc:
         raise ArmtwinError(f"{where}: {exc}") from None
     lengths_t = data["lengths"]
-    _table(lengths_t, f"{where}: [lengths]")
-    _keys(lengths_t, set(family.param_names), set(family.param_names), f"{where}: [lengths] of a {family.name} robot")
-    lengths = {k: _float(lengths_t[k], f"{where}: lengths.{k}") for k in family.param_names}
+    need_table(lengths_t, f"{where}: [lengths]")
+    need_keys(lengths_t, set(family.param_names), set(family.param_names), f"{where}: [lengths] of a {family.name} robot")
+    lengths = {k: read_float(lengths_t[k], f"{where}: lengths.{k}") for k in family.param_names}
     limits_t = data["limits"]
-    _table(limits_t, f"{where}: [limits]")
-    _keys(limits_t, set(_LIMIT_KEYS) | {"tracking"}, {"lower", "upper"}, f"{where}: [limits]")
+    need_table(limits_t, f"{where}: [limits]")
+    need_keys(limits_t, set(_LIMIT_KEYS) | {"tracking"}, {"lower", "upper"}, f"{where}: [limits]")
     n = family.n_joints
     lim = {
-        k: _vec(limits_t[k], n, f"{where}: limits.{k}") for k in _LIMIT_KEYS if k in limits_t
+        k: read_vec(limits_t[k], n, f"{where}: limits.{k}") for k in _LIMIT_KEYS if k in limits_t
     }
     lim.setdefault("velocity", np.full(n, 1.0))
     lim.setdefault("effort", np.full(n, 10.0))
     geo_t = data["geometry"]
-    _table(geo_t, f"{where}: [geometry]")
-    _keys(geo_t, set(GEOMETRY_KEYS), set(GEOMETRY_KEYS) - {"density"}, f"{where}: [geometry]")
+    need_table(geo_t, f"{where}: [geometry]")
+    need_keys(geo_t, set(GEOMETRY_KEYS), set(GEOMETRY_KEYS) - {"density"}, f"{where}: [geometry]")
     geometry: dict[str, object] = {"density": 1000.0}
     for key in GEOMETRY_KEYS:
         if key not in geo_t:
             continue
         if key in _GEOMETRY_LISTS:
-            geometry[key] = _vec(geo_t[key], _GEOMETRY_LISTS[key], f"{where}: geometry.{key}").tolist()
+            geometry[key] = read_vec(geo_t[key], _GEOMETRY_LISTS[key], f"{where}: geometry.{key}").tolist()
         else:
-            geometry[key] = _float(geo_t[key], f"{where}: geometry.{key}")
+            geometry[key] = read_float(geo_t[key], f"{where}: geometry.{key}")
     map_t = data.get("mapping", {})
-    _table(map_t, f"{where}: [mapping]")
-    _keys(map_t, set(_MAPPING_KEYS), set(), f"{where}: [mapping]")
-    scale = _vec(map_t.get("scale", [1.0] * n), n, f"{where}: mapping.scale")
-    offset = _vec(map_t.get("offset", [0.0] * n), n, f"{where}: mapping.offset")
+    need_table(map_t, f"{where}: [mapping]")
+    need_keys(map_t, set(_MAPPING_KEYS), set(), f"{where}: [mapping]")
+    scale = read_vec(map_t.get("scale", [1.0] * n), n, f"{where}: mapping.scale")
+    offset = read_vec(map_t.get("offset", [0.0] * n), n, f"{where}: mapping.offset")
     ps = ParameterSet(
-        name=_str(data["name"], f"{where}: name"),
+        name=read_str(data["name"], f"{where}: name"),
         family=family,
         lengths=lengths,
         lower=lim["lower"],
@@ -274,9 +276,9 @@ def parse_robot_toml(text: str, source: str = "<string>") -> ParameterSet:
         geometry=geometry,
         mapping_scale=scale,
         mapping_offset=offset,
-        tracking=_vec(limits_t["tracking"], n, f"{where}: limits.tracking") if "tracking" in limits_t else None,
-        uncertainty=_parse_uncertainty(data["uncertainty"], family, where) if "uncertainty" in data else None,
-        description=_text(data.get("description", ""), f"{where}: description"),
+        tracking=read_vec(limits_t["tracking"], n, f"{where}: limits.tracking") if "tracking" in limits_t else None,
+        uncertainty=parse_uncertainty(data["uncertainty"], family, where) if "uncertainty" in data else None,
+        description=read_text(data.get("description", ""), f"{where}: description"),
         source=source,
     )
     _validate(ps)
@@ -293,21 +295,21 @@ def apply_overrides(ps: ParameterSet, overrides: Iterable[str] | Mapping) -> Par
     unc = ps.uncertainty
     for key, value in items:
         if key in lengths:
-            lengths[key] = _float(_parse_value(value, key), f"--set {key}")
+            lengths[key] = read_float(_parse_value(value, key), f"--set {key}")
         elif key.startswith("limits.") and key[7:] in _LIMIT_KEYS + ("tracking",):
-            changes[key[7:]] = _vec(_parse_value(value, key), n, f"--set {key}")
+            changes[key[7:]] = read_vec(_parse_value(value, key), n, f"--set {key}")
         elif key.startswith("mapping.") and key[8:] in _MAPPING_KEYS:
-            changes["mapping_" + key[8:]] = _vec(_parse_value(value, key), n, f"--set {key}")
+            changes["mapping_" + key[8:]] = read_vec(_parse_value(value, key), n, f"--set {key}")
         elif key.startswith("geometry.") and key[9:] in GEOMETRY_KEYS:
             g = key[9:]
             val = _parse_value(value, key)
             if g in _GEOMETRY_LISTS:
-                geometry[g] = _vec(val, _GEOMETRY_LISTS[g], f"--set {key}").tolist()
+                geometry[g] = read_vec(val, _GEOMETRY_LISTS[g], f"--set {key}").tolist()
             else:
-                geometry[g] = _float(val, f"--set {key}")
+                geometry[g] = read_float(val, f"--set {key}")
         elif key.startswith("uncertainty.std.") and key[16:] in lengths:
             base = unc or LengthUncertainty.exact(ps.family.param_names)
-            unc = base.with_std(key[16:], _float(_parse_value(value, key), f"--set {key}"))
+            unc = base.with_std(key[16:], read_float(_parse_value(value, key), f"--set {key}"))
         elif key == "name":
             changes["name"] = str(value)
         else:
@@ -386,155 +388,7 @@ def _validate(ps: ParameterSet, where: str | None = None) -> None:
         raise ArmtwinError(f"{src}: mapping.offset must lie within [-{MAX_MAPPING_OFFSET:g}, {MAX_MAPPING_OFFSET:g}] "
                            f"per joint; got {ps.mapping_offset.tolist()}")
     if ps.uncertainty is not None:
-        _check_uncertainty(ps, src)
-
-
-# ---------------------------------------------------------------------- uncertainty
-#: a length known only to worse than this (one standard error, m) is a typo or a unit mix-up
-MAX_STD_M = 0.05
-#: a positive length's standard error at most this fraction of it (a draw then stays positive)
-MAX_STD_FRACTION = 0.25
-#: relative tolerance of the symmetry, positive-semi-definiteness and std <-> diagonal checks
-_COV_RTOL = 1e-9
-
-
-@dataclass(frozen=True, eq=False)
-class LengthUncertainty:
-    """How well the lengths are known: their covariance (m^2), rows and columns in ``names``
-    (the family's ``param_names``) order, as identification estimates it. ``std`` gives the
-    standard errors (m); a length with std 0 is known exactly."""
-
-    names: tuple[str, ...]
-    covariance: np.ndarray
-
-    @classmethod
-    def exact(cls, names) -> "LengthUncertainty":
-        return cls(tuple(names), np.zeros((len(names), len(names))))
-
-    @classmethod
-    def from_std(cls, names, std: Mapping[str, float]) -> "LengthUncertainty":
-        """Uncorrelated lengths with standard errors ``std`` (m; lengths left out: exact)."""
-        return cls(tuple(names), np.diag([float(std.get(k, 0.0)) ** 2 for k in names]))
-
-    @property
-    def std(self) -> dict[str, float]:
-        return {k: math.sqrt(max(float(v), 0.0)) for k, v in zip(self.names, np.diag(self.covariance))}
-
-    def with_std(self, name: str, value: float) -> "LengthUncertainty":
-        """``name``'s standard error set to ``value`` (m), its correlations with the others kept
-        (its row and column scaled; from an exact length: uncorrelated)."""
-        if not value >= 0:
-            raise ArmtwinError(f"uncertainty.std.{name} must be >= 0 m; got {value:g}")
-        i, old = self.names.index(name), self.std[name]
-        scale = np.ones(len(self.names))
-        scale[i] = value / old if old > 0 else 0.0
-        cov = np.asarray(self.covariance, dtype=float) * np.outer(scale, scale)
-        cov[i, i] = value * value
-        return LengthUncertainty(self.names, cov)
-
-    def toml_lines(self) -> list[str]:
-        std = ", ".join(f"{k} = {_num(v)}" for k, v in self.std.items())
-        rows = [f"    {_list(row)}," for row in self.covariance]
-        return [f"[uncertainty]  # standard errors (m); covariance (m^2), rows and columns {', '.join(self.names)}",
-                f"std = {{{std}}}", "covariance = [", *rows, "]"]
-
-
-def _parse_uncertainty(table, family, where: str) -> LengthUncertainty:
-    where = f"{where}: [uncertainty]"
-    _table(table, where)
-    _keys(table, {"std", "covariance"}, set(), where)
-    if not table:
-        raise ArmtwinError(f"{where} is empty; expected std (a table of lengths) or covariance (a matrix)")
-    names = tuple(family.param_names)
-    std = table.get("std", {})
-    _table(std, f"{where} std")
-    _keys(std, set(names), set(), f"{where} std of a {family.name} robot")
-    std = {k: _float(v, f"{where} std.{k}") for k, v in std.items()}
-    for k, v in std.items():
-        if v < 0:
-            raise ArmtwinError(f"{where} std.{k} must be >= 0 m; got {v:g}")
-    if "covariance" not in table:
-        return LengthUncertainty.from_std(names, std)
-    rows = table["covariance"]
-    if not isinstance(rows, list) or len(rows) != len(names):
-        raise ArmtwinError(f"{where} covariance must be {len(names)} rows of {len(names)} numbers "
-                           f"({', '.join(names)}); got {rows!r}")
-    cov = np.array([_vec(r, len(names), f"{where} covariance row {i + 1}") for i, r in enumerate(rows)])
-    unc = LengthUncertainty(names, cov)
-    for k, v in std.items():
-        want = unc.std[k]
-        if not abs(v - want) <= _COV_RTOL * max(abs(v), want) + 1e-15:
-            raise ArmtwinError(f"{where} std.{k} = {v:g} m disagrees with the covariance (its diagonal gives "
-                               f"{want:g} m); expected them equal, or only one of std and covariance")
-    return unc
-
-
-def _check_uncertainty(ps: ParameterSet, src: str) -> None:
-    """Symmetric, positive semi-definite, finite, plausible standard errors."""
-    unc, names = ps.uncertainty, tuple(ps.family.param_names)
-    assert unc is not None
-    cov = np.asarray(unc.covariance, dtype=float)
-    where = f"{src}: uncertainty"
-    if tuple(unc.names) != names or cov.shape != (len(names), len(names)):
-        raise ArmtwinError(f"{where}: the covariance must be {len(names)} x {len(names)} over {', '.join(names)}; "
-                           f"got {cov.shape} over {', '.join(unc.names)}")
-    if not np.all(np.isfinite(cov)):
-        raise ArmtwinError(f"{where}: the covariance must be finite numbers; got {cov.tolist()}")
-    scale = float(np.abs(cov).max())
-    if np.abs(cov - cov.T).max() > _COV_RTOL * scale:
-        raise ArmtwinError(f"{where}: the covariance must be symmetric; got {cov.tolist()}")
-    low = float(np.linalg.eigvalsh(cov).min()) if scale > 0 else 0.0
-    if low < -_COV_RTOL * scale:
-        raise ArmtwinError(f"{where}: the covariance must be positive semi-definite; it has the eigenvalue "
-                           f"{low:.3g} m^2 (a correlation beyond +-1)")
-    for k, sd in unc.std.items():
-        top = MAX_STD_M if k in ps.family.signed_params else min(MAX_STD_M, MAX_STD_FRACTION * ps.lengths[k])
-        if np.diag(cov)[names.index(k)] < 0 or sd > top:
-            raise ArmtwinError(f"{where}: std.{k} = {sd:g} m is implausible for {k} = {ps.lengths[k]:g} m; expected "
-                               f"0 .. {top:g} m (at most {MAX_STD_M:g} m"
-                               + ("" if k in ps.family.signed_params else f" and {MAX_STD_FRACTION:.0%} of the length")
-                               + ")")
-
-
-def _keys(table: dict, allowed: set, required: set, where: str) -> None:
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise ArmtwinError(f"{where}: unknown key {unknown[0]!r}; expected {', '.join(sorted(allowed))}")
-    missing = [k for k in sorted(required) if k not in table]
-    if missing:
-        raise ArmtwinError(f"{where}: missing key {missing[0]!r}; expected {', '.join(sorted(required))}")
-
-
-def _table(value, where: str) -> None:
-    if not isinstance(value, dict):
-        raise ArmtwinError(f"{where} must be a table; got {type(value).__name__}")
-
-
-def _str(value, where: str) -> str:
-    if not isinstance(value, str) or not value:
-        raise ArmtwinError(f"{where} must be a non-empty string; got {value!r}")
-    return value
-
-
-def _text(value, where: str) -> str:
-    if not isinstance(value, str):
-        raise ArmtwinError(f"{where} must be a string; got {value!r}")
-    return value
-
-
-def _float(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ArmtwinError(f"{where} must be a number; got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ArmtwinError(f"{where} must be finite; got {value}")
-    return value
-
-
-def _vec(value, n: int, where: str) -> np.ndarray:
-    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) != n:
-        raise ArmtwinError(f"{where} must be a list of {n} numbers; got {value!r}")
-    return np.array([_float(v, where) for v in value], dtype=float)
+        check_uncertainty(ps, src)
 
 
 def _is_numeric(q) -> bool:
@@ -565,28 +419,3 @@ def _parse_value(value, key: str):
     if not parts:
         raise ArmtwinError(f"--set {key}=: expected a number (or comma-separated numbers)")
     return parts[0] if len(parts) == 1 else parts
-
-
-_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
-
-
-def _q(s: str) -> str:
-    """``s`` as a TOML basic string: backslash, quote and every control character escaped, so that
-    any string (newlines, quotes, ``<``, ``--``, unicode) reads back unchanged."""
-    out = []
-    for ch in s:
-        if ch in _TOML_ESCAPES:
-            out.append(_TOML_ESCAPES[ch])
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04X}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
-
-
-def _num(x) -> str:
-    return repr(float(x))
-
-
-def _list(values) -> str:
-    return "[" + ", ".join(_num(v) for v in np.asarray(values, dtype=float)) + "]"
