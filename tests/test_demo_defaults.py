@@ -49,8 +49,11 @@ def test_the_default_demo_corrects_the_twin(robot, tmp_path):
     corrected = load_robot(str(out / "twin-corrected.toml"))
     assert corrected.name == f"{robot}-corrected"
     assert f'name="{robot}-corrected"' in (out / "twin-corrected.urdf").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    if robot == "makeblock-rrp":   # the README quotes this run's worst errors
+        assert (f"its worst error goes from {1000 * before.max():.1f} mm to {1000 * after.max():.1f} mm"
+                in " ".join(readme.split()))
     if robot == "hebi-rrr":        # the README shows this run's table, line by line
-        readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
         shown = readme.split("```\nlength", 1)[1].split("```", 1)[0]
         printed = {ln.rstrip() for ln in proc.stdout.splitlines()}
         for line in ("length" + shown).splitlines():
