@@ -1,7 +1,8 @@
 """The HEBI X-series arm through hebi-py (lazily imported; extra ``armtwin[hebi]``).
 
 ``connect()`` finds the group with ``hebi.Lookup`` and ``get_group_from_names`` (or uses a
-group handed in, e.g. ``hebi.util.create_imitation_group(3)``), sets the command lifetime
+group handed in, e.g. ``hebi.util.create_imitation_group(3)``, which ``imitation=True`` creates
+itself: the HEBI path of every command without modules), sets the command lifetime
 explicitly and the feedback frequency. ``read()`` paces on ``get_next_feedback(timeout_ms)``;
 M-stop and ``position_limit_state`` come from the feedback and are reported as flags.
 hebi-py does not clamp commands to joint limits: the safety layer above does.
@@ -87,8 +88,8 @@ class HebiBackend(BaseBackend):
     """A HEBI group of three modules ``names`` in ``family`` (model joint order)."""
 
     def __init__(self, ps=None, *, family: str = "Arm", names=("J1_base", "J2_shoulder", "J3_elbow"),
-                 group=None, mapping: JointMapping | None = None, lookup_wait_s: float = 2.0,
-                 lookup_timeout_ms: int = 1000, feedback_timeout_ms: int = 50,
+                 group=None, imitation: bool = False, mapping: JointMapping | None = None,
+                 lookup_wait_s: float = 2.0, lookup_timeout_ms: int = 1000, feedback_timeout_ms: int = 50,
                  command_lifetime_ms: int = 250, feedback_hz: float = 100.0):
         if mapping is None:
             mapping = JointMapping.from_params(ps) if ps is not None else JointMapping.identity()
@@ -96,6 +97,7 @@ class HebiBackend(BaseBackend):
         self.family = family
         self.names = list(names)
         self.group = group
+        self.imitation = bool(imitation)    # hebi-py's offline group instead of modules on the LAN
         self.lookup_wait_s = lookup_wait_s
         self.lookup_timeout_ms = int(lookup_timeout_ms)
         self.feedback_timeout_ms = int(feedback_timeout_ms)
@@ -108,6 +110,8 @@ class HebiBackend(BaseBackend):
 
     def connect(self) -> None:
         hebi = import_hebi()
+        if self.group is None and self.imitation:
+            self.group = hebi.util.create_imitation_group(3)
         if self.group is None:
             lookup = hebi.Lookup()
             time.sleep(self.lookup_wait_s)       # let the broadcast find the modules

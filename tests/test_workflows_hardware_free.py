@@ -120,3 +120,51 @@ def test_measure_on_the_makeblock_board_settles_at_whole_servo_degrees(tmp_path,
     assert len(rows) == 1
     assert np.all(np.abs(got[:2] - pose[:2]) <= np.radians(0.5) + 1e-9)      # the whole degree next to the pose
     assert np.abs(np.degrees(got[:2]) - np.round(np.degrees(got[:2]))).max() < 1e-6
+
+
+@pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"),
+                    reason="hebi-py ships x86-64 wheels only (the hebi extra's marker)")
+def test_the_hebi_path_runs_without_modules_on_the_imitation_group(tmp_path, capsys):
+    """``--backend hebi --imitation``: every HEBI command on hebi-py's own offline group (its
+    joints follow the commands), the gripper on an emulated serial board, as a user without
+    modules tries them: mirror logs valid feedback, measure reaches its poses, pick-place
+    closes and opens the gripper at the pick and place points."""
+    import json
+
+    from armtwin.bridge import FirmwareEmulator
+    from armtwin.urdf import load_robot
+
+    hebi = ["--backend", "hebi", "--imitation"]
+    log = tmp_path / "m.csv"
+    assert main(["mirror", "hebi-rrr", *hebi, "--duration", "0.5", "--log", str(log), "--quiet"]) == 0
+    with open(log, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) > 30 and all(r["valid"] in ("1", "True", "true") for r in rows)
+
+    ps = load_robot("hebi-rrr")
+    poses = np.array([[0.2, 0.4, -0.5], [-0.3, 0.6, -0.9]])
+    (tmp_path / "poses.csv").write_text("q1,q2,q3\n" + "\n".join(",".join(map(repr, p.tolist())) for p in poses) + "\n")
+    (tmp_path / "tcp.csv").write_text("\n".join(",".join(map(repr, ps.tcp(p).tolist())) for p in poses) + "\n")
+    meas = tmp_path / "meas.csv"
+    assert main(["measure", "hebi-rrr", *hebi, "--poses", str(tmp_path / "poses.csv"),
+                 "--tcp", str(tmp_path / "tcp.csv"), "-o", str(meas)]) == 0, capsys.readouterr().err
+    got = np.loadtxt(meas, delimiter=",", comments="#", skiprows=1, usecols=(0, 1, 2), ndmin=2)
+    np.testing.assert_allclose(got, poses, atol=0.006)
+    capsys.readouterr()
+
+    emu = FirmwareEmulator(gripper=True, watchdog_ms=0).start()
+    try:
+        code = main(["pick-place", "hebi-rrr", "--pick", "0.3", "-0.1", "0.1", "--place", "0.15", "0.3", "0.15",
+                     *hebi, "--gripper-port", emu.port, "--json"])
+    finally:
+        emu.stop()
+    out = capsys.readouterr().out
+    assert code == 0, out
+    r = json.loads(out)
+    assert r["ok"] and [e["action"] for e in r["gripper"]] == ["close", "open"]
+    assert r["pick_error_m"] < 0.002 and r["place_error_m"] < 0.002
+
+
+def test_imitation_is_for_the_hebi_backend_only(capsys):
+    assert main(["mirror", "hebi-rrr", "--backend", "sim", "--imitation", "--duration", "0.1"]) == 2
+    assert "--imitation only applies to --backend hebi" in capsys.readouterr().err

@@ -32,6 +32,9 @@ def _add_backend_args(p) -> None:
     p.add_argument("--family", default="Arm", help="hebi: module family (default Arm)")
     p.add_argument("--names", default="J1_base,J2_shoulder,J3_elbow",
                    help="hebi: module names base to tip, comma separated")
+    p.add_argument("--imitation", action="store_true",
+                   help="hebi: hebi-py's offline imitation group instead of modules on the LAN (its joints "
+                   "follow the commands at once; try the HEBI path without an arm)")
 
 
 def register(sub) -> None:
@@ -106,6 +109,8 @@ def _plan_table(args, twin):
 def _backend(args, ps, scene):
     from armtwin.bridge import open_backend
 
+    if args.imitation and args.backend != "hebi":
+        raise ArmtwinError(f"--imitation only applies to --backend hebi; got --backend {args.backend}")
     if args.backend == "sim":
         true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
         return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
@@ -117,7 +122,7 @@ def _backend(args, ps, scene):
         names = [n.strip() for n in args.names.split(",") if n.strip()]
         if len(names) != 3:
             raise ArmtwinError(f"--names needs three module names base to tip; got {args.names!r}")
-        return open_backend("hebi", ps, family=args.family, names=names)
+        return open_backend("hebi", ps, family=args.family, names=names, imitation=args.imitation)
     return open_backend("makeblock", ps, port=args.port)
 
 
