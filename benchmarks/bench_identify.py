@@ -25,7 +25,10 @@ n, method = int(sys.argv[1]), sys.argv[2]
 ps = load_robot("hebi-rrr")
 rng = np.random.default_rng(0)
 q = rng.uniform(ps.lower, ps.upper, (n, 3))
-tcp = ps.tcp(q) + rng.normal(0.0, 1e-3, (n, 3))
+if method == "per-point":       # the paper's method refuses poses whose 3x3 system is singular
+    from armtwin.identify.perpoint import SINGULAR_LIMIT, per_point_condition
+    q = q[per_point_condition(ps.family, q) < SINGULAR_LIMIT]
+tcp = ps.tcp(q) + rng.normal(0.0, 1e-3, (len(q), 3))
 zero_x = float(ps.tcp(np.zeros(3))[0])
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t0 = time.perf_counter()
@@ -38,8 +41,9 @@ print(json.dumps({"n": n, "seconds": dt, "peak_mb": peak / 1024, "start_mb": bef
 
 
 def run(n: int, method: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(n), method], capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(n), method], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"bench_identify: {method} at {n:,} poses failed: {out.stderr.strip().splitlines()[-1]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

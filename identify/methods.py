@@ -28,6 +28,8 @@ CONDITION_LIMIT = 1e4
 _RANK_RTOL = 1e-9
 # Distinct poses: joint values that differ by more than this (rad or m).
 _DISTINCT_TOL = 1e-6
+#: poses per chunk of the nonlinear fit's passes (its memory: about 1 kB per pose of a chunk)
+NONLINEAR_CHUNK = 20_000
 
 
 @dataclass
@@ -268,7 +270,10 @@ def _lstsq(family, q, tcp, zero_x, sigma, limits, cond_limit) -> Identification:
 
 
 def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> Identification:
-    """Lengths plus joint zero offsets with scipy.optimize.least_squares, from the lstsq fit."""
+    """Lengths plus joint zero offsets by Levenberg-Marquardt from the lstsq fit, on chunks of
+    poses (:mod:`.chunked_lm`: memory linear in a chunk, not in the poses)."""
+    from .chunked_lm import solve
+
     reg = regressor_for(family)
     names = tuple(family.param_names)
     npar = len(names)
@@ -280,7 +285,6 @@ def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> 
         p0 = np.array([nominal_d[k] for k in names])
     free = free_offsets(family, p0)
     n = len(q)
-    wt = np.ones((n, 3)) if sigma is None else 1.0 / sigma
     wz = 1.0 if sigma is None else 1.0 / float(np.mean(sigma[:, 0]))
 
     def unpack(x):
@@ -288,43 +292,36 @@ def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> 
         dq[free] = x[npar:]
         return x[:npar], dq
 
-    def fun(x):
-        p, dq = unpack(x)
-        r = ((reg.tcp(q + dq, p) - tcp) * wt).ravel()
-        if zero_x is not None:
-            r = np.append(r, (reg.tcp(dq, p)[0] - zero_x) * wz)
-        return r
+    def rows(qq, p):
+        return np.concatenate([reg.Y(qq), reg.jac_q(qq, p)[:, :, free]], axis=2)
 
-    def jac(x):
+    def chunks(x):
         p, dq = unpack(x)
-        qq = q + dq
-        J = np.concatenate([reg.Y(qq), reg.jac_q(qq, p)[:, :, free]], axis=2) * wt[:, :, None]
-        J = J.reshape(3 * n, -1)
+        for i in range(0, n, NONLINEAR_CHUNK):
+            part = slice(i, i + NONLINEAR_CHUNK)
+            qq = q[part] + dq
+            w = np.ones((len(qq), 3)) if sigma is None else 1.0 / sigma[part]       # per coordinate
+            yield ((reg.tcp(qq, p) - tcp[part]) * w).ravel(), (rows(qq, p) * w[:, :, None]).reshape(-1, len(x))
         if zero_x is not None:
-            row = np.concatenate([reg.Y(dq)[0], reg.jac_q(dq, p)[0, free]]) * wz
-            J = np.vstack([J, row])
-        return J
+            yield (np.array([(reg.tcp(dq, p)[0] - zero_x) * wz]),
+                   (np.concatenate([reg.Y(dq)[0], reg.jac_q(dq, p)[0, free]]) * wz)[None])
 
     labels = names + tuple(f"q{j + 1}" for j in free)
     x0 = np.concatenate([p0, np.zeros(len(free))])
-    # Identifiability of the joint problem at the start, then at the answer.
-    check_identifiable(labels, jac(x0), n_poses=n, n_distinct=_distinct_count(q),
-                       jac_of_q=lambda qn: np.concatenate(
-                           [reg.Y(qn), reg.jac_q(qn, p0)[:, :, free]], axis=2),
-                       limits=limits, cond_limit=cond_limit, what="lengths and joint offsets")
-    sol = scipy.optimize.least_squares(fun, x0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15,
-                                       gtol=1e-15, max_nfev=2000)
-    J = jac(sol.x)
-    cond = check_identifiable(labels, J, n_poses=n, n_distinct=_distinct_count(q),
-                              jac_of_q=lambda qn: np.concatenate(
-                                  [reg.Y(qn), reg.jac_q(qn, sol.x[:npar])[:, :, free]], axis=2),
-                              limits=limits, cond_limit=cond_limit,
+    # Identifiability of the joint problem at the start, then at the answer (R has J's singular values).
+    start, distinct = solve(chunks, x0, max_passes=0), _distinct_count(q)
+    check_identifiable(labels, start.R, n_poses=n, n_distinct=distinct,
+                       jac_of_q=lambda qn: rows(qn, p0), limits=limits, cond_limit=cond_limit,
+                       what="lengths and joint offsets")
+    sol = solve(chunks, x0)
+    cond = check_identifiable(labels, sol.R, n_poses=n, n_distinct=distinct,
+                              jac_of_q=lambda qn: rows(qn, sol.x[:npar]), limits=limits, cond_limit=cond_limit,
                               what="lengths and joint offsets")
-    r = sol.fun
-    dof = J.shape[0] - J.shape[1]
-    cov = scipy.linalg.inv(J.T @ J)
+    dof = sol.rows - len(sol.x)
+    r_inv = scipy.linalg.solve_triangular(sol.R, np.eye(len(sol.x)))
+    cov = r_inv @ r_inv.T                                     # inv(J^T J) = inv(R) inv(R)^T
     if sigma is None:
-        cov = cov * (float(r @ r) / dof) if dof > 0 else None
+        cov = cov * (sol.cost / dof) if dof > 0 else None
     sd = np.sqrt(np.diag(cov)) if cov is not None else None
     p, dq = unpack(sol.x)
     resid = tcp - reg.tcp(q + dq, p)

@@ -41,13 +41,11 @@ def per_point_condition(family, q) -> np.ndarray:
     others = [i for i in range(len(family.param_names)) if i != k]
     zrow, _ = reg.zero_x_row()
     Y = reg.Y(np.atleast_2d(np.asarray(q, float)))
-    out = []
-    for Yi in Y:
-        M = np.array([zrow[others] if r == "zero" else Yi[r, others] for r in rows])
-        with np.errstate(all="ignore"):
-            c = float(np.linalg.cond(M))
-        out.append(c if np.isfinite(c) else np.inf)
-    return np.asarray(out)
+    M = np.stack([np.broadcast_to(zrow[others], (len(Y), len(others))) if r == "zero" else Y[:, r][:, others]
+                  for r in rows], axis=1)
+    with np.errstate(all="ignore"):
+        c = np.linalg.cond(M) if len(M) else np.zeros(0)
+    return np.where(np.isfinite(c), c, np.inf)
 
 
 def per_point(family, q, tcp, zero_x) -> Identification:
@@ -61,40 +59,41 @@ def per_point(family, q, tcp, zero_x) -> Identification:
     k, coef_of, rows = recipe.isolated, recipe.coef, recipe.rows
     others = [i for i in range(len(names)) if i != k]
     zrow, zconst = reg.zero_x_row()
-    Y = reg.Y(q)
-    c = reg.c(q)
-    per, conds = [], []
-    for i in range(len(q)):
-        coef = coef_of(q[i])
-        iso = coef @ Y[i]
-        target = np.zeros(len(names))
-        target[k] = 1.0
-        if not np.allclose(iso, target, atol=1e-12):
-            raise ArmtwinError(f"per-point recipe of family {family.name!r} does not isolate "
-                               f"{names[k]} at pose {i + 1}; use --method lstsq")
-        pk = float(coef @ (tcp[i] - c[i]))
-        M, rhs = [], []
-        for r in rows:
-            if r == "zero":
-                yrow, b = zrow, float(zero_x) - zconst
-            else:
-                yrow, b = Y[i, r], tcp[i, r] - c[i, r]
-            M.append(yrow[others])
-            rhs.append(b - yrow[k] * pk)
-        M = np.asarray(M)
-        cond = float(np.linalg.cond(M))
-        if not np.isfinite(cond) or cond > SINGULAR_LIMIT:
-            raise ArmtwinError(
-                f"per-point: pose {i + 1} (q = {np.array2string(q[i], precision=4)}) gives a "
-                f"singular 3x3 system (condition number {cond:.3g}); drop it or use "
-                f"--method lstsq")
-        sol = np.linalg.solve(M, np.asarray(rhs))
-        p = np.empty(len(names))
-        p[k] = pk
-        p[others] = sol
-        per.append(p)
-        conds.append(cond)
-    P = np.asarray(per)
+    q, tcp = np.asarray(q, dtype=float), np.asarray(tcp, dtype=float)
+    Y, c = reg.Y(q), reg.c(q)                                    # (N, 3, P), (N, 3)
+    # the isolated parameter from one coordinate combination per pose
+    coef = np.array([coef_of(qi) for qi in q], dtype=float).reshape(len(q), 3)
+    iso = np.einsum("ni,nij->nj", coef, Y)
+    target = np.zeros(len(names))
+    target[k] = 1.0
+    wrong = ~np.all(np.abs(iso - target) <= 1e-12 + 1e-5 * np.abs(target), axis=1)
+    if wrong.any():
+        raise ArmtwinError(f"per-point recipe of family {family.name!r} does not isolate "
+                           f"{names[k]} at pose {int(np.argmax(wrong)) + 1}; use --method lstsq")
+    pk = np.einsum("ni,ni->n", coef, tcp - c)
+    # then the others from a 3 x 3 system per pose: the rows the recipe names
+    M = np.empty((len(q), len(rows), len(others)))
+    rhs = np.empty((len(q), len(rows)))
+    for j, r in enumerate(rows):
+        if r == "zero":
+            M[:, j] = zrow[others]
+            rhs[:, j] = float(zero_x) - zconst - zrow[k] * pk
+        else:
+            M[:, j] = Y[:, r][:, others]
+            rhs[:, j] = tcp[:, r] - c[:, r] - Y[:, r, k] * pk
+    with np.errstate(all="ignore"):
+        conds = np.linalg.cond(M) if len(q) else np.zeros(0)
+    bad = ~np.isfinite(conds) | (conds > SINGULAR_LIMIT)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ArmtwinError(
+            f"per-point: pose {i + 1} (q = {np.array2string(q[i], precision=4)}) gives a "
+            f"singular 3x3 system (condition number {conds[i]:.3g}); drop it or use "
+            f"--method lstsq")
+    per = np.empty((len(q), len(names)))
+    per[:, k] = pk
+    per[:, others] = np.linalg.solve(M, rhs[..., None])[..., 0]
+    P = per
     mean = P.mean(axis=0)
     std, cov = {}, None
     if len(P) >= 2:
@@ -104,5 +103,5 @@ def per_point(family, q, tcp, zero_x) -> Identification:
     return Identification(
         method="per-point", n_points=len(q), parameters=dict(zip(names, map(float, mean))),
         std=std, per_point=[dict(zip(names, map(float, p))) for p in P],
-        residual_rms_m=float(np.sqrt(np.mean(resid ** 2))), condition_number=max(conds),
+        residual_rms_m=float(np.sqrt(np.mean(resid ** 2))), condition_number=float(conds.max()),
         residuals=resid, covariance=cov)
