@@ -138,7 +138,7 @@ def main(argv=None):
     env.close()
 
     try:
-        import stable_baselines3 as sb3  # pyright: ignore[reportMissingImports]
+        import stable_baselines3  # noqa: F401  # pyright: ignore[reportMissingImports]
         import torch  # pyright: ignore[reportMissingImports]
         from stable_baselines3.common.env_util import make_vec_env  # pyright: ignore[reportMissingImports]
     except ImportError:

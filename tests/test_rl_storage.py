@@ -21,6 +21,7 @@ from armtwin.rl.derive import chain_tcp, grid_tcp, motion_verdicts, next_states,
 from armtwin.rl.policy_io import FORMAT, load_policy, save_policy
 from armtwin.twin import parse_scene
 from armtwin.urdf import load_robot
+from _npz import edited_npz
 
 GOAL = (0.3, 0.0, 0.2)
 
@@ -180,16 +181,7 @@ def test_policy_round_trip_derives_the_table(tmp_path):
 
 
 def _rewrite(path, **changes):
-    with np.load(path) as z:
-        data = {k: z[k] for k in z.files}
-    for k, v in changes.items():
-        if v is None:
-            data.pop(k)
-        else:
-            data[k] = v
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **data)
-    path.write_bytes(buf.getvalue())
+    edited_npz(path, path, **changes)
 
 
 def test_damaged_policy_files_are_one_line_errors(tmp_path):

@@ -9,7 +9,6 @@ import sys
 
 import numpy as np
 
-from armtwin.errors import ArmtwinError
 from armtwin.urdf import builtin_robots, load_robot
 from armtwin.values import fmt_vec  # noqa: F401  (re-exported for the command modules)
 

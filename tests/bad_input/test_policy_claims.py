@@ -15,6 +15,7 @@ import pytest
 
 from armtwin.rl import load_policy
 from armtwin.rl.planners import FAILURE, NEUTRAL
+from _npz import edited_npz
 
 TRAIN = {
     "hebi-rrr": ["hebi-rrr", "--goal", "0.3", "0", "0.2", "--tolerance", "0.15"],
@@ -35,14 +36,7 @@ def sampled(request, tmp_path_factory):
 
 
 def _write(path, data, **changes):
-    data = dict(data)
-    for k, v in changes.items():
-        if v is None:
-            data.pop(k)
-        else:
-            data[k] = v
-    np.savez_compressed(path, **data)
-    return path
+    return edited_npz(data, path, **changes)
 
 
 def _edits(data):

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from armtwin.rl.envs.defaults import FAMILY_DEFAULTS
+from _npz import edited_npz
 
 TET = "v {x} {y} {z}\nv {x2} {y} {z}\nv {x} {y2} {z}\nv {x} {y} {z2}\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 3 1 4\n"
 #: a small tetrahedron behind each arm, away from its task
@@ -70,16 +71,7 @@ def test_a_changed_or_missing_mesh_is_refused(planned, cli, tmp_path):
 
 
 def _edited(d, tmp_path, name, **changes):
-    with np.load(d / "mesh.npz") as z:
-        data = {k: z[k] for k in z.files}
-    for k, v in changes.items():
-        if v is None:
-            data.pop(k)
-        else:
-            data[k] = v
-    out = tmp_path / name
-    np.savez(out, **data)
-    return out
+    return edited_npz(d / "mesh.npz", tmp_path / name, **changes)
 
 
 def test_an_edited_task_file_is_one_error(planned, cli, tmp_path):
