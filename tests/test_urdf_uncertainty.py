@@ -156,3 +156,19 @@ def test_identify_write_params_writes_the_uncertainty(tmp_path, capsys):
     # an exact fit has no standard errors: the set claims no uncertainty rather than the old one
     base = load_robot("hebi-rrr", ["uncertainty.std.l2=0.003"])
     assert identified_params(base, fit.parameters).uncertainty is None
+
+
+def test_with_std_from_a_vanishing_std_overflows_nothing():
+    """Scaling a row whose std is subnormal (value / old overflows) keeps every entry finite."""
+    import warnings
+
+    names = ("l1", "l2", "l3", "o1")
+    tiny = 1e-157                 # its variance 1e-314 is subnormal; (0.002 / tiny) ** 2 overflows
+    cov = np.diag([tiny ** 2, 1e-6, 1e-6, 1e-6])
+    cov[0, 1] = cov[1, 0] = 0.5 * tiny * 1e-3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = LengthUncertainty(names, cov).with_std("l1", 0.002).covariance
+    assert np.all(np.isfinite(got)) and got[0, 0] == pytest.approx(4e-6)
+    assert abs(got[0, 1]) <= 0.002 * 1e-3 + 1e-18
+    assert np.linalg.eigvalsh(got).min() >= -1e-15

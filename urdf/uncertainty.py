@@ -51,9 +51,11 @@ class LengthUncertainty:
         if not value >= 0:
             raise ArmtwinError(f"uncertainty.std.{name} must be >= 0 m; got {value:g}")
         i, old = self.names.index(name), self.std[name]
-        scale = np.ones(len(self.names))
-        scale[i] = value / old if old > 0 else 0.0
-        cov = np.asarray(self.covariance, dtype=float) * np.outer(scale, scale)
+        cov = np.array(self.covariance, dtype=float)
+        # row and column i scaled by value / old, as (cov / old) * value: |cov[i, j]| <= old * std_j,
+        # so no intermediate overflows however small old is
+        row = cov[i] / old * value if old > 0 else np.zeros(len(self.names))
+        cov[i, :], cov[:, i] = row, row
         cov[i, i] = value * value
         return LengthUncertainty(self.names, cov)
 
