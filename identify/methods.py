@@ -272,7 +272,7 @@ def _lstsq(family, q, tcp, zero_x, sigma, limits, cond_limit) -> Identification:
 def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> Identification:
     """Lengths plus joint zero offsets by Levenberg-Marquardt from the lstsq fit, on chunks of
     poses (:mod:`.chunked_lm`: memory linear in a chunk, not in the poses)."""
-    from .chunked_lm import solve
+    from .chunked_lm import linearise, solve
 
     reg = regressor_for(family)
     names = tuple(family.param_names)
@@ -309,7 +309,7 @@ def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> 
     labels = names + tuple(f"q{j + 1}" for j in free)
     x0 = np.concatenate([p0, np.zeros(len(free))])
     # Identifiability of the joint problem at the start, then at the answer (R has J's singular values).
-    start, distinct = solve(chunks, x0, max_passes=0), _distinct_count(q)
+    start, distinct = linearise(chunks, x0), _distinct_count(q)
     check_identifiable(labels, start.R, n_poses=n, n_distinct=distinct,
                        jac_of_q=lambda qn: rows(qn, p0), limits=limits, cond_limit=cond_limit,
                        what="lengths and joint offsets")

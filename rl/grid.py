@@ -186,7 +186,7 @@ def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BY
     limit = _memory_limit_bytes()
     if n_states > MAX_TABLE_STATES or need > limit:
         at_once = f", {tables} tables at once" if tables > 1 else ""
-        fewer = "fewer bins or fewer --workers" if tables > 1 else "fewer bins"
+        fewer = "fewer bins or fewer workers" if tables > 1 else "fewer bins"
         raise ArmtwinError(
             f"{what}: {n_states:,} grid states need about {_gib(need)} "
             f"({bytes_per_state} B per state{at_once}); the limit is {MAX_TABLE_STATES:,} states and {_gib(limit)} "

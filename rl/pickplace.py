@@ -159,7 +159,7 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
     or leg that cannot be done. ``tolerance`` and ``held_radius`` (m) default to the robot
     family's task defaults (``Family.task_tolerance``, ``Family.task_held_radius``)."""
     from .table import build_table
-    from .targets import check_target
+    from .targets import check_task_points
 
     ps = twin.params
     tolerance = ps.family.task_tolerance if tolerance is None else float(tolerance)
@@ -171,10 +171,7 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
     twin.set_held(None)
     if twin.in_collision(home):
         raise ArmtwinError(f"home {np.round(home, 4).tolist()} collides; expected a free joint state")
-    check_target(twin, pick, "pick point")
-    twin.set_held(held_radius)
-    check_target(twin, place, "place point")
-    twin.set_held(None)
+    check_task_points(twin, pick, place, held_radius)
     grid = bins if isinstance(bins, Grid) else Grid.for_robot(ps, bins)
     free_table = build_table(twin, grid, cache_dir=cache_dir)
     twin.set_held(held_radius)

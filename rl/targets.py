@@ -50,6 +50,17 @@ def ik_solutions(ps, target, n_starts: int = 32, seed: int = 0, iterations: int 
     return q[order], err[order]
 
 
+def check_task_points(twin, pick, place, held_radius: float) -> None:
+    """:func:`check_target` for a pick-and-place task: the pick point with the gripper empty, the
+    place point carrying the sphere of ``held_radius`` (m)."""
+    check_target(twin, pick, "pick point")
+    twin.set_held(held_radius)
+    try:
+        check_target(twin, place, "place point")
+    finally:
+        twin.set_held(None)
+
+
 def check_target(twin, target, what: str = "target") -> np.ndarray:
     """A joint state of ``twin``'s arm that puts the TCP on ``target`` without a collision.
 

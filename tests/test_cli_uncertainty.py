@@ -161,7 +161,8 @@ def test_a_missing_dask_names_the_extra(tmp_path):
 
 
 def test_the_view_colours_the_plan_by_its_risk(sampled):
-    from armtwin.cli.view import plan_risk, policy_planner
+    from armtwin.cli.view import policy_planner
+    from armtwin.workflows.risk import plan_risk
 
     pf = load_policy(sampled[0])
     risk = plan_risk(pf)

@@ -102,11 +102,11 @@ def int_range(low: int, high: int, name: str = "int_range") -> _Number:
     return _Number(name, integer=True, ge=low, le=high)
 
 
-def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int | None = None) -> None:
+def check_grid_cost(n_states: int, what: str, **options) -> None:
     """:func:`armtwin.rl.grid.check_grid_cost` (imported when a command needs it, not for ``--help``)."""
-    from armtwin.rl.grid import TABLE_BYTES_PER_STATE, check_grid_cost as check
+    from armtwin.rl.grid import check_grid_cost as check
 
-    check(n_states, what, bytes_per_state=TABLE_BYTES_PER_STATE if bytes_per_state is None else bytes_per_state)
+    check(n_states, what, **options)
 
 
 def add_force_arg(parser: argparse.ArgumentParser, what: str = "existing output files") -> None:

@@ -88,7 +88,6 @@ def _cluster(args, grid):
     import os
 
     from armtwin.rl.cluster import open_client
-    from armtwin.rl.grid import check_grid_cost
 
     if args.scheduler is not None:
         return open_client(scheduler=args.scheduler, quiet=True)
@@ -274,7 +273,7 @@ def cmd_run(args) -> int:
     result = {"steps": run.steps, "final_q": run.path_q[-1], "final_tcp": tcp, "goal": pf.goal,
               "distance": dist, "reached": bool(run.succeeded and dist <= pf.tolerance + 1e-9),
               "collided": collided or run.failed, "path": run.path_q if args.json else None}
-    from .view import plan_risk
+    from armtwin.workflows.risk import plan_risk
 
     risk = plan_risk(pf) if args.view else None
     _play(args, ps, scene, run.path_q, [("goal", pf.goal, pf.tolerance)],

@@ -58,6 +58,7 @@ def policy_planner(path: str, ps, scene, max_steps: int = 500):
     scene raises ArmtwinError.
     """
     from armtwin.rl import load_policy
+    from armtwin.workflows.risk import plan_risk
     from armtwin.workflows.rollout import rollout_from
 
     if max_steps < 1:
@@ -77,19 +78,6 @@ def policy_planner(path: str, ps, scene, max_steps: int = 500):
         return grid.q(run.states), table_tcp[run.states], None if risk is None else risk[run.states]
 
     return planner, np.asarray(pol.goal, dtype=float), float(pol.tolerance), scene
-
-
-def plan_risk(pol):
-    """(S,) per state: the larger of its collision probability and its planned move's, and 1
-    where the nominal table says the state or that move collides (None for a policy trained
-    without --samples)."""
-    if pol.collision_probability is None:
-        return None
-    S = pol.grid.n_states
-    rows, action = np.arange(S), pol.policy.astype(np.int64)
-    risk = np.maximum(pol.collision_probability, pol.motion_collision_probability[rows, action])
-    nominal = np.asarray(pol.collides, dtype=bool) | np.asarray(pol.table.failure_mask())[rows, action]
-    return np.where(nominal, np.float32(1.0), risk)
 
 
 def cmd_view(args) -> int:

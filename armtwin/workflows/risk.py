@@ -11,7 +11,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-__all__ = ["SAMPLES", "explain_uncertainty", "uncertain_path_states"]
+__all__ = ["SAMPLES", "explain_uncertainty", "plan_risk", "uncertain_path_states"]
 
 #: twins drawn from the uncertainty to label the paths' states
 SAMPLES = 16
@@ -59,3 +59,16 @@ def explain_uncertainty(pf, samples_q, samples_tcp, *, zero_x=None, seed: int = 
         after = uncertain_path_states(fitted, scene, paths, samples=samples, seed=seed)
         after["lengths"] = dict(fitted.lengths)
     return {"before": before, "after": after}
+
+
+def plan_risk(pol):
+    """(S,) per state of a policy file: the larger of its collision probability and its planned
+    move's, and 1 where the nominal table says the state or that move collides (what the view
+    colours; None for a policy trained without sampled twins)."""
+    if pol.collision_probability is None:
+        return None
+    S = pol.grid.n_states
+    rows, action = np.arange(S), pol.policy.astype(np.int64)
+    risk = np.maximum(pol.collision_probability, pol.motion_collision_probability[rows, action])
+    nominal = np.asarray(pol.collides, dtype=bool) | np.asarray(pol.table.failure_mask())[rows, action]
+    return np.where(nominal, np.float32(1.0), risk)

@@ -124,15 +124,10 @@ class PickPlaceEnv(TableEnv):
             raise
 
     def _set_points(self, pick, place) -> None:
-        from ..targets import check_target
+        from ..targets import check_task_points
 
         pick, place = as_xyz(pick, "pick point"), as_xyz(place, "place point")
-        check_target(self.twin, pick, "pick point")    # as pick-place checks them: clear, reachable freely
-        self.twin.set_held(self.held_radius)
-        try:
-            check_target(self.twin, place, "place point")
-        finally:
-            self.twin.set_held(None)
+        check_task_points(self.twin, pick, place, self.held_radius)    # as pick-place checks them
         name = self.twin.params.name
         what = f"pick {np.round(pick, 4).tolist()} / place {np.round(place, 4).tolist()} for {name}"
         S = self.grid.n_states

@@ -76,7 +76,7 @@ def test_an_edited_claim_of_free_is_refused_by_every_reader(sampled, cli, tmp_pa
 def test_the_risk_colour_is_one_where_the_nominal_table_collides(sampled, tmp_path):
     """Probabilities of 0 at states the nominal table says collide change no plan (the robust
     table collides there anyway), so such a file loads; the view still colours them 1."""
-    from armtwin.cli.view import plan_risk
+    from armtwin.workflows.risk import plan_risk
 
     path, data = sampled
     pf = load_policy(path)
