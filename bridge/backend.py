@@ -67,10 +67,21 @@ class BaseBackend:
 
     n_joints = 3
     connected = False
+
+    def connect(self) -> None:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
     #: the finest joint step the device commands and reports, per model joint (rad, or m for a
     #: prismatic joint); None: finer than any tolerance asked of it. The safety layer never waits
     #: for a joint to settle closer to its target than this allows.
-    resolution: "np.ndarray | None" = None
+    @property
+    def resolution(self) -> "np.ndarray | None":
+        return None
 
     def clock(self) -> float:
         return time.monotonic()

@@ -101,7 +101,9 @@ class SimGripper:
 
     def object_positions(self) -> list[np.ndarray]:
         """Where the objects are now (a held one is at the arm's true TCP)."""
-        tcp = self.sim.true_tcp() if self.holding is not None else None
+        if self.holding is None:
+            return list(self.objects)
+        tcp = self.sim.true_tcp()
         return [tcp if i == self.holding else o for i, o in enumerate(self.objects)]
 
     def close_grip(self) -> str:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import time
+from typing import Any
 
 import numpy as np
 
@@ -96,15 +97,15 @@ class HebiBackend(BaseBackend):
         self.mapping = mapping
         self.family = family
         self.names = list(names)
-        self.group = group
+        self.group: Any = group          # a hebi.Group once connected
         self.imitation = bool(imitation)    # hebi-py's offline group instead of modules on the LAN
         self.lookup_wait_s = lookup_wait_s
         self.lookup_timeout_ms = int(lookup_timeout_ms)
         self.feedback_timeout_ms = int(feedback_timeout_ms)
         self.command_lifetime_ms = int(command_lifetime_ms)
         self.feedback_hz = float(feedback_hz)
-        self._fbk = None
-        self._cmd = None
+        self._fbk: Any = None
+        self._cmd: Any = None
         self._n = 0
         self._last = JointState(0.0, np.zeros(3), None, 0, False)
 

@@ -97,8 +97,10 @@ class SerialLink:
         """One parsed line, or None on timeout / a bad line (counted). Raises SerialException.
         With ``deadline`` (``time.monotonic()``), the wait for the line ends by then."""
         ser = self.ser
+        if ser is None:
+            raise _serial().SerialException("the serial link is closed")
         cut = deadline is not None and deadline - time.monotonic() < self.timeout_s
-        if cut:
+        if cut and deadline is not None:
             ser.timeout = max(deadline - time.monotonic(), 0.0)
         try:
             raw = ser.readline()

@@ -334,7 +334,7 @@ class SafeArm:
             start = self.last.q if self.last is not None else path[0]
             pts = np.vstack([start, path])
             steps = np.sum(np.max(np.abs(np.diff(pts, axis=0)) / self.max_step, axis=1))
-            timeout_s = 2.0 * steps * self.period + 5.0
+            timeout_s = float(2.0 * steps * self.period + 5.0)
         return self._drive(list(path), settle_tol, timeout_s)
 
     def __enter__(self):

@@ -17,11 +17,15 @@ from __future__ import annotations
 import collections
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .backend import BaseBackend, JointState, check_command
 from .errors import BridgeFault
+
+if TYPE_CHECKING:
+    from armtwin.twin import Twin
 
 
 @dataclass
@@ -71,7 +75,7 @@ class SimBackend(BaseBackend):
         self._script = None
         q0 = np.zeros(3) if initial_q is None else np.asarray(initial_q, dtype=float)
         self._q0 = np.clip(q0, true_ps.lower, true_ps.upper)
-        self.twin = None
+        self.twin: "Twin | None" = None
         self.written: collections.deque = collections.deque(maxlen=100_000)   # (t, q_target) sent
         self.n_stops = 0
         self._calls = 0
@@ -201,6 +205,8 @@ class SimBackend(BaseBackend):
 
     def true_tcp(self) -> np.ndarray:
         """The true TCP now, from the true robot's PyBullet twin."""
+        if self.twin is None:
+            raise BridgeFault("disconnected", "the sim backend is not connected; call connect() first")
         return self.twin.tcp(self.q_true)
 
     def measure_tcp(self) -> np.ndarray:

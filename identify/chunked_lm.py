@@ -12,7 +12,7 @@ last column is ``Q^T r`` — with the accuracy of a QR of the whole matrix (no n
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Callable, Iterable, cast
 
 import numpy as np
 
@@ -40,7 +40,7 @@ def linearise(chunks: ChunkFn, x: np.ndarray) -> Linearised:
     for r, J in chunks(x):
         r = np.asarray(r, dtype=float).ravel()
         J = np.asarray(J, dtype=float).reshape(len(r), k)
-        acc = np.linalg.qr(np.vstack([acc, np.column_stack([J, r])]), mode="r")
+        acc = cast(np.ndarray, np.linalg.qr(np.vstack([acc, np.column_stack([J, r])]), mode="r"))
         cost += float(r @ r)
         rows += len(r)
     R = np.zeros((k + 1, k + 1))

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from typing import Any, cast
+
 import numpy as np
 import scipy.linalg
 import scipy.optimize
@@ -152,7 +154,7 @@ def _r_factor(A: np.ndarray) -> np.ndarray:
     ``full_matrices=True`` builds a rows x rows matrix: 65 TiB for 10^6 poses)."""
     if A.shape[0] <= A.shape[1]:
         return A
-    return np.linalg.qr(A, mode="r")
+    return cast(np.ndarray, np.linalg.qr(A, mode="r"))
 
 
 def check_identifiable(names, A, *, n_poses, n_distinct, jac_of_q, limits=None,
@@ -251,7 +253,7 @@ def _lstsq(family, q, tcp, zero_x, sigma, limits, cond_limit) -> Identification:
     cond = check_identifiable(names, A, n_poses=len(q), n_distinct=_distinct_count(q),
                               jac_of_q=lambda qn: reg.Y(qn), limits=limits,
                               cond_limit=cond_limit)
-    p, _, _, _ = scipy.linalg.lstsq(A, b)
+    p = cast(Any, scipy.linalg.lstsq(A, b))[0]
     r = A @ p - b
     dof = A.shape[0] - A.shape[1]
     ata_inv = scipy.linalg.inv(A.T @ A)

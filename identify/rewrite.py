@@ -67,7 +67,7 @@ def urdf_with_lengths(urdf_text_or_path, family, lengths, *, geometry=None, name
     ``(joint, axis, old, new)`` for every origin component whose value changed, and
     ``(link, "shape", old dims, new dims)`` for every generated shape that was resized.
     """
-    from lxml import etree
+    import lxml.etree as etree
 
     names = tuple(family.param_names)
     missing = [k for k in names if k not in lengths]

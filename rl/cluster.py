@@ -23,7 +23,7 @@ import os
 import re
 import sys
 from contextlib import contextmanager
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence, cast
 
 from armtwin.errors import ArmtwinError
 
@@ -124,7 +124,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None, *, qui
                 # no dashboard; the scheduler's HTTP server (health checks) on a free port, so a busy
                 # 8787 (another cluster, a notebook) is no "Port 8787 is already in use" warning
                 cluster = distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                                   processes=True, dashboard_address=None,
+                                                   processes=True, dashboard_address=cast(Any, None),
                                                    scheduler_kwargs={"dashboard": False, "dashboard_address": ":0"},
                                                    silence_logs=logging.CRITICAL if quiet else logging.WARNING)
                 client = distributed.Client(cluster, timeout=timeout)
@@ -212,7 +212,9 @@ def _lost(client, n: int, exc) -> ArmtwinError:
 
 def _gather(futures, client, progress, desc):
     distributed = import_distributed()
-    lost = (distributed.CancelledError, distributed.comm.CommClosedError)   # a lost scheduler cancels every future
+    from distributed.comm.core import CommClosedError
+
+    lost = (distributed.CancelledError, CommClosedError)   # a lost scheduler cancels every future
     index = {f.key: i for i, f in enumerate(futures)}
     bar = _bar(len(futures), progress, desc)
     try:

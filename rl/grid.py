@@ -11,6 +11,8 @@ would leave the grid leaves the state unchanged (the neutral "stay").
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from armtwin.errors import ArmtwinError
@@ -86,7 +88,7 @@ class Grid:
             raise ArmtwinError(f"bin indices must end in a dimension of {N_JOINTS}; got shape {idx.shape}")
         if np.any(idx < 0) or np.any(idx >= self.bins):
             raise ArmtwinError(f"bin index outside the grid; expected 0 <= idx < {self.shape}")
-        return np.ravel_multi_index(tuple(np.moveaxis(idx, -1, 0)), self.shape).astype(np.int64)
+        return np.asarray(np.ravel_multi_index(tuple(np.moveaxis(idx, -1, 0)), self.shape), dtype=np.int64)
 
     def decode(self, s) -> np.ndarray:
         """Flat states ``(...)`` -> per-joint bin indices ``(..., 3)`` (int64)."""
@@ -126,8 +128,9 @@ class Grid:
         """The grid this one is a :meth:`slab` of (itself for a grid of its own)."""
         return self if self._whole is None else self._whole
 
-    def nearest(self, q) -> np.ndarray:
-        """The flat state nearest (per joint) to joint values ``q`` (..., 3); clipped to the grid."""
+    def nearest(self, q) -> Any:
+        """The flat state nearest (per joint) to joint values ``q`` (..., 3); clipped to the grid:
+        an int64 array of the leading shape, or an ``int`` for a single joint state."""
         q = np.asarray(q, dtype=np.float64)
         if q.shape[-1:] != (N_JOINTS,):
             raise ArmtwinError(f"joint values must end in a dimension of {N_JOINTS}; got shape {q.shape}")

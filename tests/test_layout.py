@@ -163,3 +163,44 @@ def test_dask_is_imported_only_inside_functions():
             if any(n.split(".")[0] in ("dask", "distributed") for n in names) and id(node) not in inside:
                 offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert not offenders, f"dask imported at module level: {offenders}"
+
+
+def _pyright_config() -> dict:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pyright"]
+
+
+def _checked_files() -> list[Path]:
+    """The .py files basedpyright's include/exclude select, as pyright walks them: it does not
+    descend into symlinked folders, so a file reached only through a link is never checked."""
+    import fnmatch
+
+    cfg = _pyright_config()
+    exclude = [p.rstrip("/") for p in cfg.get("exclude", [])]
+
+    def excluded(rel: str) -> bool:
+        return any(fnmatch.fnmatch(rel, pat) or rel == pat or rel.startswith(pat + "/") or
+                   fnmatch.fnmatch(rel, pat + "/*") for pat in exclude)
+
+    out = []
+    for inc in cfg["include"]:
+        for path in sorted((ROOT / inc).rglob("*.py")):
+            rel = path.relative_to(ROOT)
+            linked = any((ROOT / Path(*rel.parts[:i])).is_symlink() for i in range(1, len(rel.parts)))
+            if not linked and not excluded(rel.as_posix()):
+                out.append(path)
+    return out
+
+
+def test_every_python_file_is_type_checked_exactly_once():
+    """Every .py file of the repository (the firmware's host tests aside) is in basedpyright's
+    selection once by its real path: the five parts by their own folders, never through
+    ``armtwin/<part>`` links (which pyright would skip, or a second include would check twice)."""
+    checked = [p.resolve() for p in _checked_files()]
+    assert len(checked) == len(set(checked)), "a file is selected twice"
+    every = {p.resolve() for p in ROOT.rglob("*.py")
+             if ".git" not in p.parts and "firmware" not in p.parts and "build" not in p.parts
+             and not any(part.startswith(".") for part in p.relative_to(ROOT).parts)}
+    missing = sorted(str(p.relative_to(ROOT)) for p in every - set(checked))
+    assert not missing, f"never type-checked: {missing}"

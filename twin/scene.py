@@ -33,6 +33,7 @@ import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -89,7 +90,8 @@ class Obstacle:
         except Exception as exc:  # trimesh raises many types (IndexError for a face past the vertices)
             raise ArmtwinError(f"{where}: cannot load it ({type(exc).__name__}: {exc}); expected an STL, OBJ "
                                "or PLY triangle mesh") from None
-        return check_mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), where, scale=self.scale)
+        tri = cast("trimesh.Trimesh", mesh)   # force="mesh": one Trimesh
+        return check_mesh(np.asarray(tri.vertices), np.asarray(tri.faces), where, scale=self.scale)
 
 
 def check_mesh(vertices, faces, where: str, *, scale: float = 1.0):

@@ -64,12 +64,12 @@ class Twin:
         self.scene: Scene = load_scene(scene, family=self.params.family.name)
         self._owns_client = client is None
         if client is None:
-            client = pb.connect(pb.DIRECT)
+            client = int(pb.connect(pb.DIRECT))
             if client < 0:
                 raise ArmtwinError("cannot start a PyBullet DIRECT client")
         else:
             pb.resetSimulation(physicsClientId=client)
-        self.client = client
+        self.client: int = client
         self._closed = False
         self.urdf_text = read_text_file(urdf_path, "URDF file") if urdf_path else self.params.urdf()
         self.robot_id = self._load_urdf(self.urdf_text)
@@ -132,7 +132,8 @@ class Twin:
 
     def _make_obstacle(self, ob: Obstacle) -> int:
         if ob.shape == "box":
-            return self._make_body(pb.GEOM_BOX, {"halfExtents": [s / 2 for s in ob.size]}, ob.position, ob.rpy)
+            size = ob.size if ob.size is not None else (0.0, 0.0, 0.0)    # a parsed box always has one
+            return self._make_body(pb.GEOM_BOX, {"halfExtents": [s / 2 for s in size]}, ob.position, ob.rpy)
         if ob.shape == "sphere":
             return self._make_body(pb.GEOM_SPHERE, {"radius": ob.radius}, ob.position, ob.rpy)
         if ob.shape == "cylinder":
@@ -171,9 +172,9 @@ class Twin:
     @property
     def checked_pairs(self) -> list[tuple[str, str]]:
         """Every (link, link) and (link, obstacle) pair the twin checks."""
-        links = sorted(self.link_index, key=self.link_index.get)
-        pairs = [tuple(sorted(p)) for p in itertools.combinations(links, 2)]
-        pairs += [tuple(sorted((l, o))) for l in links for o in self.obstacle_ids]
+        links = sorted(self.link_index, key=self.link_index.__getitem__)
+        pairs: list[tuple[str, str]] = [(min(a, b), max(a, b)) for a, b in itertools.combinations(links, 2)]
+        pairs += [(min(l, o), max(l, o)) for l in links for o in self.obstacle_ids]
         return [p for p in pairs if p not in self.allowed_pairs]
 
     # ------------------------------------------------------------------ state

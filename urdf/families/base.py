@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, cast
 
 import numpy as np
 
@@ -136,7 +136,7 @@ class Family:
     def _fk(self) -> Callable:
         import sympy as sp
 
-        return sp.lambdify((*self.q_symbols, *self.p_symbols), list(self.tcp_expr), modules="numpy", cse=True)
+        return sp.lambdify((*self.q_symbols, *self.p_symbols), list(cast(Any, self.tcp_expr)), modules="numpy", cse=True)
 
     @property
     def n_joints(self) -> int:
