@@ -14,17 +14,22 @@ from .execute import ExecuteReport, execute_path
 from .gripper import LinkGripper, SerialGripper, SimGripper, open_gripper
 from .hebi_backend import HebiBackend, mstop_triggered
 from .log import SampleLog
+from .matching import MatchedTcp, MatchStats, TcpMatcher
 from .makeblock import MakeblockBackend, SerialLink
 from .measuring import measure, prompt_tcp_source, sim_tcp_source, stream_tcp_source
 from .mirroring import MirrorStats, Sampler, mirror
 from .registry import BACKENDS, open_backend, register_backend
 from .safety import SafeArm
-from .sim import SimBackend, SimFaults
+from .sim import SimBackend, SimFaults, parse_drift
+from .tcp_source import (LineTcpSource, SimTracker, TcpLineError, TcpSample, TcpSource, TcpSourceStats, open_tcp_source,
+                         parse_tcp_line)
 
 __all__ = [
     "BACKENDS", "Backend", "BaseBackend", "BridgeFault", "ExecuteReport", "FAULT_KINDS", "FirmwareEmulator",
-    "HebiBackend", "JointMapping", "JointState", "LinkGripper", "MakeblockBackend", "MirrorStats", "ProtocolError",
-    "SafeArm", "SampleLog", "Sampler", "SerialGripper", "SerialLink", "SimBackend", "SimFaults", "SimGripper",
-    "check_command", "execute_path", "measure", "mirror", "mstop_triggered", "open_backend", "open_gripper",
-    "prompt_tcp_source", "register_backend", "sim_tcp_source", "stream_tcp_source",
+    "HebiBackend", "JointMapping", "JointState", "LineTcpSource", "LinkGripper", "MakeblockBackend", "MatchStats",
+    "MatchedTcp", "MirrorStats", "ProtocolError", "SafeArm", "SampleLog", "Sampler", "SerialGripper", "SerialLink",
+    "SimBackend", "SimFaults", "SimGripper", "SimTracker", "TcpLineError", "TcpMatcher", "TcpSample", "TcpSource",
+    "TcpSourceStats", "check_command", "execute_path", "measure", "mirror", "mstop_triggered", "open_backend",
+    "open_gripper", "open_tcp_source", "parse_drift", "parse_tcp_line", "prompt_tcp_source", "register_backend",
+    "sim_tcp_source", "stream_tcp_source",
 ]

@@ -8,6 +8,14 @@ Time is the backend's own clock: wall time (``realtime=True``) or a virtual cloc
 - so the safety layer, the mirror loop and the demo run many moves far faster than real
 time with identical results for a given seed.
 
+The tracker (:meth:`SimBackend.measure_tcp`, :meth:`SimBackend.measure_tcp_stamped`;
+:class:`armtwin.bridge.tcp_source.SimTracker` polls it at a rate) adds Gaussian noise
+(``tcp_noise``), glitches (``faults.tcp_glitch_rate``: the fraction of measurements off by
+``faults.tcp_glitch_size`` m in a random direction) and follows a ``drift`` of the true lengths
+(``"l3=+0.001/60"``: l3 grows by 1 mm per 60 s of the backend's clock from connect), applied to
+the true arm's kinematics exactly (the TCP is affine in the lengths: the PyBullet TCP plus
+``fk(q, p(t)) - fk(q, p(0))``); the true arm's collision shapes keep their lengths.
+
 ``motion="sweep"`` makes the arm follow a scripted, collision-free motion about its home pose
 until the first command arrives (:func:`sweep_motion`), so mirroring a simulated arm shows
 something; the gripper of the simulated arm is :class:`armtwin.bridge.gripper.SimGripper`.
@@ -20,8 +28,49 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armtwin.errors import ArmtwinError
+from armtwin.values import finite
+
 from .backend import BaseBackend, JointState, check_command
 from .errors import BridgeFault
+
+#: m/s: the fastest drift of a length the simulated arm accepts
+MAX_DRIFT_M_PER_S = 0.01
+
+
+def parse_drift(spec, names) -> dict[str, float]:
+    """Drift rates (m/s) by length name from ``"l3=+0.001/60"`` (metres per seconds; several
+    comma-separated; ``"l3=+0.00002"``: per second) or a mapping name -> m/s. ``names``: the
+    robot's length names."""
+    names = tuple(names)
+    expected = (f"expected NAME=METRES/SECONDS (l3=+0.001/60: l3 grows by 1 mm per minute), NAME one of "
+                f"{', '.join(names)}, at most {MAX_DRIFT_M_PER_S:g} m/s")
+    if spec is None or spec == "":
+        return {}
+    if hasattr(spec, "items"):
+        items = [(str(k), v) for k, v in spec.items()]
+    else:
+        items = []
+        for part in str(spec).split(","):
+            name, sep, value = part.strip().partition("=")
+            if not sep:
+                raise ArmtwinError(f"drift {part.strip()!r}: {expected}")
+            num, slash, den = value.partition("/")
+            try:
+                rate = finite(num.strip(), "drift") / (finite(den.strip(), "drift", positive=True) if slash else 1.0)
+            except ArmtwinError:
+                raise ArmtwinError(f"drift {part.strip()!r}: {expected}") from None
+            items.append((name.strip(), rate))
+    out: dict[str, float] = {}
+    for name, value in items:
+        try:
+            rate = finite(value, "drift")
+        except ArmtwinError:
+            raise ArmtwinError(f"drift of {name!r} is {value!r}: {expected}") from None
+        if name not in names or name in out or abs(rate) > MAX_DRIFT_M_PER_S:
+            raise ArmtwinError(f"drift {name}={rate:g} m/s: {expected}" + (" (given twice)" if name in out else ""))
+        out[name] = rate
+    return out
 
 
 @dataclass
@@ -33,6 +82,8 @@ class SimFaults:
     and its sequence number, like a hung driver. ``disconnect_after``: the N-th read / write /
     measure call after connect raises ``disconnected``. ``feedback_offset``: added to the
     reported joints (a mis-zeroed encoder). ``stall_joint``: that joint (0-based) stops moving.
+    ``tcp_glitch_rate``: the fraction of TCP measurements that are glitches (a tracker losing its
+    marker), each ``tcp_glitch_size`` m off in a random direction.
     """
 
     no_device: bool = False
@@ -41,6 +92,8 @@ class SimFaults:
     disconnect_after: int | None = None
     feedback_offset: np.ndarray | None = None
     stall_joint: int | None = None
+    tcp_glitch_rate: float = 0.0
+    tcp_glitch_size: float = 0.05
 
 
 class SimBackend(BaseBackend):
@@ -50,7 +103,7 @@ class SimBackend(BaseBackend):
 
     def __init__(self, true_ps, scene=None, *, rate_hz: float = 100.0, feedback_noise: float = 0.0,
                  tcp_noise: float = 0.001, latency_s: float = 0.0, seed=None, faults: SimFaults | dict | None = None,
-                 realtime: bool = True, initial_q=None, motion: str | None = None):
+                 realtime: bool = True, initial_q=None, motion: str | None = None, drift=None):
         if not rate_hz > 0:
             raise BridgeFault("command", f"rate_hz must be > 0; got {rate_hz}")
         if feedback_noise < 0 or tcp_noise < 0 or latency_s < 0:
@@ -64,6 +117,12 @@ class SimBackend(BaseBackend):
         self.latency_s = float(latency_s)
         self.rng = np.random.default_rng(seed)
         self.faults = faults if isinstance(faults, SimFaults) else SimFaults(**(faults or {}))
+        #: m/s by length name: the true arm's lengths change at these rates (:func:`parse_drift`)
+        self.drift = parse_drift(drift, true_ps.family.param_names)
+        self._drift_rates = np.array([self.drift.get(k, 0.0) for k in true_ps.family.param_names])
+        self.n_tcp_glitches = 0
+        #: time stamps (the measured state's tick) of the glitched TCP measurements, newest last
+        self.tcp_glitch_times: collections.deque = collections.deque(maxlen=100_000)
         self.realtime = bool(realtime)
         if motion not in (None, "none", "sweep"):
             raise BridgeFault("command", f"unknown scripted motion {motion!r}; expected 'sweep' or 'none'")
@@ -199,17 +258,51 @@ class SimBackend(BaseBackend):
         self._advance()
         return self._q.copy()
 
-    def true_tcp(self) -> np.ndarray:
-        """The true TCP now, from the true robot's PyBullet twin."""
-        return self.twin.tcp(self.q_true)
+    def true_lengths(self, t: float | None = None) -> dict[str, float]:
+        """The true arm's lengths at time ``t`` of the backend's clock (default now): the true
+        parameter set's plus the drift."""
+        tt = self.clock() if t is None else float(t)
+        p = self.true_ps.p + self._drift_rates * tt
+        return dict(zip(self.true_ps.family.param_names, map(float, p)))
 
-    def measure_tcp(self) -> np.ndarray:
-        """A TCP measurement: the true TCP plus isotropic Gaussian noise (``tcp_noise`` m)."""
+    def _true_tcp_at(self, q: np.ndarray, t: float) -> np.ndarray:
+        if self.twin is None:
+            raise BridgeFault("disconnected", "simulated arm is not connected; call connect() first")
+        xyz = np.asarray(self.twin.tcp(q), dtype=float)
+        if self.drift:
+            fam, p0 = self.true_ps.family, self.true_ps.p
+            xyz = xyz + fam.fk(q, p0 + self._drift_rates * t) - fam.fk(q, p0)
+        return xyz
+
+    def true_tcp(self) -> np.ndarray:
+        """The true TCP now, from the true robot's PyBullet twin (and the drift)."""
+        q = self.q_true
+        return self._true_tcp_at(q, self._k * self.period)
+
+    def measure_tcp_stamped(self) -> tuple[float, np.ndarray]:
+        """A TCP measurement and its time stamp: the tick of the arm state it measured (the
+        arm's state is constant between ticks). The true TCP plus isotropic Gaussian noise
+        (``tcp_noise`` m), and now and then a glitch (``faults.tcp_glitch_rate``)."""
         self._count_call()
-        xyz = self.true_tcp()
+        q = self.q_true
+        t = self._k * self.period
+        xyz = self._true_tcp_at(q, t)
         if self.tcp_noise:
             xyz = xyz + self.rng.normal(0.0, self.tcp_noise, 3)
-        return xyz
+        rate, size = float(self.faults.tcp_glitch_rate), float(self.faults.tcp_glitch_size)
+        if not (0.0 <= rate <= 1.0 and 0.0 <= size <= 10.0):
+            raise BridgeFault("command", f"tcp_glitch_rate must be in [0, 1] and tcp_glitch_size in [0, 10] m; "
+                                         f"got {rate} and {size}")
+        if rate > 0 and self.rng.random() < rate:
+            d = self.rng.normal(size=3)
+            xyz = xyz + size * d / np.linalg.norm(d)
+            self.n_tcp_glitches += 1
+            self.tcp_glitch_times.append(t)
+        return t, xyz
+
+    def measure_tcp(self) -> np.ndarray:
+        """A TCP measurement (:meth:`measure_tcp_stamped` without the stamp)."""
+        return self.measure_tcp_stamped()[1]
 
 
 #: s: the period of the scripted sweep (joint 1; joints 2 and 3 at two and three times its rate)

@@ -8,16 +8,22 @@ Public API::
     suggest_poses(family, p_nominal, candidates_q, k, *, given_q=None) -> indices
     rewrite_urdf(urdf_text_or_path, family, lengths, out_path, *, force=False, geometry=None, name=None) -> changes
     explain(ps, samples_q, samples_tcp, *, zero_x=None) -> ExplainResult
+    OnlineEstimator(model, *, zero_x=None, prior=None, prior_std=None, forget=1.0, gate_sigmas=5.0)
+        .add(q, tcp, sigma, t) -> OnlineUpdate; .next_pose(candidates_q); .moved(reference, configurations_q)
+    RecursiveLeastSquares(names, ...).add(rows, rhs, sigma, t) -> OnlineUpdate
 """
 from .explanation import ExplainResult, explain
 from .measurements import Measurements, read_measurements
 from .methods import CONDITION_LIMIT, METHODS, Identification, identify
+from .online import AffineModel, OnlineEstimator
 from .perpoint import per_point
 from .poses import lattice, suggest_poses
 from .regressor import Regressor, regressor_for
 from .rewrite import rewrite_urdf, urdf_with_lengths, write_params
+from .rls import MoveVerdict, NextPose, OnlineUpdate, RecursiveLeastSquares, chi2_threshold, equivalent_sigmas
 
-__all__ = ["CONDITION_LIMIT", "ExplainResult", "Identification", "METHODS", "Measurements",
-           "Regressor", "explain", "identify", "lattice", "per_point", "read_measurements",
-           "regressor_for", "rewrite_urdf", "suggest_poses", "urdf_with_lengths",
+__all__ = ["AffineModel", "CONDITION_LIMIT", "ExplainResult", "Identification", "METHODS", "Measurements",
+           "MoveVerdict", "NextPose", "OnlineEstimator", "OnlineUpdate", "RecursiveLeastSquares", "Regressor",
+           "chi2_threshold", "equivalent_sigmas", "explain", "identify", "lattice", "per_point",
+           "read_measurements", "regressor_for", "rewrite_urdf", "suggest_poses", "urdf_with_lengths",
            "write_params"]
