@@ -99,6 +99,10 @@ class OnlineEstimator:
         return self.rls.add(Y, xyz - c, sigma, t)
 
     # views ------------------------------------------------------------------------------------
+    def snapshot(self, t: float = math.nan) -> OnlineUpdate:
+        """The estimator now (verdict ``"state"``): for a status line between samples."""
+        return self.rls.snapshot(t)
+
     @property
     def p(self) -> np.ndarray | None:
         return self.rls.p
