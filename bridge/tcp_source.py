@@ -189,12 +189,16 @@ class LineTcpSource:
     ``frames``: the frame names accepted in a line's ``frame`` field (None: any); ``clock``: the
     arm's clock (``backend.clock``) the stamps are checked against; a stamp older than
     ``max_age_s`` or not after the previous accepted one is "stale", one more than
-    ``max_future_s`` ahead "future".
+    ``max_future_s`` ahead "future". ``default_sigma`` (m): the standard error of lines that
+    carry none (None: their samples have ``sigma=None``).
     """
 
     def __init__(self, spec: str, *, frames: Sequence[str] | None = None, clock: Callable[[], float] = time.monotonic,
                  clock_offset: float = 0.0, max_age_s: float = 1.0, max_future_s: float = 0.5,
-                 max_line_bytes: int = MAX_LINE_BYTES):
+                 max_line_bytes: int = MAX_LINE_BYTES, default_sigma: float | None = None):
+        if default_sigma is not None and not (math.isfinite(default_sigma) and 0 < default_sigma <= MAX_SIGMA_M):
+            raise ArmtwinError(f"the default TCP standard error must be in (0, {MAX_SIGMA_M:g}] m; got {default_sigma}")
+        self.default_sigma = None if default_sigma is None else np.full(3, float(default_sigma))
         self.spec = str(spec)
         self.frames = None if frames is None else tuple(frames)
         self.clock = clock
@@ -309,7 +313,8 @@ class LineTcpSource:
             return None
         self._last_t = t
         self.stats.accepted += 1
-        return TcpSample(t, s.xyz, s.sigma, s.frame)
+        sigma = s.sigma if s.sigma is not None or self.default_sigma is None else self.default_sigma.copy()
+        return TcpSample(t, s.xyz, sigma, s.frame)
 
     def poll(self, timeout_s: float = 0.0) -> list[TcpSample]:
         """The samples that arrived (waiting up to ``timeout_s`` for the first), in order."""

@@ -88,9 +88,12 @@ class OnlineEstimator:
         return np.asarray(self.model.Y(qa), dtype=float), np.asarray(self.model.c(qa), dtype=float).reshape(-1)
 
     def add(self, q: Sequence[float] | np.ndarray, tcp: Sequence[float] | np.ndarray,
-            sigma: float | Sequence[float] | np.ndarray, t: float = math.nan) -> OnlineUpdate:
+            sigma: float | Sequence[float] | np.ndarray | None, t: float = math.nan) -> OnlineUpdate:
         """One observation: joints ``q``, measured TCP (3,) m in the base frame, its standard
         error (scalar or per axis, m) and time stamp ``t`` (s)."""
+        if sigma is None:
+            raise ArmtwinError("a TCP observation needs its standard error sigma (m); got None (give the TCP "
+                               "source a default sigma)")
         Y, c = self.rows(q)
         xyz = _vec(tcp, "measured TCP")
         if xyz.shape != c.shape:

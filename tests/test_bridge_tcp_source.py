@@ -78,7 +78,7 @@ def _drain(src, want, tries=50):
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_udp_lines_every_bad_kind_counted_never_a_crash(robot):
     clock = Clock(100.0)
-    with LineTcpSource("udp://127.0.0.1:0", frames=(robot,), clock=clock, max_age_s=1.0) as src:
+    with LineTcpSource("udp://127.0.0.1:0", frames=(robot,), clock=clock, max_age_s=1.0, default_sigma=0.001) as src:
         addr = src.address
         assert addr is not None and addr[1] > 0
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -103,6 +103,7 @@ def test_udp_lines_every_bad_kind_counted_never_a_crash(robot):
             tx.close()
     assert [s.t for s in got] == [g[0] for g in good]
     assert np.allclose([s.xyz for s in got], [g[1] for g in good])
+    assert [None if s.sigma is None else s.sigma.tolist() for s in got] == [[0.001] * 3, [0.001] * 3, [0.002] * 3]
     st = src.stats
     assert st.lines == 10 and st.accepted == 3
     assert st.rejected == {"garbage": 1, "nonfinite": 1, "stale": 2, "future": 1, "frame": 1, "oversize": 1}
@@ -126,6 +127,7 @@ def test_serial_lines_on_a_pseudo_terminal():
         os.write(leader, b"y" * 50 + b"\n" + _line(9.95, [0.2, 0.2, 0.2]))
         got = _drain(src, 4)
         assert [s.t for s in got] == [9.9, 9.95] and np.allclose(got[0].xyz, [0.1, 0.2, 0.3])
+        assert got[0].sigma is None                                         # no default_sigma given
         assert src.stats.rejected == {"garbage": 1, "oversize": 1} and src.stats.lines == 4
         os.close(leader)
         leader = -1
@@ -147,6 +149,7 @@ def test_serial_lines_on_a_pseudo_terminal():
     ("/dev/ttyNOPE-armtwin", "cannot open the TCP source serial port"),
     ("serial:/dev/ttyS0?baud=fast", "baud"),
     ("serial:", "names no serial port"),
+    ("udp://127.0.0.1:0?", "expected udp://HOST:PORT"),
 ])
 def test_sources_that_cannot_open_are_one_clear_error(spec, match):
     with pytest.raises(ArmtwinError, match=match) as exc:

@@ -287,6 +287,7 @@ def test_bad_options_are_one_clear_error(kwargs, match):
     (([0, 0, 0], [np.nan, 0, 0.1], 0.001), "measured TCP must be finite"),
     (([0, 0, 0], [0.4, 0.1], 0.001), "must have 3 values"),
     (([0, np.inf, 0], [0.4, 0, 0.1], 0.001), "joint state q must be finite"),
+    (([0, 0, 0], [0.4, 0, 0.1], None), "needs its standard error"),
 ])
 def test_bad_observations_are_one_clear_error(args, match):
     est = OnlineEstimator(regressor_for(load_robot("hebi-rrr").family))
