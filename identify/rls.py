@@ -39,7 +39,7 @@ drifting at a constant rate is followed with a lag of ``λ/(1-λ)`` sample inter
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -180,7 +180,6 @@ class _Solution:
     cov: np.ndarray | None
     cond: float
     rank: int
-    extra: dict = field(default_factory=dict)
 
 
 def _qr_r(stack: np.ndarray, cols: int) -> np.ndarray:
@@ -528,7 +527,8 @@ class RecursiveLeastSquares:
               tcp_m: float = 0.001) -> MoveVerdict:
         """Has the estimate moved from ``reference`` by more than ``sigmas`` (Mahalanobis,
         equivalent normal sigmas) and by more than ``tcp_m`` of effect ``‖rows (p - reference)‖``
-        for some (m, n) block of ``effect_rows`` (K, m, n), with the information well conditioned?"""
+        for some (m, n) block of ``effect_rows`` (K, m, n), with the information well conditioned
+        and the warm-up's observations screened?"""
         ref = _finite(np.asarray(reference, dtype=float).reshape(-1), "reference parameters")
         E = np.asarray(effect_rows, dtype=float)
         if ref.shape != (self.n_params,) or E.ndim != 3 or E.shape[2] != self.n_params or len(E) == 0:
@@ -542,7 +542,10 @@ class RecursiveLeastSquares:
         d = sol.p - ref
         k = equivalent_sigmas(float(np.sum((sol.R @ d) ** 2)), self.n_params)
         effect = float(np.max(np.linalg.norm(E @ d, axis=-1)))
-        if not ident:
+        screening = self._held is not None
+        if screening:
+            why = f"still screening the first observations ({len(self._held or [])} held, not yet tested)"
+        elif not ident:
             why = f"poorly conditioned (condition number {sol.cond:.3g} >= {self.cond_limit:g})"
         elif k <= sigmas:
             why = f"moved {k:.2f} sigmas <= {sigmas:g}"
@@ -550,4 +553,4 @@ class RecursiveLeastSquares:
             why = f"TCP effect {effect * 1000:.3f} mm <= {tcp_m * 1000:.3f} mm"
         else:
             why = f"moved {k:.2f} sigmas and {effect * 1000:.3f} mm of TCP"
-        return MoveVerdict(ident and k > sigmas and effect > tcp_m, k, effect, sol.cond, ident, why)
+        return MoveVerdict(not screening and ident and k > sigmas and effect > tcp_m, k, effect, sol.cond, ident, why)

@@ -224,7 +224,11 @@ def test_moved_enough_in_sigmas_and_millimetres(robot):
     configs = rng.uniform(ps.lower, ps.upper, size=(50, 3))
     early = est.moved(ps.lengths, configs)
     assert not early.moved and "no estimate" in early.reason
-    for k in range(len(q)):
+    for k in range(3):
+        est.add(q[k], tcp[k], sig[k], t=float(k))
+    held = est.moved(ps.lengths, configs)                                 # an estimate, but untested
+    assert est.identifiable and not held.moved and "screening" in held.reason
+    for k in range(3, len(q)):
         est.add(q[k], tcp[k], sig[k], t=float(k))
     far = est.moved(ps.lengths, configs)                                  # the twin's nominal set: 2.5 cm off
     assert far.moved and far.sigmas > 3 and far.tcp_effect_m > 0.01 and far.identifiable
