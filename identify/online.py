@@ -23,7 +23,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-from .methods import CONDITION_LIMIT
+from .methods import CONDITION_LIMIT, Identification
 from .rls import GATE_SIGMAS, WARMUP, MoveVerdict, NextPose, OnlineUpdate, RecursiveLeastSquares
 
 __all__ = ["AffineModel", "OnlineEstimator"]
@@ -154,11 +154,9 @@ class OnlineEstimator:
         return self.rls.moved(np.asarray(ref, dtype=float), self.effect_rows(configurations_q), sigmas=sigmas,
                               tcp_m=tcp_m)
 
-    def to_identification(self, *, family: str = "", robot: str | None = None):
+    def to_identification(self, *, family: str = "", robot: str | None = None) -> Identification:
         """The estimate as an :class:`~armtwin.identify.Identification` (method ``"online"``), for
         ``write_params`` / ``rewrite_urdf``. Raises ArmtwinError when not identifiable."""
-        from .methods import Identification
-
         rls = self.rls
         p, cov = rls.p, rls.covariance
         if p is None or cov is None or not rls.identifiable:
