@@ -8,16 +8,27 @@ Public API::
     suggest_poses(family, p_nominal, candidates_q, k, *, given_q=None) -> indices
     rewrite_urdf(urdf_text_or_path, family, lengths, out_path, *, force=False, geometry=None, name=None) -> changes
     explain(ps, samples_q, samples_tcp, *, zero_x=None) -> ExplainResult
+
+Any serial chain (a RobotModel from a URDF or a family), over named model quantities::
+
+    analyse_identifiability(model, names=None) -> Identifiability
+    identify_chain(model, q, tcp, *, parameters=None, method="nonlinear", sigma=None) -> ChainIdentification
+    suggest_chain_poses(model, candidates_q, k, *, parameters=None, given_q=None) -> indices
+    rewrite_chain_urdf(urdf_path, values, out_path, *, force=False) -> changes
 """
+from .chain import (CHAIN_METHODS, ChainIdentification, Identifiability, analyse_identifiability, chain_regressor,
+                    identify_chain)
+from .chain_rewrite import chain_urdf_text, rewrite_chain_urdf
 from .explanation import ExplainResult, explain
 from .measurements import Measurements, read_measurements
 from .methods import CONDITION_LIMIT, METHODS, Identification, identify
 from .perpoint import per_point
-from .poses import lattice, suggest_poses
+from .poses import greedy_d_optimal, lattice, suggest_chain_poses, suggest_poses
 from .regressor import Regressor, regressor_for
 from .rewrite import rewrite_urdf, urdf_with_lengths, write_params
 
-__all__ = ["CONDITION_LIMIT", "ExplainResult", "Identification", "METHODS", "Measurements",
-           "Regressor", "explain", "identify", "lattice", "per_point", "read_measurements",
-           "regressor_for", "rewrite_urdf", "suggest_poses", "urdf_with_lengths",
-           "write_params"]
+__all__ = ["CHAIN_METHODS", "CONDITION_LIMIT", "ChainIdentification", "ExplainResult", "Identifiability",
+           "Identification", "METHODS", "Measurements", "Regressor", "analyse_identifiability", "chain_regressor",
+           "chain_urdf_text", "explain", "greedy_d_optimal", "identify", "identify_chain", "lattice", "per_point",
+           "read_measurements", "regressor_for", "rewrite_chain_urdf", "rewrite_urdf", "suggest_chain_poses",
+           "suggest_poses", "urdf_with_lengths", "write_params"]

@@ -36,7 +36,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import TYPE_CHECKING, Iterable, Mapping
 
 import numpy as np
 
@@ -44,6 +44,9 @@ from armtwin.errors import ArmtwinError
 from .families import Family, get_family
 from .toml_fields import need_keys, need_table, read_float, read_str, read_text, read_vec, toml_list, toml_num, toml_str
 from .uncertainty import LengthUncertainty, check_uncertainty, parse_uncertainty
+
+if TYPE_CHECKING:
+    from .model import RobotModel
 
 #: collision geometry keys, their meaning and whether they are per-link lists
 GEOMETRY_KEYS: dict[str, str] = {
@@ -167,6 +170,13 @@ class ParameterSet:
     def tcp(self, q) -> np.ndarray:
         """Symbolic-model base2tcp position for ``q`` (..., 3)."""
         return self.family.fk(q, self.p)
+
+    def model(self) -> "RobotModel":
+        """The numeric kinematic model of this set (:meth:`RobotModel.from_params`): FK, Jacobian,
+        frames and named quantities for any number of joints."""
+        from .model import RobotModel
+
+        return RobotModel.from_params(self)
 
     # ------------------------------------------------------------------ outputs
     def urdf(self) -> str:

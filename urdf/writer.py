@@ -16,10 +16,12 @@ import re
 from typing import TYPE_CHECKING
 from xml.sax.saxutils import quoteattr
 
-from .families import LINK_NAMES
+from armtwin.errors import ArmtwinError
+
 from .shapes import Shape
 
 if TYPE_CHECKING:
+    from .model import RobotModel
     from .params import ParameterSet
 
 COLORS = {
@@ -28,7 +30,6 @@ COLORS = {
     "joint": (0.15, 0.15, 0.15, 1.0),
     "gripper": (0.2, 0.45, 0.8, 1.0),
 }
-LINK_COLORS = {"base_link": "base", "link1": "joint", "link2": "link", "link3": "link", "tcp": "gripper"}
 
 
 def _f(x: float) -> str:
@@ -80,13 +81,13 @@ def joint_origins(ps: "ParameterSet") -> dict[str, tuple[float, float, float]]:
     return ps.family.joint_origins(ps.lengths)
 
 
-def _link_xml(name: str, shape: Shape, density: float) -> list[str]:
+def _link_xml(name: str, shape: Shape, density: float, color: str) -> list[str]:
     mass = max(density * shape.volume(), 1e-3)
     ixx, iyy, izz = shape.inertia(mass)
     origin = f'<origin xyz="{_v(*shape.xyz)}" rpy="{_v(*shape.rpy)}"/>'
     geom = geometry_xml(shape)
     return [
-        f'  <link name="{name}">',
+        f"  <link name={xml_attr(name)}>",
         "    <inertial>",
         f"      {origin}",
         f'      <mass value="{_f(mass)}"/>',
@@ -95,7 +96,7 @@ def _link_xml(name: str, shape: Shape, density: float) -> list[str]:
         "    <visual>",
         f"      {origin}",
         f"      <geometry>{geom}</geometry>",
-        f'      <material name="{LINK_COLORS[name]}"/>',
+        f'      <material name="{color}"/>',
         "    </visual>",
         "    <collision>",
         f"      {origin}",
@@ -105,11 +106,41 @@ def _link_xml(name: str, shape: Shape, density: float) -> list[str]:
     ]
 
 
+def _link_color(model: "RobotModel", name: str) -> str:
+    """The material of a link: the base's, the gripper's (the tip), the first link's (a joint
+    housing) or an arm link's."""
+    chain = model.chain_links
+    if name == chain[0]:
+        return "base"
+    if name == chain[-1]:
+        return "gripper"
+    return "joint" if name == chain[1] else "link"
+
+
+def _primitive(model: "RobotModel", link_name: str) -> Shape:
+    """The one primitive of a family link (the writer emits nothing else)."""
+    link = model.link(link_name)
+    if len(link.collisions) != 1 or link.collisions[0].kind == "mesh":
+        raise ArmtwinError(f"{model.name}: link {link_name!r} has {len(link.collisions)} collision elements; the "
+                           "URDF writer expects exactly one primitive per family link")
+    g = link.collisions[0]
+    return Shape(g.kind, g.dims, g.xyz, g.rpy)
+
+
 def urdf_text(ps: "ParameterSet") -> str:
-    """The URDF of ``ps`` as text; the same parameter set always gives byte-identical text."""
+    """The URDF of ``ps`` as text; the same parameter set always gives byte-identical text.
+
+    The chain comes from the parameter set's model (:meth:`RobotModel.from_params`): every joint
+    of the family, base to tip, then the fixed ``tcp_joint``. A family whose joints the model
+    cannot describe (names, axes or origins missing) raises ArmtwinError: never a shorter URDF.
+    """
+    from .model import RobotModel
+
     fam = ps.family
-    shapes = link_shapes(ps)
-    origins = joint_origins(ps)
+    model = RobotModel.from_params(ps)
+    if model.nq != fam.n_joints:
+        raise ArmtwinError(f"{ps.name}: the model has {model.nq} joints but family {fam.name!r} has "
+                           f"{fam.n_joints}; expected every family joint on the chain")
     density = float(ps.geometry["density"])
     lines = [
         '<?xml version="1.0"?>',
@@ -119,27 +150,21 @@ def urdf_text(ps: "ParameterSet") -> str:
     ]
     for cname, rgba in COLORS.items():
         lines.append(f'  <material name="{cname}"><color rgba="{_v(*rgba)}"/></material>')
-    for link in LINK_NAMES:
-        lines += _link_xml(link, shapes[link], density)
-    chain = [("joint1", "base_link", "link1"), ("joint2", "link1", "link2"), ("joint3", "link2", "link3")]
-    for j, (jname, parent, child) in enumerate(chain):
-        jtype = fam.joint_types[j]
-        lines += [
-            f'  <joint name="{jname}" type="{jtype}">',
-            f'    <parent link="{parent}"/>',
-            f'    <child link="{child}"/>',
-            f'    <origin xyz="{_v(*origins[jname])}" rpy="0 0 0"/>',
-            f'    <axis xyz="{_v(*fam.joint_axes[j])}"/>',
-            f'    <limit lower="{_f(ps.lower[j])}" upper="{_f(ps.upper[j])}" '
-            f'effort="{_f(ps.effort[j])}" velocity="{_f(ps.velocity[j])}"/>',
-            "  </joint>",
+    for link in model.chain_links:
+        lines += _link_xml(link, _primitive(model, link), density, _link_color(model, link))
+    for joint in model.chain:
+        head = [
+            f'  <joint name={xml_attr(joint.name)} type="{joint.type}">',
+            f"    <parent link={xml_attr(joint.parent)}/>",
+            f"    <child link={xml_attr(joint.child)}/>",
+            f'    <origin xyz="{_v(*joint.xyz)}" rpy="{_v(*joint.rpy)}"/>',
         ]
-    lines += [
-        '  <joint name="tcp_joint" type="fixed">',
-        '    <parent link="link3"/>',
-        '    <child link="tcp"/>',
-        f'    <origin xyz="{_v(*origins["tcp_joint"])}" rpy="0 0 0"/>',
-        "  </joint>",
-        "</robot>",
-    ]
+        if joint.movable:
+            head += [
+                f'    <axis xyz="{_v(*joint.axis)}"/>',
+                f'    <limit lower="{_f(joint.lower)}" upper="{_f(joint.upper)}" '
+                f'effort="{_f(joint.effort)}" velocity="{_f(joint.velocity)}"/>',
+            ]
+        lines += head + ["  </joint>"]
+    lines.append("</robot>")
     return "\n".join(lines) + "\n"

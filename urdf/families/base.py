@@ -4,8 +4,10 @@ A family is one module (``urdf/families/rrr.py``, ``rrp.py``) that builds one :c
 its parameters and joint layout, the URDF skeleton (joint origins and link primitives that follow
 the lengths), the symbolic forward kinematics, the paper's per-point equations, the quantity a
 measurement file must agree on, the home pose, the default scene, demo defaults and the render
-camera. The serial chain is always ``base_link -joint1- link1 -joint2- link2 -joint3- link3
--tcp_joint- tcp`` (three movable joints, base to tip); ``docs/kinematics.md`` gives the formulas.
+camera. The serial chain is ``base_link -joint1- link1 ... -jointN- linkN -tcp_joint- tcp`` (the
+shipped families have three movable joints, base to tip); ``docs/kinematics.md`` gives the formulas.
+:meth:`armtwin.urdf.RobotModel.from_params` turns a parameter set of any family into the numeric
+model the rest of armtwin computes with.
 """
 
 from __future__ import annotations
@@ -102,7 +104,7 @@ class Family:
     #: parameters that may be zero or negative (offsets); all others must be > 0
     signed_params: frozenset[str] = frozenset()
     #: the home joint state (before clipping into a parameter set's limits)
-    home: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    home: tuple[float, ...] = (0.0, 0.0, 0.0)
     #: the built-in scene ``"default"`` resolves to
     default_scene: str = "none"
     per_point: PerPoint | None = None
@@ -111,13 +113,28 @@ class Family:
     tasks: TaskDefaults | None = None
     #: the paper's Table 1 average deviations for this family's robot (``explain`` compares), if any
     paper_deviation: str | None = None
+    #: the joints' URDF names, base to tip (left at the default, ``joint1 .. jointN`` for N joints)
     joint_names: tuple[str, ...] = field(default=JOINT_NAMES)
+
+    def __post_init__(self) -> None:
+        # sizes follow the joint types: a family of N != 3 joints that names none gets joint1..jointN
+        # and an all-zero home (never three names for four joints, which once dropped joint 4)
+        n = len(self.joint_types)
+        if self.joint_names is JOINT_NAMES and n != len(JOINT_NAMES):
+            object.__setattr__(self, "joint_names", tuple(f"joint{j + 1}" for j in range(n)))
+        if self.home == (0.0, 0.0, 0.0) and n != 3:
+            object.__setattr__(self, "home", (0.0,) * n)
+
+    @property
+    def link_names(self) -> tuple[str, ...]:
+        """The URDF's links, base to tip: ``base_link, link1 .. linkN, tcp``."""
+        return ("base_link", *(f"link{j + 1}" for j in range(self.n_joints)), "tcp")
 
     @cached_property
     def q_symbols(self) -> tuple:
         import sympy as sp
 
-        return tuple(sp.symbols("q1 q2 q3", real=True))
+        return tuple(sp.symbols(" ".join(f"q{j + 1}" for j in range(self.n_joints)), real=True, seq=True))
 
     @cached_property
     def p_symbols(self) -> tuple:
