@@ -146,14 +146,13 @@ def analyse_identifiability(model: "RobotModel", names: Sequence[str] | None = N
     top = float(norms.max()) if norms.size else 0.0
     effect = norms > 1e-12 * max(top, 1e-300)
     An = np.where(effect, A / np.where(effect, norms, 1.0), 0.0)
-    R = scipy.linalg.qr(An, mode="r")[0] if An.shape[0] else np.zeros((0, len(cand)))
-    diag = np.abs(np.diag(R)) if R.shape[0] >= len(cand) else np.concatenate(
-        [np.abs(np.diag(R)), np.zeros(len(cand) - min(R.shape))])
+    R = np.asarray(np.linalg.qr(An, mode="r")) if An.shape[0] else np.zeros((0, len(cand)))
+    diag = np.zeros(len(cand))
+    diag[:min(R.shape)] = np.abs(np.diag(R))
     keep = [i for i in range(len(cand)) if effect[i] and diag[i] > IDENTIFIABLE_RTOL]
     held = [i for i in range(len(cand)) if i not in keep]
     relations: dict[str, dict[str, float]] = {}
-    if keep:
-        basis = A[:, keep]
+    basis = A[:, keep]
     for h in held:
         if not effect[h] or not keep:
             relations[cand[h]] = {}
@@ -289,7 +288,7 @@ def _check_rank(names: Sequence[str], R: np.ndarray, n_poses: int, cond_limit: f
     if cond < cond_limit:
         return cond
     _, _, vt = np.linalg.svd(R)
-    weak = [names[i] for i in np.flatnonzero(np.abs(vt[-1]) > 0.1)] or list(names)
+    weak = [str(names[int(i)]) for i in np.flatnonzero(np.abs(vt[-1]) > 0.1)] or [str(n) for n in names]
     why = "rank deficient" if s[-1] <= 1e-12 * s[0] else f"condition number {cond:.3g} > {cond_limit:g}"
     raise ArmtwinError(f"cannot identify {len(names)} parameters from {n_poses} pose(s) ({why}): "
                        f"{', '.join(weak)} not determined; expected more distinct poses (at least "

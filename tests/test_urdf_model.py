@@ -6,8 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import importlib
+from typing import Any
+
 import numpy as np
-import pinocchio as pin
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -16,6 +18,9 @@ from armtwin.errors import ArmtwinError
 from armtwin.urdf import RobotModel, load_robot, load_urdf
 
 from _arms import ARM4, EXTERNAL, arm4_urdf, external_urdf, random_q
+
+#: pinocchio (pip package ``pin``, the test extra): an independent URDF parser and FK; no stubs
+pin: Any = importlib.import_module("pinocchio")
 
 BUILTINS = ["hebi-rrr", "makeblock-rrp"]
 URDF_ARMS = ["arm4", "kuka", "xarm", "panda"]
@@ -230,4 +235,4 @@ def test_check_q_names_the_joint_and_accepts_any_turn_of_a_continuous_joint(arm4
         model.check_q([0.1, 0.2, 0.2, 0.0])
     with pytest.raises(ArmtwinError, match=r"must be 4 numbers \(joint1, joint2, joint3, joint4\)"):
         model.check_q([0.1, 0.2, 0.05])
-    assert model.within_limits(np.array([[0, 0, 0.05, 9.0], [3.0, 0, 0, 0]])).tolist() == [True, False]
+    assert np.asarray(model.within_limits(np.array([[0, 0, 0.05, 9.0], [3.0, 0, 0, 0]]))).tolist() == [True, False]

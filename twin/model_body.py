@@ -76,11 +76,11 @@ class ModelBody:
         self._chain = [self.joint_index[n] for n in model.joint_names]
         self._held = [(self.joint_index[n], v) for n, v in model.held.items()]
 
-    def set_q(self, q: Sequence[float]) -> None:
+    def set_q(self, q: object) -> None:
         """Set the chain to ``q`` (nq,) and the joints off the chain to their holds."""
-        q = np.asarray(q, dtype=float).reshape(self.model.nq)
+        arr = np.asarray(q, dtype=float).reshape(self.model.nq)
         offs = [j.offset for j in self.model.joints]
-        for idx, v, off in zip(self._chain, q, offs):
+        for idx, v, off in zip(self._chain, arr, offs):
             pb.resetJointState(self.body, idx, float(v + off), physicsClientId=self.client)
         for idx, v in self._held:
             pb.resetJointState(self.body, idx, float(v), physicsClientId=self.client)
@@ -111,7 +111,7 @@ class ModelBody:
                 out[i, k] = base_inv @ self._world(n)
         return out
 
-    def link_aabb(self, q: Sequence[float], link: str) -> np.ndarray:
+    def link_aabb(self, q: object, link: str) -> np.ndarray:
         """PyBullet's axis-aligned box (2, 3) around ``link``'s collision shapes at ``q``, in the
         model's base frame axes (the root's, translated: exact where the base is the root), with
         PyBullet's collision margin."""

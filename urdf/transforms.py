@@ -13,7 +13,7 @@ import numpy as np
 __all__ = ["axis_rotation", "rpy_from_matrix", "rpy_matrix", "transform"]
 
 
-def rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
+def rpy_matrix(rpy: "Sequence[float] | np.ndarray") -> np.ndarray:
     """The rotation (3, 3) of URDF roll, pitch, yaw (fixed axes x, y, z)."""
     r, p, y = (float(v) for v in rpy)
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
@@ -22,7 +22,8 @@ def rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
                      [-sp, cp * sr, cp * cr]])
 
 
-def transform(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+def transform(xyz: "Sequence[float] | np.ndarray" = (0.0, 0.0, 0.0),
+              rpy: "Sequence[float] | np.ndarray" = (0.0, 0.0, 0.0)) -> np.ndarray:
     """The 4 x 4 transform of a URDF ``<origin xyz rpy>``."""
     T = np.eye(4)
     T[:3, :3] = rpy_matrix(rpy)
@@ -45,7 +46,7 @@ def rpy_from_matrix(R: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def axis_rotation(axis: Sequence[float], angle: float) -> np.ndarray:
+def axis_rotation(axis: "Sequence[float] | np.ndarray", angle: float) -> np.ndarray:
     """The rotation (3, 3) by ``angle`` (rad) about the unit ``axis`` (Rodrigues)."""
     k = np.asarray(axis, dtype=float)
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
