@@ -39,6 +39,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 from .chain_select import ChainLayout, check_tree, select_chain
+from .fk_kernels import aos_points, aos_rotations, mat_const, mat_mat, mat_vec_const, rotation_entries
 from .transforms import rpy_from_matrix, transform
 
 if TYPE_CHECKING:
@@ -131,6 +132,17 @@ def _rodrigues_parts(A: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.nd
     k = axis
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     return A @ K, A @ K @ K
+
+
+@dataclass
+class _Walk:
+    """The frames along the chain for a batch of joint states (kernels' layout; None: the base)."""
+
+    shape: tuple[int, ...]
+    R: list[np.ndarray | None]
+    p: list[np.ndarray | None]
+    z: list[np.ndarray]
+    o: list[np.ndarray]
 
 
 class RobotModel:
@@ -358,68 +370,89 @@ class RobotModel:
                                f"({', '.join(self.joint_names)}); got shape {arr.shape}")
         return arr
 
-    def _walk(self, Q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, np.ndarray]:
-        """Frames after each movable joint (R, p; entry 0 = base) and each joint's world axis and origin."""
+    def _walk(self, Q: np.ndarray) -> _Walk:
+        """The frames after each movable joint (entry 0: the base) and each joint's axis and origin
+        in the base frame, in the kernels' layout (:mod:`armtwin.urdf.fk_kernels`)."""
         shape = Q.shape[:-1]
-        R = np.broadcast_to(np.eye(3), shape + (3, 3))
-        p = np.zeros(shape + (3,))
-        Rs, ps = [R], [p]
-        z = np.empty(shape + (self.nq, 3))
-        o = np.empty(shape + (self.nq, 3))
-        theta = Q + self._offset
+        theta = np.moveaxis(Q + self._offset, -1, 0)
+        R: np.ndarray | None = None
+        p: np.ndarray | None = None
+        walk = _Walk(shape, [R], [p], [], [])
         for k in range(self.nq):
             A = self._A[k]
-            o[..., k, :] = p + R @ A[:3, 3]
-            z[..., k, :] = R @ self._w[k]
-            t = theta[..., k]
+            o = mat_vec_const(R, A[:3, 3], p, shape)
+            z = mat_vec_const(R, self._w[k], None, shape)
+            t = theta[k]
             if self._prismatic[k]:
-                p = o[..., k, :] + t[..., None] * z[..., k, :]
-                R = R @ A[:3, :3]
+                p = o + t * z
+                R = mat_const(R, A[:3, :3], shape)
             else:
-                M = (A[:3, :3] + np.sin(t)[..., None, None] * self._AK[k]
-                     + (1.0 - np.cos(t))[..., None, None] * self._AK2[k])
-                p = o[..., k, :]
-                R = R @ M
-            Rs.append(R)
-            ps.append(p)
-        return Rs, ps, z, o
+                p = o
+                R = mat_mat(R, rotation_entries(A[:3, :3], self._AK[k], self._AK2[k], np.sin(t), 1.0 - np.cos(t)))
+            walk.R.append(R)
+            walk.p.append(p)
+            walk.z.append(z)
+            walk.o.append(o)
+        return walk
+
+    def _frame(self, walk: _Walk, k: int, off: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(R (3, 3, *shape), p (3, *shape)) of the frame ``off`` after movable joint ``k`` (-1: the base)."""
+        R, p = walk.R[k + 1], walk.p[k + 1]
+        if R is not None and p is not None and np.array_equal(off, np.eye(4)):
+            return R, p
+        return mat_const(R, off[:3, :3], walk.shape), mat_vec_const(R, off[:3, 3], p, walk.shape)
 
     def fk(self, Q: object) -> np.ndarray:
         """base2tip transforms (..., 4, 4) for joint states ``Q`` (..., nq)."""
         Q = self._as_q(Q)
-        Rs, ps, _, _ = self._walk(Q)
-        return _pack(Rs[-1] @ self._T_tip[:3, :3], ps[-1] + Rs[-1] @ self._T_tip[:3, 3])
+        walk = self._walk(Q)
+        R, p = self._frame(walk, self.nq - 1, self._T_tip)
+        return _pack(aos_rotations(R), aos_points(p))
 
     def tcp(self, Q: object) -> np.ndarray:
         """base2tip positions (..., 3) (m)."""
         Q = self._as_q(Q)
-        Rs, ps, _, _ = self._walk(Q)
-        return ps[-1] + Rs[-1] @ self._T_tip[:3, 3]
+        walk = self._walk(Q)
+        return aos_points(mat_vec_const(walk.R[-1], self._T_tip[:3, 3], walk.p[-1], walk.shape))
 
     def frames(self, Q: object) -> np.ndarray:
         """base2link transforms (..., L, 4, 4) of every link, in :attr:`link_names` order."""
         Q = self._as_q(Q)
-        Rs, ps, _, _ = self._walk(Q)
-        R = np.stack(Rs, axis=-3)[..., self._mount_index + 1, :, :]         # (..., L, 3, 3)
-        p = np.stack(ps, axis=-2)[..., self._mount_index + 1, :]            # (..., L, 3)
-        off = self._mount_offset
-        return _pack(R @ off[:, :3, :3], p + (R @ off[:, :3, 3, None])[..., 0])
+        walk = self._walk(Q)
+        out = np.zeros(walk.shape + (len(self.link_names), 4, 4))
+        for m, (k, off) in enumerate(zip(self._mount_index, self._mount_offset)):
+            R, p = self._frame(walk, int(k), off)
+            out[..., m, :3, :3] = aos_rotations(R)
+            out[..., m, :3, 3] = aos_points(p)
+        out[..., 3, 3] = 1.0
+        return out
 
     def link_frame(self, Q: object, link: str) -> np.ndarray:
         """base2link transforms (..., 4, 4) of one link."""
         if link not in self.link_names:
             self.link(link)                                                  # raises naming the links
-        return self.frames(Q)[..., self.link_names.index(link), :, :]
+        Q = self._as_q(Q)
+        m = self.link_names.index(link)
+        R, p = self._frame(self._walk(Q), int(self._mount_index[m]), self._mount_offset[m])
+        return _pack(aos_rotations(R), aos_points(p))
 
     def jacobian(self, Q: object) -> np.ndarray:
         """d tcp / d q (..., 3, nq): ``z_k x (p_tip - o_k)`` for a revolute joint, ``z_k`` for a
         prismatic one (``z_k``, ``o_k``: the joint's axis and origin in the base frame)."""
         Q = self._as_q(Q)
-        Rs, ps, z, o = self._walk(Q)
-        tip = ps[-1] + Rs[-1] @ self._T_tip[:3, 3]
-        J = np.cross(z, tip[..., None, :] - o)
-        J[..., self._prismatic, :] = z[..., self._prismatic, :]
-        return np.swapaxes(J, -1, -2)
+        walk = self._walk(Q)
+        tip = mat_vec_const(walk.R[-1], self._T_tip[:3, 3], walk.p[-1], walk.shape)
+        J = np.empty(walk.shape + (3, self.nq))
+        for k in range(self.nq):
+            z = walk.z[k]
+            if self._prismatic[k]:
+                J[..., :, k] = aos_points(z)
+                continue
+            d = tip - walk.o[k]
+            J[..., 0, k] = z[1] * d[2] - z[2] * d[1]
+            J[..., 1, k] = z[2] * d[0] - z[0] * d[2]
+            J[..., 2, k] = z[0] * d[1] - z[1] * d[0]
+        return J
 
     # ------------------------------------------------------------------ named quantities
     def parameter_names(self, *, offsets: bool = True) -> tuple[str, ...]:
