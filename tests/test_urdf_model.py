@@ -194,6 +194,8 @@ BAD = {
     "negative size": (_variant('<box size="0.06 0.03 0.03"/>', '<box size="0.06 -0.03 0.03"/>'),
                       "link 'link4' collision 1 box dimensions must be 3 positive"),
     "not xml": ("<robot name='x'><link name=", "cannot parse the URDF"),
+    "entities": ('<?xml version="1.0"?><!DOCTYPE r [<!ENTITY a "aaaa">]>' + ARM4.split("?>", 1)[1],
+                 "declares XML entities"),
 }
 
 

@@ -74,7 +74,7 @@ class ModelBody:
         if lost:
             raise ArmtwinError(f"{model.where}: PyBullet's body has no joints {', '.join(lost)}")
         self._chain = [self.joint_index[n] for n in model.joint_names]
-        self._held = [(self.joint_index[n], v) for n, v in model.held.items()]
+        self._held = [(self.joint_index[n], v + model.joint(n).offset) for n, v in model.held.items()]
 
     def set_q(self, q: object) -> None:
         """Set the chain to ``q`` (nq,) and the joints off the chain to their holds."""

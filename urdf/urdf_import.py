@@ -54,6 +54,9 @@ def _parse(path: Path) -> Any:
     if size > MAX_URDF_BYTES:
         raise ArmtwinError(f"{path}: the URDF is {size} bytes; expected at most {MAX_URDF_BYTES}")
     data = path.read_bytes()
+    if b"<!ENTITY" in data:
+        raise ArmtwinError(f"{path}: the URDF declares XML entities (<!ENTITY>); expected a plain URDF document "
+                           f"(expand xacro and entities first)")
     try:
         with _quiet("yourdfpy"):
             return yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False, load_meshes=False,
