@@ -15,7 +15,7 @@ import pytest
 from armtwin.errors import ArmtwinError
 from armtwin.identify import (analyse_identifiability, chain_regressor, identify_chain, rewrite_chain_urdf,
                               suggest_chain_poses)
-from armtwin.urdf import RobotModel, load_urdf
+from armtwin.urdf import RobotModel, load_robot, load_urdf
 
 from _arms import ARM4, arm4_urdf, external_urdf, linked_copy, random_q
 
@@ -53,6 +53,8 @@ def arm4(tmp_path_factory) -> Path:
 
 
 def _model(name: str, arm4: Path) -> RobotModel:
+    if name in ("hebi-rrr", "makeblock-rrp"):
+        return load_robot(name).model()
     return load_urdf(arm4) if name == "arm4" else load_urdf(external_urdf(name))
 
 
@@ -64,8 +66,9 @@ def test_identifiability_report_names_what_tcp_positions_cannot_tell_apart():
     assert not set(report.identifiable) & set(report.held)
     # joints 1 and 2 turn about axes through one point: only the sum of their z origins shows
     assert report.relations["lbr_iiwa_joint_2.origin.z"] == pytest.approx({"lbr_iiwa_joint_1.origin.z": 1.0})
-    # the TCP (link 7's origin) sits on joint 7's axis: its offset moves nothing
+    # the TCP (link 7's origin) sits on joint 7's axis: its offset moves nothing; joints 1-5's are fitted
     assert report.relations["lbr_iiwa_joint_7.offset"] == {}
+    assert [k for k in report.identifiable if k.endswith(".offset")] == [f"lbr_iiwa_joint_{j}.offset" for j in range(1, 6)]
     lines = report.lines()
     assert len(lines) == len(report.held)
     assert "lbr_iiwa_joint_7.offset: held, it does not move the TCP position" in lines
@@ -92,19 +95,18 @@ def test_held_translations_move_the_tcp_exactly_as_their_relation_says(name, arm
     assert checked >= 3
 
 
-@pytest.mark.parametrize("name", ["arm4", "xarm", "kuka"])
+@pytest.mark.parametrize("name", ["hebi-rrr", "makeblock-rrp", "arm4", "xarm", "kuka"])
 def test_nonlinear_calibration_brings_the_model_within_half_a_millimetre(name, arm4):
     model = _model(name, arm4)
     real = _real_arm(model, seed=7)
     Q, tcp = _measure(real, 50, seed=8)
     fit = identify_chain(model, Q, tcp, method="nonlinear")
-    assert _worst_mm(model, real) > 5.0                     # the nominal model is centimetres off
+    assert _worst_mm(model, real) > 3.0                     # the nominal model is millimetres to centimetres off
     assert _worst_mm(fit.model, real) < 0.5
     assert set(fit.parameters) == set(fit.identifiability.identifiable)
     assert fit.held == {k: model.parameter(k) for k in fit.identifiability.held}
     assert 0.7 * NOISE_M < fit.residual_rms_m < 1.3 * NOISE_M and np.isfinite(fit.condition_number)
     assert fit.residuals.shape == (50, 3)
-    assert any(k.endswith(".offset") for k in fit.parameters)
 
 
 def test_lstsq_is_exact_for_origin_translations(arm4):

@@ -79,10 +79,14 @@ def _pin_frames(path: Path, model: RobotModel, Q: np.ndarray) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("name", URDF_ARMS)
-def test_fk_of_every_link_equals_pinocchio(name, arm4_path):
+@pytest.mark.parametrize("name", [*BUILTINS, *URDF_ARMS])
+def test_fk_of_every_link_equals_pinocchio(name, arm4_path, tmp_path):
     model = _model(name, arm4_path)
-    path = arm4_path if name == "arm4" else external_urdf(name)
+    if name in BUILTINS:
+        path = tmp_path / f"{name}.urdf"
+        path.write_text(load_robot(name).urdf())
+    else:
+        path = arm4_path if name == "arm4" else external_urdf(name)
     Q = random_q(model, 25, 2)
     F = model.frames(Q)
     assert np.abs(F - _pin_frames(path, model, Q)).max() < 1e-9
@@ -97,6 +101,17 @@ def test_a_sub_chain_equals_pinocchio_relative_to_its_base():
                                "panda_finger_joint1", "panda_finger_joint2"}
     Q = random_q(model, 10, 3)
     assert np.abs(model.frames(Q) - _pin_frames(path, model, Q)).max() < 1e-9
+
+
+@pytest.mark.parametrize("name", ["hebi-rrr", "panda"])
+def test_a_model_pickles_for_worker_processes(name, arm4_path):
+    import pickle
+
+    model = _model(name, arm4_path)
+    copy = pickle.loads(pickle.dumps(model))
+    Q = random_q(model, 10, 9)
+    assert copy.joint_names == model.joint_names and copy.held == model.held
+    assert np.array_equal(copy.frames(Q), model.frames(Q))
 
 
 @pytest.mark.parametrize("name", [*BUILTINS, *URDF_ARMS])
