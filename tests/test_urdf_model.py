@@ -128,10 +128,13 @@ def test_jacobian_equals_finite_differences(name, arm4_path):
         assert np.abs(J[:, :, k] - fd).max() < 1e-8, model.joint_names[k]
 
 
+XARM = load_urdf(external_urdf("xarm"))
+
+
 @settings(max_examples=20, deadline=None)
 @given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6))
 def test_fk_is_vectorised_over_any_leading_shape(values):
-    model = load_urdf(external_urdf("xarm"))
+    model = XARM
     q = np.clip(np.array(values), model.lower, model.upper)
     one = model.fk(q)
     batch = model.fk(np.broadcast_to(q, (2, 3, 6)))
