@@ -11,19 +11,31 @@ Public API::
     OnlineEstimator(model, *, zero_x=None, prior=None, prior_std=None, forget=1.0, gate_sigmas=5.0)
         .add(q, tcp, sigma, t) -> OnlineUpdate; .next_pose(candidates_q); .moved(reference, configurations_q)
     RecursiveLeastSquares(names, ...).add(rows, rhs, sigma, t) -> OnlineUpdate
+
+Any serial chain (a RobotModel from a URDF or a family), over named model quantities::
+
+    analyse_identifiability(model, names=None) -> Identifiability
+    identify_chain(model, q, tcp, *, parameters=None, method="nonlinear", sigma=None) -> ChainIdentification
+    suggest_chain_poses(model, candidates_q, k, *, parameters=None, given_q=None) -> indices
+    rewrite_chain_urdf(urdf_path, values, out_path, *, force=False) -> changes
 """
+from .chain import (CHAIN_METHODS, ChainIdentification, Identifiability, analyse_identifiability, chain_regressor,
+                    identify_chain)
+from .chain_rewrite import chain_urdf_text, rewrite_chain_urdf
 from .explanation import ExplainResult, explain
 from .measurements import Measurements, read_measurements
 from .methods import CONDITION_LIMIT, METHODS, Identification, identify
 from .online import AffineModel, OnlineEstimator
 from .perpoint import per_point
-from .poses import lattice, suggest_poses
+from .poses import greedy_d_optimal, lattice, suggest_chain_poses, suggest_poses
 from .regressor import Regressor, regressor_for
 from .rewrite import rewrite_urdf, urdf_with_lengths, write_params
 from .rls import MoveVerdict, NextPose, OnlineUpdate, RecursiveLeastSquares, chi2_threshold, equivalent_sigmas
 
-__all__ = ["AffineModel", "CONDITION_LIMIT", "ExplainResult", "Identification", "METHODS", "Measurements",
-           "MoveVerdict", "NextPose", "OnlineEstimator", "OnlineUpdate", "RecursiveLeastSquares", "Regressor",
-           "chi2_threshold", "equivalent_sigmas", "explain", "identify", "lattice", "per_point",
-           "read_measurements", "regressor_for", "rewrite_urdf", "suggest_poses", "urdf_with_lengths",
-           "write_params"]
+__all__ = ["AffineModel", "CHAIN_METHODS", "CONDITION_LIMIT", "ChainIdentification", "ExplainResult",
+           "Identifiability", "Identification", "METHODS", "Measurements", "MoveVerdict", "NextPose",
+           "OnlineEstimator", "OnlineUpdate", "RecursiveLeastSquares", "Regressor", "analyse_identifiability",
+           "chain_regressor", "chain_urdf_text", "chi2_threshold", "equivalent_sigmas", "explain",
+           "greedy_d_optimal", "identify", "identify_chain", "lattice", "per_point", "read_measurements",
+           "regressor_for", "rewrite_chain_urdf", "rewrite_urdf", "suggest_chain_poses", "suggest_poses",
+           "urdf_with_lengths", "write_params"]
