@@ -76,7 +76,7 @@ def test_render_writes_a_png(tmp_path, capsys):
         (["fk", "hebi-rrr", "--set", "l3=abc", "0", "0", "0"], "--set l3=abc: expected a number"),
         (["fk", "hebi-rrr", "--set", "l3", "0", "0", "0"], "NAME=VALUE"),
         (["fk", "hebi-rrr", "3", "0", "0"], "joint 1 = 3 rad is outside hebi-rrr's limits"),
-        (["fk", "hebi-rrr", "0", "0"], "required"),
+        (["fk", "hebi-rrr", "0", "0"], "Q must be 3 numbers (joint1, joint2, joint3"),
         (["fk", "hebi-rrr", "0", "nan", "0"], "finite"),
         (["render", "hebi-rrr", "-o", "x.png", "--size", "big"], "WIDTHxHEIGHT"),
         (["check", "hebi-rrr", "--scene", "missing.toml"], "scene file missing.toml not found"),

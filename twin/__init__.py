@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from armtwin.lazy import lazy_names
 
-from .scene import GROUND_NAME, Obstacle, Scene, builtin_scenes, load_scene, parse_scene
+from .scene import GROUND_NAME, Obstacle, Scene, builtin_scenes, load_scene, parse_scene, robot_scene
 
 if TYPE_CHECKING:   # PyBullet: imported on first use, see __getattr__
     from .client import disconnect_client, new_direct_client
@@ -20,6 +20,7 @@ _BULLET = {"Twin": "twin", "CONTACT_TOLERANCE": "twin", "confirmed": "twin",
            "new_direct_client": "client", "disconnect_client": "client"}
 
 __all__ = ["CONTACT_TOLERANCE", "GROUND_NAME", "Obstacle", "Scene", "Twin", "builtin_scenes", "confirmed",
-           "disconnect_client", "load_scene", "new_direct_client", "parse_scene"]
+           "disconnect_client", "load_scene", "new_direct_client", "parse_scene",
+           "robot_scene"]
 
 __getattr__ = lazy_names(__name__, _BULLET)

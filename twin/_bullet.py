@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
+from typing import Iterator
 
 
 def _import_quietly():
@@ -26,3 +28,27 @@ def _import_quietly():
 
 
 pb = _import_quietly()
+
+
+@contextlib.contextmanager
+def quiet_output() -> Iterator[None]:
+    """PyBullet's C-level messages (``b3Warning: Bad inertia tensor ...`` while loading a URDF)
+    go to the process's stdout and stderr; inside this block they go nowhere, so a command's
+    output (``fk --json``) stays clean."""
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = (os.dup(1), os.dup(2))
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)

@@ -18,7 +18,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-from ._bullet import pb
+from ._bullet import pb, quiet_output
 
 if TYPE_CHECKING:
     from armtwin.urdf import ParameterSet, RobotModel
@@ -59,7 +59,8 @@ class ModelBody:
             with os.fdopen(fd, "w", encoding="utf-8") as fh:
                 fh.write(text)
             try:
-                self.body = pb.loadURDF(path, useFixedBase=True, flags=fl, physicsClientId=client)
+                with quiet_output():
+                    self.body = pb.loadURDF(path, useFixedBase=True, flags=fl, physicsClientId=client)
             except pb.error as exc:
                 raise ArmtwinError(f"{model.where}: PyBullet cannot load the URDF ({exc})") from None
         finally:

@@ -7,15 +7,20 @@ from ._bullet import pb
 
 from armtwin.errors import ArmtwinError
 
-from .camera import FOV_DEG
+from .camera import FOV_DEG, box_corners, fit_camera
 
 
 _RED = (0.9, 0.1, 0.1, 1.0)
 
 
-def default_camera(twin) -> dict:
-    """The family's three-quarter view that frames the arm's reach."""
-    return twin.params.family.camera(twin.params.lengths)
+def default_camera(twin, width: int = 640, height: int = 480) -> dict:
+    """The family's three-quarter view that frames the arm's reach; for a URDF robot the same
+    view fitted to the arm's links at the current state and the scene's obstacles."""
+    cam = twin.params.camera()
+    if cam is not None:
+        return cam
+    points = box_corners(np.concatenate([twin.link_bounds(), twin.obstacle_bounds()]))
+    return fit_camera(points, width, height)
 
 
 def render_rgb(twin, width: int = 640, height: int = 480, highlight: bool = True, camera: dict | None = None,
@@ -25,7 +30,7 @@ def render_rgb(twin, width: int = 640, height: int = 480, highlight: bool = True
     where something hides it)."""
     if not (16 <= width <= 4096 and 16 <= height <= 4096):
         raise ArmtwinError(f"image size must be 16..4096 pixels per side; got {width}x{height}")
-    cam = dict(default_camera(twin), **(camera or {}))
+    cam = dict(default_camera(twin, width, height), **(camera or {}))
     c = twin.client
     view = pb.computeViewMatrixFromYawPitchRoll(
         cameraTargetPosition=cam["target"], distance=cam["distance"], yaw=cam["yaw"],

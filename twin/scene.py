@@ -177,6 +177,14 @@ def load_scene(spec: "str | Path | Scene | None", family: str | None = None) -> 
     return parse_scene(text, source, base_dir=base_dir)
 
 
+def robot_scene(spec: "str | Path | Scene | None", robot) -> Scene:
+    """:func:`load_scene` for ``robot``: ``"default"`` is the robot's default scene
+    (``robot.default_scene``: a family's, ``"none"`` for a URDF robot)."""
+    if isinstance(spec, str) and spec == "default":
+        spec = str(getattr(robot, "default_scene", "default"))
+    return load_scene(spec)
+
+
 def parse_scene(text: str, source: str = "<string>", base_dir: Path | None = None) -> Scene:
     try:
         data = tomllib.loads(text)

@@ -1,15 +1,19 @@
 """The headless PyBullet digital twin of one arm in its scene.
 
 A :class:`Twin` owns a PyBullet client in DIRECT mode (or borrows one passed explicitly), loads
-the URDF generated from a parameter set, places the scene's obstacles, and answers the questions
-the planners and the bridge ask: where is the TCP, does this joint state collide, how much
-clearance is left.
+the robot's URDF (generated from a parameter set, or any URDF file with its mesh paths made
+absolute), places the scene's obstacles, and answers the questions the planners and the bridge
+ask: where is the TCP, does this joint state collide, how much clearance is left. Link and joint
+names come from the robot's model (:class:`armtwin.urdf.RobotModel`): the joint vector is the
+chain's movable joints base to tip, the TCP is the chain's tip link, the world frame is the
+chain's base frame; joints off the chain stay at the model's holds.
 
 Self-collision is checked between every pair of links except an explicit list of pairs that may
-touch (``allowed_pairs``: parent/child links, and the base on the table), the way MoveIt's setup
-assistant keeps its disabled-collision list. After every joint reset the twin runs
-``performCollisionDetection`` before reading contacts: PyBullet otherwise reports the previous
-state's contacts.
+touch (``allowed_pairs``: parent/child links, the root on the ground and, for a URDF robot, the
+pairs in contact at every sampled pose, ``touching_pairs``: what an SRDF's
+``disable_collisions`` lists), the way MoveIt's setup assistant keeps its disabled-collision
+list. After every joint reset the twin runs ``performCollisionDetection`` before reading
+contacts: PyBullet otherwise reports the previous state's contacts.
 """
 
 from __future__ import annotations
@@ -19,17 +23,19 @@ import os
 import tempfile
 
 import numpy as np
-from ._bullet import pb
+from ._bullet import pb, quiet_output
 
 from armtwin.errors import ArmtwinError
 from armtwin.io import read_text_file
-from armtwin.urdf import ParameterSet, load_robot
-from armtwin.urdf.families import LINK_NAMES
+from armtwin.urdf import ParameterSet, Robot, UrdfRobot, load_robot
 
-from .scene import GROUND_NAME, Obstacle, Scene, load_scene
+from .scene import GROUND_NAME, Obstacle, Scene, robot_scene
 
 #: a contact deeper than this (m) is a collision; shapes that merely touch are not
 CONTACT_TOLERANCE = 1e-6
+#: random joint states (and home) a URDF robot's link pairs are sampled at: a pair in contact at
+#: every one of them touches by construction and is excluded (``Twin.touching_pairs``)
+TOUCH_SAMPLES = 64
 
 
 def confirmed(pt, client: int) -> bool:
@@ -60,8 +66,10 @@ class Twin:
     """
 
     def __init__(self, robot, scene=None, *, client: int | None = None, urdf_path: str | os.PathLike | None = None):
-        self.params: ParameterSet = robot if isinstance(robot, ParameterSet) else load_robot(robot)
-        self.scene: Scene = load_scene(scene, family=self.params.family.name)
+        self.params: Robot = robot if isinstance(robot, (ParameterSet, UrdfRobot)) else load_robot(robot)
+        #: the robot's kinematic model: joint and link names, the chain base -> tip
+        self.model = self.params.model()
+        self.scene: Scene = robot_scene(scene, self.params)
         self._owns_client = client is None
         if client is None:
             client = int(pb.connect(pb.DIRECT))
@@ -76,11 +84,14 @@ class Twin:
         self._index_links()
         self.obstacle_ids: dict[str, int] = {}
         self._build_scene()
-        self.allowed_pairs = self._allowed_pairs()
-        self._apply_filters()
         self._held_id: int | None = None
         self.held_radius: float | None = None
-        self._q = np.full(3, np.nan)
+        self._q = np.full(self.model.nq, np.nan)
+        #: link pairs (and link-ground pairs) in contact at every sampled pose (a URDF robot's; excluded)
+        self.touching_pairs: tuple[tuple[str, str], ...] = self._touching_pairs() \
+            if isinstance(self.params, UrdfRobot) else ()
+        self.allowed_pairs = self._allowed_pairs()
+        self._apply_filters()
         self.set_q(self.params.home)
 
     # ------------------------------------------------------------------ set-up
@@ -92,7 +103,14 @@ class Twin:
             # implicit cylinders: exact shapes (the default is a tessellated hull, which breaks the
             # rotational symmetry of the base that the table builder relies on)
             flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_IMPLICIT_CYLINDER
-            rid = pb.loadURDF(path, useFixedBase=True, flags=flags, physicsClientId=self.client)
+            # the chain's base frame is the world frame (its pose in the root link is constant)
+            pos, orn = _pose(np.linalg.inv(self.model.root2base))
+            try:
+                with quiet_output():
+                    rid = pb.loadURDF(path, basePosition=pos, baseOrientation=orn, useFixedBase=True, flags=flags,
+                                      physicsClientId=self.client)
+            except pb.error as exc:
+                raise ArmtwinError(f"{self.model.where}: PyBullet cannot load the robot URDF ({exc})") from None
         finally:
             os.unlink(path)
         if rid < 0:
@@ -111,12 +129,22 @@ class Twin:
             self.joint_index[jname] = j
             parent = info[16]
             self.parent_of[link] = next(n for n, i in self.link_index.items() if i == parent)
-        missing = [n for n in LINK_NAMES if n not in self.link_index]
+        m = self.model
+        missing = [n for n in m.chain_links if n not in self.link_index]
         if missing:
-            raise ArmtwinError(f"URDF has no link named {missing[0]!r}; expected links {', '.join(LINK_NAMES)}")
+            raise ArmtwinError(f"URDF has no link named {missing[0]!r}; expected the chain's links "
+                               f"{', '.join(m.chain_links)}")
+        lost = [n for n in (*m.joint_names, *m.held) if n not in self.joint_index]
+        if lost:
+            raise ArmtwinError(f"URDF has no joint named {lost[0]!r}; expected the chain's joints "
+                               f"{', '.join(m.joint_names)}")
         self.link_name = {i: n for n, i in self.link_index.items()}
-        self.movable = [self.joint_index[n] for n in self.params.family.joint_names]
-        self.tcp_index = self.link_index["tcp"]
+        self.movable = [self.joint_index[n] for n in m.joint_names]
+        #: the link PyBullet loads as the body's base (the URDF's root link)
+        self.root_name = self.link_name[-1]
+        self.tcp_index = self.link_index[m.tip]
+        for name, value in m.held.items():          # joints off the chain stay where the model holds them
+            pb.resetJointState(rid, self.joint_index[name], value + m.joint(name).offset, physicsClientId=c)
 
     def _build_scene(self) -> None:
         if self.scene.ground_z is not None:
@@ -156,8 +184,34 @@ class Twin:
     def _allowed_pairs(self) -> frozenset:
         pairs = {frozenset((child, parent)) for child, parent in self.parent_of.items()}
         if GROUND_NAME in self.obstacle_ids:
-            pairs.add(frozenset(("base_link", GROUND_NAME)))
+            pairs.add(frozenset((self.root_name, GROUND_NAME)))
+        pairs |= {frozenset(p) for p in self.touching_pairs}
         return frozenset(tuple(sorted(p)) for p in pairs)
+
+    def _touching_pairs(self, samples: int = TOUCH_SAMPLES, seed: int = 0) -> tuple[tuple[str, str], ...]:
+        """Link pairs (and link-ground pairs) that are in contact at home and at ``samples``
+        random states inside the limits: they touch by construction (real meshes often overlap
+        their grandparent at every pose), so checking them would make every state collide."""
+        ps = self.params
+        rng = np.random.default_rng(seed)
+        Q = np.vstack([ps.home, rng.uniform(ps.lower, ps.upper, size=(samples, self.model.nq))])
+        c, rid = self.client, self.robot_id
+        ground = self.obstacle_ids.get(GROUND_NAME)
+        common: set[tuple[str, str]] | None = None
+        for q in Q:
+            self.set_q_unchecked(q)
+            pb.performCollisionDetection(physicsClientId=c)
+            found = set()
+            for pt in pb.getContactPoints(bodyA=rid, physicsClientId=c):
+                if (pt[2] == rid or pt[2] == ground) and confirmed(pt, c):
+                    b = self.link_name[pt[4]] if pt[2] == rid else GROUND_NAME
+                    a = self.link_name[pt[3]]
+                    found.add((min(a, b), max(a, b)))
+            common = found if common is None else common & found
+            if not common:
+                break
+        self._q = np.full(self.model.nq, np.nan)
+        return tuple(sorted(common or ()))
 
     def _apply_filters(self) -> None:
         c, rid = self.client, self.robot_id
@@ -190,7 +244,7 @@ class Twin:
     def set_q_unchecked(self, q) -> None:
         """Set the joints without validating them (batch code that validated already)."""
         pb.resetJointStatesMultiDof(
-            self.robot_id, self.movable, [[v] for v in q], physicsClientId=self.client
+            self.robot_id, self.movable, [[float(v)] for v in q], physicsClientId=self.client
         )
         self._q = np.array(q, dtype=float)
         if self._held_id is not None:
@@ -206,7 +260,7 @@ class Twin:
         return pb.getLinkState(self.robot_id, self.tcp_index, computeForwardKinematics=1, physicsClientId=self.client)[4]
 
     def tcp(self, q=None) -> np.ndarray:
-        """World (= base frame) position of link ``tcp``."""
+        """World (= base frame) position of the chain's tip link (a family's ``tcp``)."""
         self._maybe_set(q)
         return np.array(self._tcp_now(), dtype=float)
 
@@ -297,13 +351,14 @@ class Twin:
         return bool(self.contacts(q))
 
     def check_batch(self, Q) -> tuple[np.ndarray, np.ndarray]:
-        """Collision flags (N,) and TCP positions (N, 3) for joint states ``Q`` (N, 3).
+        """Collision flags (N,) and TCP positions (N, 3) for joint states ``Q`` (N, nq).
 
         Every row is validated against the joint limits first.
         """
         Q = np.asarray(Q, dtype=float)
-        if Q.ndim != 2 or Q.shape[1] != 3:
-            raise ArmtwinError(f"check_batch expects joint states of shape (N, 3); got {Q.shape}")
+        nq = self.model.nq
+        if Q.ndim != 2 or Q.shape[1] != nq:
+            raise ArmtwinError(f"check_batch expects joint states of shape (N, {nq}); got {Q.shape}")
         ok = self.params.within_limits(Q) & np.all(np.isfinite(Q), axis=1)
         if not np.all(ok):
             bad = int(np.flatnonzero(~ok)[0])
@@ -316,8 +371,9 @@ class Twin:
             pb.resetJointStatesMultiDof, pb.performCollisionDetection, pb.getContactPoints, pb.getLinkState,
         )
         tol = -CONTACT_TOLERANCE
-        for i, q in enumerate(Q):
-            reset(rid, movable, [[q[0]], [q[1]], [q[2]]], physicsClientId=c)
+        rows = Q[:, :, None].tolist()
+        for i in range(len(Q)):
+            reset(rid, movable, rows[i], physicsClientId=c)
             pos = link_state(rid, tcp_i, computeForwardKinematics=1, physicsClientId=c)[4]
             tcp[i] = pos
             if held is not None:
@@ -334,7 +390,7 @@ class Twin:
         return collides, tcp
 
     def collides_unchecked(self, Q) -> np.ndarray:
-        """Collision flags (N,) for joint states ``Q`` (N, 3) whose limits the caller has
+        """Collision flags (N,) for joint states ``Q`` (N, nq) whose limits the caller has
         validated: the shortest loop (reset, ``performCollisionDetection``,
         ``getContactPoints``, each contact :func:`confirmed`). The same verdicts as
         :meth:`check_batch`; with a held object it is :meth:`check_batch`."""
@@ -345,8 +401,9 @@ class Twin:
         reset, detect, contacts = pb.resetJointStatesMultiDof, pb.performCollisionDetection, pb.getContactPoints
         tol = -CONTACT_TOLERANCE
         out = np.zeros(len(Q), dtype=bool)
-        for i, q in enumerate(Q.tolist()):
-            reset(rid, mv, [[q[0]], [q[1]], [q[2]]], physicsClientId=c)
+        rows = Q.reshape(len(Q), -1)[:, :, None].tolist()
+        for i in range(len(Q)):
+            reset(rid, mv, rows[i], physicsClientId=c)
             detect(physicsClientId=c)
             for pt in contacts(bodyA=rid, physicsClientId=c):
                 if pt[8] < tol and confirmed(pt, c):
@@ -429,3 +486,16 @@ class Twin:
             self.close()
         except Exception:
             pass
+
+
+def _pose(T: np.ndarray) -> tuple[list[float], list[float]]:
+    """A 4x4 transform as PyBullet's (position, xyzw quaternion)."""
+    R = T[:3, :3]
+    w = 0.5 * np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2]))
+    x = 0.5 * np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2]))
+    y = 0.5 * np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2]))
+    z = 0.5 * np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2]))
+    x = float(np.copysign(x, R[2, 1] - R[1, 2]))
+    y = float(np.copysign(y, R[0, 2] - R[2, 0]))
+    z = float(np.copysign(z, R[1, 0] - R[0, 1]))
+    return [float(v) for v in T[:3, 3]], [x, y, z, float(w)]

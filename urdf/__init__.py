@@ -6,7 +6,9 @@ The bottom layer of armtwin: nothing here imports PyBullet.
 
 from .chain_select import ChainLayout
 from .families import FAMILIES, JOINT_NAMES, LINK_NAMES, Family, get_family, register_family
-from .params import GEOMETRY_KEYS, ParameterSet, apply_overrides, builtin_robots, load_robot, parse_robot_toml
+from .params import (GEOMETRY_KEYS, ParameterSet, apply_overrides, builtin_robots, load_params, load_robot,
+                     parse_robot_toml)
+from .robot import Robot, UrdfRobot, family_of, is_urdf_path, require_family
 from .meshes import MESH_FORMATS, load_mesh, resolve_mesh, urdf_with_absolute_meshes
 from .model import Geometry, Joint, Link, RobotModel
 from .uncertainty import LengthUncertainty
@@ -26,17 +28,23 @@ __all__ = [
     "Link",
     "MESH_FORMATS",
     "ParameterSet",
+    "Robot",
     "RobotModel",
+    "UrdfRobot",
     "apply_overrides",
     "builtin_robots",
+    "family_of",
     "get_family",
+    "is_urdf_path",
     "joint_origins",
     "link_shapes",
     "load_mesh",
+    "load_params",
     "load_robot",
     "load_urdf",
     "parse_robot_toml",
     "register_family",
+    "require_family",
     "resolve_mesh",
     "urdf_text",
     "urdf_with_absolute_meshes",

@@ -36,7 +36,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterable, Mapping
+from typing import TYPE_CHECKING, Iterable, Literal, Mapping, overload
 
 import numpy as np
 
@@ -47,6 +47,7 @@ from .uncertainty import LengthUncertainty, check_uncertainty, parse_uncertainty
 
 if TYPE_CHECKING:
     from .model import RobotModel
+    from .robot import Robot, UrdfRobot
 
 #: collision geometry keys, their meaning and whether they are per-link lists
 GEOMETRY_KEYS: dict[str, str] = {
@@ -102,6 +103,54 @@ class ParameterSet:
     description: str = ""
     source: str = "<memory>"
 
+    #: a family robot (a URDF robot's kind is "urdf", :class:`armtwin.urdf.robot.UrdfRobot`)
+    kind = "family"
+
+    # ------------------------------------------------------------------ the model's sizes
+    @property
+    def nq(self) -> int:
+        """The number of joints (the family's)."""
+        return self.family.n_joints
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The joints' URDF names, base to tip."""
+        return tuple(self.family.joint_names)
+
+    @property
+    def joint_types(self) -> tuple[str, ...]:
+        return tuple(self.family.joint_types)
+
+    @property
+    def units(self) -> tuple[str, ...]:
+        """Per joint 'rad' or 'm'."""
+        return tuple(self.family.joint_unit(j) for j in range(self.nq))
+
+    def joint_unit(self, j: int) -> str:
+        return self.family.joint_unit(j)
+
+    @property
+    def default_scene(self) -> str:
+        """The built-in scene ``"default"`` means for this robot (the family's)."""
+        return self.family.default_scene
+
+    @property
+    def task_tolerance(self) -> float:
+        return self.family.task_tolerance
+
+    @property
+    def task_held_radius(self) -> float:
+        return self.family.task_held_radius
+
+    @property
+    def notes(self) -> list[str]:
+        """Lines a command prints about the robot (none for a parameter set)."""
+        return []
+
+    def camera(self) -> dict | None:
+        """The family's three-quarter view framing the arm's reach."""
+        return self.family.camera(self.lengths)
+
     # ------------------------------------------------------------------ views
     @property
     def p(self) -> np.ndarray:
@@ -149,7 +198,7 @@ class ParameterSet:
         arr = np.asarray(q, dtype=float) if _is_numeric(q) else None
         n = self.family.n_joints
         if arr is None or arr.shape != (n,):
-            raise ArmtwinError(f"{what} must be {n} numbers (base to tip); got {q!r}")
+            raise ArmtwinError(f"{what} must be {n} numbers ({', '.join(self.joint_names)}, base to tip); got {q!r}")
         if not np.all(np.isfinite(arr)):
             raise ArmtwinError(f"{what} must be finite; got {arr.tolist()}")
         tol = 1e-9
@@ -173,10 +222,14 @@ class ParameterSet:
 
     def model(self) -> "RobotModel":
         """The numeric kinematic model of this set (:meth:`RobotModel.from_params`): FK, Jacobian,
-        frames and named quantities for any number of joints."""
-        from .model import RobotModel
+        frames and named quantities for any number of joints (built once per set)."""
+        cached = self.__dict__.get("_model")
+        if cached is None:
+            from .model import RobotModel
 
-        return RobotModel.from_params(self)
+            cached = RobotModel.from_params(self)
+            object.__setattr__(self, "_model", cached)
+        return cached
 
     # ------------------------------------------------------------------ outputs
     def urdf(self) -> str:
@@ -214,32 +267,69 @@ class ParameterSet:
 
 
 # ---------------------------------------------------------------------- loading
-def load_robot(robot: "str | Path | ParameterSet", overrides: Iterable[str] | Mapping | None = None) -> ParameterSet:
-    """Load a parameter set from a built-in name or a TOML path and apply overrides."""
-    if isinstance(robot, ParameterSet):
-        ps = robot
+@overload
+def load_robot(robot: "ParameterSet | Literal['hebi-rrr', 'makeblock-rrp']",
+               overrides: Iterable[str] | Mapping | None = None, *, base: None = None,
+               tip: None = None) -> ParameterSet: ...
+@overload
+def load_robot(robot: "str | Path | Robot", overrides: Iterable[str] | Mapping | None = None, *,
+               base: str | None = None, tip: str | None = None) -> "Robot": ...
+def load_robot(robot, overrides=None, *, base=None, tip=None):
+    """A robot from a built-in name, a parameter-set TOML, a URDF path (``*.urdf``: its chain
+    ``base`` -> ``tip``, defaults as in :func:`armtwin.urdf.load_urdf`) or a robot TOML naming a
+    URDF, with ``overrides`` (``--set NAME=VALUE`` strings or a mapping) applied."""
+    from .robot import UrdfRobot, is_urdf_path, parse_urdf_robot
+
+    if isinstance(robot, (ParameterSet, UrdfRobot)):
+        out = robot
+    elif is_urdf_path(robot):
+        out = UrdfRobot.from_urdf(robot, base=base, tip=tip)
     else:
-        text, source = _read_source(str(robot))
-        ps = parse_robot_toml(text, source)
+        from armtwin.io import read_builtin_or_file
+
+        text, source, base_dir = read_builtin_or_file(str(robot), package=__package__ or "armtwin.urdf",
+                                                      folder="robots", kind="robot")
+        data = _toml(text, source)
+        if "urdf" in data:
+            out = parse_urdf_robot(data, source, base_dir, base=base, tip=tip)
+        else:
+            out = _parse_params(data, source)
+    if isinstance(out, ParameterSet) and (base or tip):
+        raise ArmtwinError(f"--base/--tip choose the chain of a URDF; {out.name} is a {out.family.name} parameter set "
+                           "with one chain; expected a URDF path with them")
+    if isinstance(out, UrdfRobot) and (base or tip) and isinstance(robot, UrdfRobot):
+        out = out.with_chain(base=base, tip=tip)
     if overrides:
-        ps = apply_overrides(ps, overrides)
-    return ps
+        out = apply_overrides(out, overrides)
+    return out
 
 
-def _read_source(robot: str) -> tuple[str, str]:
-    from armtwin.io import read_builtin_or_file
+def load_params(robot: "str | Path | ParameterSet", overrides: Iterable[str] | Mapping | None = None) -> ParameterSet:
+    """:func:`load_robot` for what needs a family parameter set (ArmtwinError for a URDF robot)."""
+    from .robot import require_family
 
-    text, source, _ = read_builtin_or_file(robot, package=__package__ or "armtwin.urdf", folder="robots",
-                                           kind="robot")
-    return text, source
+    return require_family(load_robot(robot, overrides), "this")
 
 
-def parse_robot_toml(text: str, source: str = "<string>") -> ParameterSet:
-    """Parse and validate parameter-set TOML text."""
+def _toml(text: str, source: str) -> dict:
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ArmtwinError(f"{source}: not valid TOML ({exc})") from None
+
+
+def parse_robot_toml(text: str, source: str = "<string>", base_dir: Path | None = None) -> "Robot":
+    """Parse and validate robot TOML text: a parameter set, or a URDF robot (``urdf = PATH``,
+    relative to ``base_dir``)."""
+    data = _toml(text, source)
+    if "urdf" in data:
+        from .robot import parse_urdf_robot
+
+        return parse_urdf_robot(data, source, base_dir)
+    return _parse_params(data, source)
+
+
+def _parse_params(data: dict, source: str) -> ParameterSet:
     where = source
     need_keys(data, _TOP_KEYS, {"name", "family", "lengths", "limits", "geometry"}, where)
     try:
@@ -295,9 +385,17 @@ def parse_robot_toml(text: str, source: str = "<string>") -> ParameterSet:
     return ps
 
 
-def apply_overrides(ps: ParameterSet, overrides: Iterable[str] | Mapping) -> ParameterSet:
+@overload
+def apply_overrides(ps: ParameterSet, overrides: Iterable[str] | Mapping) -> ParameterSet: ...
+@overload
+def apply_overrides(ps: "Robot", overrides: Iterable[str] | Mapping) -> "Robot": ...
+def apply_overrides(ps, overrides):
     """Apply ``NAME=VALUE`` overrides (strings) or a ``{name: value}`` mapping."""
-    items = overrides.items() if isinstance(overrides, Mapping) else [_split(s) for s in overrides]
+    items = list(overrides.items()) if isinstance(overrides, Mapping) else [_split(s) for s in overrides]
+    if not isinstance(ps, ParameterSet):
+        from .robot import apply_urdf_overrides
+
+        return apply_urdf_overrides(ps, items)
     lengths = dict(ps.lengths)
     changes: dict[str, object] = {}
     geometry = dict(ps.geometry)

@@ -14,14 +14,26 @@ from armtwin.values import fmt_vec  # noqa: F401  (re-exported for the command m
 
 
 def add_robot_args(parser: argparse.ArgumentParser, *, positional: bool = True, set_flag: str = "--set") -> None:
-    """``ROBOT`` (built-in name or TOML path) and repeatable ``--set NAME=VALUE``."""
+    """``ROBOT`` (built-in name, parameter-set TOML or URDF path), ``--base``/``--tip`` (the chain
+    of a URDF) and repeatable ``--set NAME=VALUE``."""
     names = ", ".join(builtin_robots())
     if positional:
-        parser.add_argument("robot", metavar="ROBOT", help=f"built-in parameter set ({names}) or a TOML file")
+        parser.add_argument("robot", metavar="ROBOT",
+                            help=f"built-in parameter set ({names}), a parameter-set TOML or a URDF file (*.urdf)")
     parser.add_argument(
         set_flag, dest="set", action="append", default=[], metavar="NAME=VALUE",
         help="override one value, e.g. l3=0.27 or limits.upper=2,1.8,2.5 (repeatable)",
     )
+    add_chain_args(parser)
+
+
+def add_chain_args(parser: argparse.ArgumentParser) -> None:
+    """``--base LINK`` / ``--tip LINK``: the chain of a URDF robot."""
+    parser.add_argument("--base", metavar="LINK", default=None,
+                        help="URDF robot: the chain's base link (default: the root link)")
+    parser.add_argument("--tip", metavar="LINK", default=None,
+                        help="URDF robot: the chain's tip link, the TCP (default: the only leaf reached through "
+                        "movable joints)")
 
 
 def add_command(sub, name: str, func, help: str, description: str | None = None, *, robot: bool = True,
@@ -37,8 +49,15 @@ def add_command(sub, name: str, func, help: str, description: str | None = None,
     return p
 
 
-def robot_from_args(args, robot: str | None = None):
-    return load_robot(robot if robot is not None else args.robot, overrides=args.set)
+def robot_from_args(args, robot: str | None = None, *, notes: bool = True):
+    """The robot of ``ROBOT``, ``--set``, ``--base`` and ``--tip``; with ``notes`` the lines about
+    its chain (joints held off it, defaults filled in) go to stderr."""
+    out = load_robot(robot if robot is not None else args.robot, overrides=args.set,
+                     base=getattr(args, "base", None), tip=getattr(args, "tip", None))
+    if notes:
+        for line in out.notes:
+            sys.stderr.write(f"armtwin: note: {line}\n")
+    return out
 
 
 def add_scene_arg(parser: argparse.ArgumentParser, default: str | None = "default") -> None:
@@ -50,9 +69,9 @@ def add_scene_arg(parser: argparse.ArgumentParser, default: str | None = "defaul
 
 
 def scene_from_args(args, ps):
-    from armtwin.twin import load_scene
+    from armtwin.twin import robot_scene
 
-    return load_scene(getattr(args, "scene", None), family=ps.family.name)
+    return robot_scene(getattr(args, "scene", None), ps)
 
 
 class _Number:

@@ -26,15 +26,18 @@ MAX_RENDER_SIDE = 4096
 
 
 def register(sub) -> None:
-    p = add_command(sub, "urdf", cmd_urdf, "write the URDF of a parameter set",
-                    "Write the URDF generated from a parameter set (deterministic text).")
+    p = add_command(sub, "urdf", cmd_urdf, "write the URDF of a robot",
+                    "Write the URDF generated from a parameter set (deterministic text), or a URDF robot's file "
+                    "with its mesh paths made absolute (what the twin loads).")
     p.add_argument("-o", "--output", metavar="FILE", help="output file (default: stdout); written atomically")
     add_force_arg(p)
 
-    p = add_command(sub, "fk", cmd_fk, "TCP of a joint state: symbolic model and twin side by side",
-                    "Print the TCP position (m, base frame) of joint state Q1 Q2 Q3 from the symbolic model "
-                    "(docs/kinematics.md) and from the PyBullet twin.")
-    p.add_argument("q", nargs=3, type=finite_float, metavar="Q", help="joint values, base to tip (rad, or m for a linear axis)")
+    p = add_command(sub, "fk", cmd_fk, "TCP of a joint state: the kinematic model and the twin side by side",
+                    "Print the TCP position (m, base frame) of a joint state (one value per joint, base to tip) "
+                    "from the robot's kinematic model, from a family's symbolic model (docs/kinematics.md) and "
+                    "from the PyBullet twin.")
+    p.add_argument("q", nargs="+", type=finite_float, metavar="Q",
+                   help="joint values, one per joint base to tip (rad, or m for a linear axis)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = add_command(sub, "check", cmd_check, "collision self-test of the twin",
@@ -46,7 +49,8 @@ def register(sub) -> None:
     p = add_command(sub, "render", cmd_render, "render the twin to a PNG (headless)",
                     "Render the twin at a joint state with PyBullet's TinyRenderer; links in collision are red.",
                     scene=True)
-    p.add_argument("--q", nargs=3, type=finite_float, metavar="Q", help="joint state (default: home)")
+    p.add_argument("--q", nargs="+", type=finite_float, metavar="Q",
+                   help="joint state, one value per joint (default: home)")
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="PNG file to write")
     add_force_arg(p)
     p.add_argument("--size", default="640x480", metavar="WxH",
@@ -65,22 +69,36 @@ def cmd_urdf(args) -> int:
     return 0
 
 
+def describe(ps) -> str:
+    """``name (family rrr)`` or ``name (URDF, 7 joints: base -> tip)``."""
+    if ps.kind == "family":
+        return f"{ps.name} ({ps.family.name})"
+    m = ps.model()
+    return f"{ps.name} (URDF, {ps.nq} joints: {m.base} -> {m.tip})"
+
+
 def cmd_fk(args) -> int:
     from armtwin.twin import Twin
 
     ps = robot_from_args(args)
-    q = ps.check_q(args.q)
-    sym = ps.tcp(q)
+    q = ps.check_q(args.q, what="Q")
+    model = ps.model().tcp(q)
+    rows = [("model", model)]
+    if ps.kind == "family":
+        rows.append(("symbolic", ps.tcp(q)))
     with Twin(ps, None) as twin:
         bullet = twin.tcp(q)
-    diff = float(np.abs(bullet - sym).max())
+    rows.append(("twin", bullet))
+    diff = float(max(np.abs(a - b).max() for _, a in rows for _, b in rows))
     if args.json:
-        print_json({"robot": ps.name, "q": q, "tcp_symbolic_m": sym, "tcp_twin_m": bullet, "max_abs_difference_m": diff})
+        out = {"robot": ps.name, "joint_names": list(ps.joint_names), "q": q, "tcp_model_m": model}
+        if ps.kind == "family":
+            out["tcp_symbolic_m"] = rows[1][1]
+        print_json(dict(out, tcp_twin_m=bullet, max_abs_difference_m=diff))
         return 0
-    units = [ps.family.joint_unit(j) for j in range(3)]
-    print(f"{ps.name} ({ps.family.name}) at q = " + ", ".join(f"{v:g} {u}" for v, u in zip(q, units)))
+    print(f"{describe(ps)} at q = " + ", ".join(f"{n} {v:g} {u}" for n, v, u in zip(ps.joint_names, q, ps.units)))
     print(f"{'':10s}{'x [m]':>12s}{'y [m]':>12s}{'z [m]':>12s}")
-    for label, v in (("symbolic", sym), ("twin", bullet)):
+    for label, v in rows:
         print(f"{label:10s}" + "".join(f"{c:12.6f}" for c in v))
     print(f"max |difference| {diff:.2e} m")
     return 0
@@ -94,8 +112,14 @@ def cmd_check(args) -> int:
     scene = scene_from_args(args, ps)
     with Twin(ps, scene) as twin:
         results = self_test(twin, samples=args.samples)
-    print(f"{ps.name} ({ps.family.name}) in scene {scene.name}: {len(scene.obstacles)} obstacles"
+    print(f"{describe(ps)} in scene {scene.name}: {len(scene.obstacles)} obstacles"
           + (f" + ground at z = {scene.ground_z:g} m" if scene.ground_z is not None else ""))
+    if twin.touching_pairs:
+        print("  link pairs in contact at every sampled pose, excluded from the checks (an SRDF would list them):")
+        from xml.sax.saxutils import quoteattr
+
+        for a, b in twin.touching_pairs:
+            print(f'    <disable_collisions link1={quoteattr(a)} link2={quoteattr(b)} reason="Always"/>')
     for r in results:
         print(f"  [{'ok' if r.ok else 'FAIL'}] {r.name}: {r.detail}")
     failed = [r for r in results if not r.ok]
