@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from armtwin.lazy import lazy_names
 
-from .grid import N_ACTIONS, Grid, action_of
+from .grid import Grid, action_of
 from .paths import entry_state, plan_path
 from .planners import (
     FAILURE,
@@ -39,7 +39,7 @@ if TYPE_CHECKING:   # heavy (PyBullet, gymnasium): imported on first use, see __
 _HEAVY = {"build_table": "table", "default_cache_dir": "cache", "ReachEnv": "envs",
           "PickPlaceEnv": "envs", "pick_and_place": "pickplace"}
 
-__all__ = ["FAILURE", "Grid", "NEUTRAL", "N_ACTIONS", "PLANNERS", "PickPlaceEnv", "PlanResult", "PolicyFile",
+__all__ = ["FAILURE", "Grid", "NEUTRAL", "PLANNERS", "PickPlaceEnv", "PlanResult", "PolicyFile",
            "ReachEnv", "SUCCESS", "Table", "action_of", "build_table", "default_cache_dir", "entry_state",
            "evaluate_policy", "goal_states", "load_policy", "outcomes", "pick_and_place", "plan", "plan_path",
            "policy_iteration", "rollout", "save_policy", "shortest_path", "value_iteration"]

@@ -2,7 +2,7 @@
 (URDF, parameter set, scene, grid, held-object radius, motion resolution).
 
 An entry (``table-<key>.npz``, uncompressed) holds the collision verdicts and the motion proof
-as packed bits, the key, the provenance and a sha256 over all of them: next states, the six
+as packed bits, the key, the provenance and a sha256 over all of them: next states, the 2n
 motion verdicts and the TCPs are derived on load (:mod:`armtwin.rl.derive`), so an entry at 1M
 states is ~0.5 MB. A damaged, altered or older entry is rebuilt, never trusted; a read-only
 cache folder is not an error. Temporary files a crashed writer left behind are swept.
@@ -81,7 +81,7 @@ def load_cached(path: Path, key: str, grid: Grid, tcp_fn) -> Table | None:
             return None
         S = grid.n_states
         return Table(grid, collides=unpack(data["collides"], (S,), "collides"),
-                     motion_up=unpack(data["motion_up"], (S, 3), "motion_up"), tcp_fn=tcp_fn, key=key, meta=meta)
+                     motion_up=unpack(data["motion_up"], (S, grid.n_joints), "motion_up"), tcp_fn=tcp_fn, key=key, meta=meta)
     except Exception:   # a damaged cache entry is rebuilt, never trusted
         return None
 

@@ -1,14 +1,15 @@
-"""What a table derives instead of storing (numpy only): next states from the grid, the six
+"""What a table derives instead of storing (numpy only): next states from the grid, the 2n
 motion verdicts from the collision verdicts and the motion proof, TCPs from the URDF's chain,
-and the bit packing of boolean arrays on disk.
+and the bit packing of boolean arrays on disk (n: the grid's joints).
 
-- ``next_states(grid)``: the grid's moves, (S, 6) int32 (equal to ``Grid.next_states``);
-- ``motion_verdicts(grid, collides, motion_up)``: (S, 6) bool, a move collides when either end
+- ``next_states(grid)``: the grid's moves, (S, 2n) int32 (equal to ``Grid.next_states``);
+- ``motion_verdicts(grid, collides, motion_up)``: (S, 2n) bool, a move collides when either end
   state collides or its clearance proof failed (``motion_up[s, j]``: the move from ``s`` one bin
   up along joint ``j``; the move back down shares it); a stay never collides;
 - ``grid_tcp(ps, grid)``: (S, 3) float32, the TCP of every grid state by the kinematic chain the
-  URDF is written from (joint origins, axes and types of the family: translations, then a
-  rotation about or a slide along the axis), evaluated joint by joint over the grid's axes.
+  URDF is written from: for a family, its joint origins, axes and types (translations, then a
+  rotation about or a slide along the axis) evaluated joint by joint over the grid's axes; for a
+  URDF robot its model's FK (:class:`armtwin.urdf.RobotModel`) in chunks of states.
 """
 
 from __future__ import annotations
@@ -17,7 +18,10 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-from .grid import N_ACTIONS, N_JOINTS, Grid
+from .grid import Grid
+
+#: states per chunk of a URDF robot's grid TCPs
+TCP_CHUNK = 262_144
 
 
 def axis_values(grid: Grid, j: int) -> np.ndarray:
@@ -26,50 +30,53 @@ def axis_values(grid: Grid, j: int) -> np.ndarray:
 
 
 def states_q(grid: Grid) -> np.ndarray:
-    """(S, 3) the joint values of every grid state, equal to ``grid.q(np.arange(S))`` (built from
+    """(S, n) the joint values of every grid state, equal to ``grid.q(np.arange(S))`` (built from
     the axes by broadcasting, without decoding S indices)."""
-    out = np.empty(grid.shape + (N_JOINTS,))
-    for j in range(N_JOINTS):
-        shape = [1] * N_JOINTS
+    n = grid.n_joints
+    out = np.empty(grid.shape + (n,))
+    for j in range(n):
+        shape = [1] * n
         shape[j] = grid.shape[j]
         out[..., j] = axis_values(grid, j).reshape(shape)
-    return out.reshape(grid.n_states, N_JOINTS)
+    return out.reshape(grid.n_states, n)
 
 
 def has_up(grid: Grid, j: int) -> np.ndarray:
     """(S,) bool: the state has a neighbour one bin up along joint j."""
-    shape = [1] * N_JOINTS
+    shape = [1] * grid.n_joints
     shape[j] = grid.shape[j]
     return np.broadcast_to((np.arange(grid.shape[j]) < grid.shape[j] - 1).reshape(shape), grid.shape).ravel()
 
 
 def next_states(grid: Grid) -> np.ndarray:
+    n = grid.n_joints
     s = np.arange(grid.n_states, dtype=np.int32).reshape(grid.shape)
-    out = np.empty(grid.shape + (N_ACTIONS,), dtype=np.int32)
-    for j in range(N_JOINTS):
+    out = np.empty(grid.shape + (grid.n_actions,), dtype=np.int32)
+    for j in range(n):
         stride = int(np.prod(grid.bins[j + 1:]))
         down, up = out[..., 2 * j], out[..., 2 * j + 1]
         down[...] = s
         up[...] = s
-        lo, hi = [slice(None)] * N_JOINTS, [slice(None)] * N_JOINTS
+        lo, hi = [slice(None)] * n, [slice(None)] * n
         lo[j], hi[j] = slice(0, -1), slice(1, None)
         up[tuple(lo)] += stride
         down[tuple(hi)] -= stride
-    return out.reshape(grid.n_states, N_ACTIONS)
+    return out.reshape(grid.n_states, grid.n_actions)
 
 
 def motion_verdicts(grid: Grid, collides: np.ndarray, motion_up: np.ndarray) -> np.ndarray:
+    n = grid.n_joints
     c = np.asarray(collides, dtype=bool).reshape(grid.shape)
-    up = np.asarray(motion_up, dtype=bool).reshape(grid.shape + (N_JOINTS,))
-    out = np.zeros(grid.shape + (N_ACTIONS,), dtype=bool)
-    for j in range(N_JOINTS):
-        lo, hi = [slice(None)] * N_JOINTS, [slice(None)] * N_JOINTS
+    up = np.asarray(motion_up, dtype=bool).reshape(grid.shape + (n,))
+    out = np.zeros(grid.shape + (grid.n_actions,), dtype=bool)
+    for j in range(n):
+        lo, hi = [slice(None)] * n, [slice(None)] * n
         lo[j], hi[j] = slice(0, -1), slice(1, None)
         lo, hi = tuple(lo), tuple(hi)
         bad = up[lo + (j,)] | c[lo] | c[hi]
         out[lo + (2 * j + 1,)] = bad
         out[hi + (2 * j,)] = bad
-    return out.reshape(grid.n_states, N_ACTIONS)
+    return out.reshape(grid.n_states, grid.n_actions)
 
 
 def _rotation(axis, theta) -> np.ndarray:
@@ -89,11 +96,13 @@ def _chain(ps):
 
 
 def chain_tcp(ps, Q) -> np.ndarray:
-    """(N, 3) float64: the chain's TCP at joint states Q (N, 3)."""
+    """(N, 3) float64: the chain's TCP at joint states Q (N, n)."""
+    if getattr(ps, "family", None) is None:
+        return ps.model().tcp(np.asarray(Q, dtype=float).reshape(-1, ps.nq))
     fam, origins = _chain(ps)
-    Q = np.asarray(Q, dtype=float).reshape(-1, N_JOINTS)
-    v = np.broadcast_to(np.asarray(origins["tcp_joint"], dtype=float), Q.shape).copy()
-    for j in reversed(range(N_JOINTS)):
+    Q = np.asarray(Q, dtype=float).reshape(-1, fam.n_joints)
+    v = np.broadcast_to(np.asarray(origins["tcp_joint"], dtype=float), (len(Q), 3)).copy()
+    for j in reversed(range(fam.n_joints)):
         a = np.asarray(fam.joint_axes[j], dtype=float)
         if fam.joint_types[j] == "prismatic":
             v = v + Q[:, j:j + 1] * (a / np.linalg.norm(a))
@@ -105,10 +114,17 @@ def chain_tcp(ps, Q) -> np.ndarray:
 
 def grid_tcp(ps, grid: Grid) -> np.ndarray:
     """(S, 3) float32: the chain's TCP at every grid state, joint by joint over the axes (plain
-    products and sums, so every machine gets the same numbers)."""
+    products and sums, so every machine gets the same numbers); a URDF robot's by its model."""
+    if getattr(ps, "family", None) is None:
+        model = ps.model()
+        out = np.empty((grid.n_states, 3), dtype=np.float32)
+        for a in range(0, grid.n_states, TCP_CHUNK):
+            s = np.arange(a, min(a + TCP_CHUNK, grid.n_states))
+            out[a:a + len(s)] = model.tcp(grid.q(s))
+        return out
     fam, origins = _chain(ps)
     v = np.asarray(origins["tcp_joint"], dtype=float)[None, :]     # points (M, 3) in joint j's frame
-    for j in reversed(range(N_JOINTS)):
+    for j in reversed(range(fam.n_joints)):
         q = axis_values(grid, j)
         o = np.asarray(origins[fam.joint_names[j]], dtype=float)
         out = np.empty((len(q), len(v), 3), dtype=np.float32 if j == 0 else np.float64)

@@ -43,15 +43,16 @@ class FillTask:
 
 @dataclass(frozen=True)
 class PackedFill:
-    """A filled table as it travels: ``collides`` (S,) and the motion proof ``motion_up`` (S, 3)
-    bit-packed (half a byte per state; the six motion verdicts derive from them), and the
-    fill's provenance ``meta`` (JSON-able)."""
+    """A filled table as it travels: ``collides`` (S,) and the motion proof ``motion_up`` (S, n)
+    bit-packed (half a byte per state for three joints; the 2n motion verdicts derive from
+    them), and the fill's provenance ``meta`` (JSON-able)."""
 
     index: int
     n_states: int
     collides_bits: np.ndarray
     motion_up_bits: np.ndarray
     meta: dict
+    n_joints: int
 
     @property
     def nbytes(self) -> int:
@@ -61,10 +62,10 @@ class PackedFill:
         return unpack(self.collides_bits, (self.n_states,), "collides")
 
     def motion_up(self) -> np.ndarray:
-        return unpack(self.motion_up_bits, (self.n_states, 3), "motion_up")
+        return unpack(self.motion_up_bits, (self.n_states, self.n_joints), "motion_up")
 
     def motion_collides(self, grid: Grid) -> np.ndarray:
-        """(S, 6): the table's motion verdicts (an end state collides, or the proof failed)."""
+        """(S, 2n): the table's motion verdicts (an end state collides, or the proof failed)."""
         return motion_verdicts(grid, self.collides(), self.motion_up())
 
 
@@ -98,7 +99,8 @@ def run_fill(task: FillTask, keep: bool = False) -> PackedFill:
             twin.close()
     if table.motion_up is None:       # build_table's tables carry their motion proof
         raise ArmtwinError("a filled table without its motion proof; expected one from build_table")
-    return PackedFill(task.index, task.grid.n_states, pack(table.collides), pack(table.motion_up), dict(table.meta))
+    return PackedFill(task.index, task.grid.n_states, pack(table.collides), pack(table.motion_up), dict(table.meta),
+                      task.grid.n_joints)
 
 
 def slab_count(grid: Grid, workers: int) -> int:
@@ -132,13 +134,13 @@ def slab_tasks(spec, grid: Grid, chunks: int, *, first_index: int = 0,
 
 
 def assemble_slabs(grid: Grid, tasks: list[FillTask], results: dict[int, PackedFill]):
-    """``(collides (S,), motion_up (S, 3), meta)`` of ``grid`` from its slabs' results (keyed by
+    """``(collides (S,), motion_up (S, n), meta)`` of ``grid`` from its slabs' results (keyed by
     task index; ``tasks`` from :func:`slab_tasks`, in order): each slab gives its own rows, the
     moves up from its last own row included. ``meta``: the first slab's, checks summed."""
     S, b1 = grid.n_states, int(grid.bins[0])
     P = S // b1
     collides = np.zeros(S, dtype=bool)
-    motion_up = np.zeros((S, 3), dtype=bool)
+    motion_up = np.zeros((S, grid.n_joints), dtype=bool)
     done = np.zeros(b1, dtype=bool)
     meta: dict = {}
     for task in tasks:

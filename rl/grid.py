@@ -1,11 +1,12 @@
 """Joint grids: the discrete state space of the planners.
 
 A :class:`Grid` spans a box in joint space (``lower`` .. ``upper`` per joint, both ends
-included) with ``bins`` points per joint. A state is the flat index of a grid point,
-``np.ravel_multi_index(idx, shape)`` (C order: joint 1 varies slowest).
+included) with ``bins`` points per joint, for any number of joints ``n`` (the robot's ``nq``).
+A state is the flat index of a grid point, ``np.ravel_multi_index(idx, shape)`` (C order: joint
+1 varies slowest).
 
-Actions move one joint one bin: action ``a = 2*j + k`` moves joint ``j`` (0..2) by ``-1``
-bin for ``k = 0`` and ``+1`` bin for ``k = 1``, so there are six actions. A move that
+Actions move one joint one bin: action ``a = 2*j + k`` moves joint ``j`` (0..n-1) by ``-1``
+bin for ``k = 0`` and ``+1`` bin for ``k = 1``, so there are ``2 n`` actions. A move that
 would leave the grid leaves the state unchanged (the neutral "stay").
 """
 
@@ -17,88 +18,91 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-N_JOINTS = 3
-N_ACTIONS = 2 * N_JOINTS
 
-
-def action_of(joint: int, direction: int) -> int:
-    """Action index that moves ``joint`` (0-based) by ``direction`` (-1 or +1) bins."""
-    if direction not in (-1, 1) or not 0 <= joint < N_JOINTS:
+def action_of(joint: int, direction: int, n_joints: int | None = None) -> int:
+    """Action index that moves ``joint`` (0-based) by ``direction`` (-1 or +1) bins (checked
+    against ``n_joints`` when given)."""
+    if direction not in (-1, 1) or joint < 0 or (n_joints is not None and joint >= n_joints):
+        top = "" if n_joints is None else f"..{n_joints - 1}"
         raise ArmtwinError(f"no action for joint {joint} direction {direction}; "
-                           f"expected joint 0..{N_JOINTS - 1} and direction -1 or +1")
+                           f"expected joint 0{top} and direction -1 or +1")
     return 2 * joint + (1 if direction > 0 else 0)
 
 
 class Grid:
-    """A regular grid over the three joints (see the module docstring).
+    """A regular grid over the robot's joints (see the module docstring).
 
-    ``Grid(lower, upper, bins)`` with ``lower``/``upper`` of shape (3,) and ``bins`` an
-    int or three ints, each >= 2.
+    ``Grid(lower, upper, bins)`` with ``lower``/``upper`` of shape (n,) and ``bins`` an int or
+    n ints, each >= 2.
     """
 
     def __init__(self, lower, upper, bins):
         lower = np.asarray(lower, dtype=np.float64).reshape(-1)
         upper = np.asarray(upper, dtype=np.float64).reshape(-1)
-        if lower.shape != (N_JOINTS,) or upper.shape != (N_JOINTS,):
-            raise ArmtwinError(f"grid limits must have {N_JOINTS} values per side; "
+        n_joints = lower.size
+        if n_joints == 0 or upper.shape != lower.shape:
+            raise ArmtwinError(f"grid limits must have one value per joint on each side; "
                                f"got {lower.size} and {upper.size}")
         if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
             raise ArmtwinError("grid limits must be finite numbers")
-        bins_arr = np.broadcast_to(np.asarray(bins), (N_JOINTS,)) if np.ndim(bins) == 0 \
+        bins_arr = np.broadcast_to(np.asarray(bins), (n_joints,)) if np.ndim(bins) == 0 \
             else np.asarray(bins)
-        if bins_arr.shape != (N_JOINTS,):
-            raise ArmtwinError(f"bins must be one int or {N_JOINTS} ints; got {list(np.ravel(bins))}")
+        if bins_arr.shape != (n_joints,):
+            raise ArmtwinError(f"bins must be one int or {n_joints} ints (one per joint); got {list(np.ravel(bins))}")
         if bins_arr.dtype.kind not in "iuf":        # a bool, a string, None: not a count
-            raise ArmtwinError(f"bins is {bins!r}; expected one whole number >= 2 or {N_JOINTS} of them")
+            raise ArmtwinError(f"bins is {bins!r}; expected one whole number >= 2 or {n_joints} of them")
         if not np.all(np.equal(np.mod(bins_arr, 1), 0)):
             raise ArmtwinError(f"bins must be whole numbers; got {list(bins_arr)}")
         bins_arr = bins_arr.astype(np.int64)
         for j, b in enumerate(bins_arr):
             if b < 2:
                 raise ArmtwinError(f"bins must be >= 2 per joint; got {int(b)} for joint {j + 1}")
-        for j in range(N_JOINTS):
+        for j in range(n_joints):
             if not lower[j] < upper[j]:
                 raise ArmtwinError(f"grid lower limit must be below the upper one; got "
                                    f"{lower[j]} >= {upper[j]} for joint {j + 1}")
-        n = int(np.prod(bins_arr))
+        n = int(np.prod(bins_arr.astype(object)))     # exact: no int64 overflow for many joints
         if n > 2**31 - 1:
             raise ArmtwinError(f"grid too large: {n} states; expected fewer than 2**31")
         self.lower = lower
         self.upper = upper
+        #: the number of joints (the grid's dimension) and of actions (two per joint)
+        self.n_joints = n_joints
+        self.n_actions = 2 * n_joints
         self.bins = bins_arr
         self.shape = tuple(int(b) for b in bins_arr)
         self.n_states = n
         self.step_size = (upper - lower) / (bins_arr - 1)
         # a slab of a larger grid computes its joint values as that grid does (see slab())
-        self.origin = np.zeros(N_JOINTS, dtype=np.int64)
+        self.origin = np.zeros(n_joints, dtype=np.int64)
         self.parent_key: dict | None = None
         self._base = (lower, upper)
         self._whole: Grid | None = None
 
     @classmethod
     def for_robot(cls, ps, bins) -> "Grid":
-        """The grid covering a parameter set's joint limits (``ps.lower`` .. ``ps.upper``)."""
+        """The grid covering a robot's joint limits (``ps.lower`` .. ``ps.upper``)."""
         return cls(ps.lower, ps.upper, bins)
 
     # -- index conversions ---------------------------------------------------------------
     def encode(self, idx) -> np.ndarray:
-        """Per-joint bin indices ``(..., 3)`` -> flat states ``(...)`` (int64)."""
+        """Per-joint bin indices ``(..., n)`` -> flat states ``(...)`` (int64)."""
         idx = np.asarray(idx)
-        if idx.shape[-1:] != (N_JOINTS,):
-            raise ArmtwinError(f"bin indices must end in a dimension of {N_JOINTS}; got shape {idx.shape}")
+        if idx.shape[-1:] != (self.n_joints,):
+            raise ArmtwinError(f"bin indices must end in a dimension of {self.n_joints}; got shape {idx.shape}")
         if np.any(idx < 0) or np.any(idx >= self.bins):
             raise ArmtwinError(f"bin index outside the grid; expected 0 <= idx < {self.shape}")
         return np.asarray(np.ravel_multi_index(tuple(np.moveaxis(idx, -1, 0)), self.shape), dtype=np.int64)
 
     def decode(self, s) -> np.ndarray:
-        """Flat states ``(...)`` -> per-joint bin indices ``(..., 3)`` (int64)."""
+        """Flat states ``(...)`` -> per-joint bin indices ``(..., n)`` (int64)."""
         s = np.asarray(s)
         if np.any(s < 0) or np.any(s >= self.n_states):
             raise ArmtwinError(f"state outside the grid; expected 0 <= s < {self.n_states}")
         return np.stack(np.unravel_index(s, self.shape), axis=-1).astype(np.int64)
 
     def q(self, s) -> np.ndarray:
-        """Joint values ``(..., 3)`` of flat states ``(...)`` (never outside lower..upper)."""
+        """Joint values ``(..., n)`` of flat states ``(...)`` (never outside lower..upper)."""
         base, top = self._base
         return np.minimum(base + (self.decode(s) + self.origin) * self.step_size, top)
 
@@ -110,15 +114,15 @@ class Grid:
     def slab(self, start: int, stop: int) -> "Grid":
         """The joint-1 rows ``start .. stop - 1`` (at least two) of this grid as a grid of their
         own whose joint values, steps and neighbours equal this grid's bit for bit: state ``s``
-        of the slab is state ``start * b2 * b3 + s`` here. A fill of the slab gives those rows'
-        verdicts (the moves to row ``stop`` are the next slab's)."""
+        of the slab is state ``start * b2 * ... * bn + s`` here. A fill of the slab gives those
+        rows' verdicts (the moves to row ``stop`` are the next slab's)."""
         if not (0 <= start and start + 2 <= stop <= self.bins[0]):
             raise ArmtwinError(f"a slab takes joint-1 rows start..stop-1 with 0 <= start, stop - start >= 2 and "
                                f"stop <= {int(self.bins[0])}; got {start}..{stop}")
         first, last = self.axis_values(0)[[start, stop - 1]]
         out = Grid([first, *self.lower[1:]], [last, *self.upper[1:]], [stop - start, *self.bins[1:]])
         out.step_size = self.step_size.copy()
-        out.origin = self.origin + np.array([start, 0, 0])
+        out.origin = self.origin + np.array([start] + [0] * (self.n_joints - 1))
         out.parent_key = self.parent_key or self.key()
         out._base = self._base
         out._whole = self.whole()
@@ -129,11 +133,11 @@ class Grid:
         return self if self._whole is None else self._whole
 
     def nearest(self, q) -> Any:
-        """The flat state nearest (per joint) to joint values ``q`` (..., 3); clipped to the grid:
+        """The flat state nearest (per joint) to joint values ``q`` (..., n); clipped to the grid:
         an int64 array of the leading shape, or an ``int`` for a single joint state."""
         q = np.asarray(q, dtype=np.float64)
-        if q.shape[-1:] != (N_JOINTS,):
-            raise ArmtwinError(f"joint values must end in a dimension of {N_JOINTS}; got shape {q.shape}")
+        if q.shape[-1:] != (self.n_joints,):
+            raise ArmtwinError(f"joint values must end in a dimension of {self.n_joints}; got shape {q.shape}")
         if not np.all(np.isfinite(q)):
             raise ArmtwinError("joint values must be finite numbers")
         idx = np.rint((q - self.lower) / self.step_size).astype(np.int64)
@@ -144,15 +148,15 @@ class Grid:
     # -- transitions ---------------------------------------------------------------------
     def strides(self) -> np.ndarray:
         """Flat-index distance between neighbours along each joint."""
-        return np.array([int(np.prod(self.bins[j + 1:])) for j in range(N_JOINTS)], dtype=np.int64)
+        return np.array([int(np.prod(self.bins[j + 1:])) for j in range(self.n_joints)], dtype=np.int64)
 
     def next_states(self) -> np.ndarray:
-        """The deterministic transition array ``(n_states, 6)`` int32 (leaving = stay)."""
+        """The deterministic transition array ``(n_states, 2 n)`` int32 (leaving = stay)."""
         s = np.arange(self.n_states, dtype=np.int64)
         idx = self.decode(s)
-        out = np.empty((self.n_states, N_ACTIONS), dtype=np.int32)
+        out = np.empty((self.n_states, self.n_actions), dtype=np.int32)
         strides = self.strides()
-        for j in range(N_JOINTS):
+        for j in range(self.n_joints):
             down_ok = idx[:, j] > 0
             up_ok = idx[:, j] < self.bins[j] - 1
             out[:, 2 * j] = np.where(down_ok, s - strides[j], s)
@@ -198,7 +202,11 @@ def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BY
 
 def check_table_grid(ps, grid: Grid) -> None:
     """What every table fill checks before any work (build_table, the sampled fills, the
-    environments through them): the grid within ``ps``'s joint limits and a table that fits."""
+    environments through them): one grid axis per joint, the grid within ``ps``'s joint limits and
+    a table that fits."""
+    if grid.n_joints != len(ps.lower):
+        raise ArmtwinError(f"grid has {grid.n_joints} joints; {ps.name} has {len(ps.lower)} "
+                           f"({', '.join(ps.joint_names)})")
     if np.any(grid.lower < ps.lower - 1e-9) or np.any(grid.upper > ps.upper + 1e-9):
         raise ArmtwinError(f"grid {grid.lower.tolist()}..{grid.upper.tolist()} exceeds the joint limits "
                            f"{ps.lower.tolist()}..{ps.upper.tolist()}")

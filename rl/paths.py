@@ -22,10 +22,12 @@ from .transitions import outcomes
 
 
 def neighbour_states(grid, q) -> np.ndarray:
-    """The grid states of the 3 x 3 x 3 block around the grid point nearest ``q``, nearest first."""
+    """The grid states of the 3 x ... x 3 block (one step either way along every joint) around
+    the grid point nearest ``q``, nearest first."""
     q = np.asarray(q, dtype=float)
+    n = grid.n_joints
     base = np.rint((q - grid.lower) / grid.step_size).astype(np.int64)
-    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * n, indexing="ij"), -1).reshape(-1, n)
     idx = base + offsets
     idx = idx[np.all((idx >= 0) & (idx < grid.bins), axis=1)]
     states = grid.encode(idx)
@@ -98,7 +100,7 @@ def plan_path(table, goal_mask, start_q, *, planner: str = "shortest", segment_c
 
 def path_to_pose(table, q_from, q_goal, *, planner: str = "shortest", segment_collides=None,
                  max_steps: int | None = None) -> np.ndarray:
-    """Joint path (N, 3) from ``q_from`` through the table to exactly ``q_goal`` (``q_from`` its
+    """Joint path (N, n) from ``q_from`` through the table to exactly ``q_goal`` (``q_from`` its
     first row, ``q_goal`` its last): straight there within one grid step when the segment is
     free, else planned into :func:`pose_goal` of ``q_goal``."""
     q_from, q_goal = np.asarray(q_from, dtype=float), np.asarray(q_goal, dtype=float)

@@ -52,8 +52,7 @@ def _ik(ps, q0, target):
 
     lo, hi = ps.lower, ps.upper
     x0 = np.clip(np.asarray(q0, float), lo + 1e-9, hi - 1e-9)
-    p = ps.p
-    res = least_squares(lambda q: ps.family.fk(q, p) - target, x0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12)
+    res = least_squares(lambda q: ps.tcp(q) - target, x0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12)
     return np.clip(res.x, lo, hi)
 
 
@@ -124,7 +123,7 @@ def _line(twin, q_start, p_from, p_to, what: str) -> np.ndarray:
     for k in range(1, n + 1):
         p = p_from + (p_to - p_from) * k / n
         q_new = _ik(ps, q, p)
-        err = float(np.linalg.norm(ps.family.fk(q_new, ps.p) - p))
+        err = float(np.linalg.norm(ps.tcp(q_new) - p))
         if err > 1e-4:
             raise ArmtwinError(f"the {what} is refused: the arm cannot follow the straight line through "
                                f"{fmt_vec(p)} m (IK misses it by {1000 * err:.1f} mm)")
@@ -162,8 +161,8 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
     from .targets import check_task_points
 
     ps = twin.params
-    tolerance = ps.family.task_tolerance if tolerance is None else float(tolerance)
-    held_radius = ps.family.task_held_radius if held_radius is None else float(held_radius)
+    tolerance = ps.task_tolerance if tolerance is None else float(tolerance)
+    held_radius = ps.task_held_radius if held_radius is None else float(held_radius)
     pick, place = vec3(pick, "pick point"), vec3(place, "place point")
     home = ps.home if home is None else ps.check_q(home, what="home")
     if not approach > 0:
@@ -195,7 +194,7 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
         legs.append(Leg(stage, path_q, held=holding, target=pre, refined=refined))
         down = _line(twin, q_pre, twin.tcp(q_pre), point, f"approach to the {what} {fmt_vec(point)} m")
         legs.append(Leg("approach" if not holding else "lower", down, held=holding, target=point))
-        legs.append(Leg("grip" if not holding else "release", np.zeros((0, 3)), action="close" if not holding else "open",
+        legs.append(Leg("grip" if not holding else "release", np.zeros((0, ps.nq)), action="close" if not holding else "open",
                         held=holding, target=point))
         twin.set_held(None if holding else held_radius)
         up = down[::-1]

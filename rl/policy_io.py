@@ -2,11 +2,13 @@
 
 Format ``armtwin-policy-2`` (compressed npz; every entry is validated on load):
 
-- ``meta``: a JSON object: format, robot, URDF and scene hashes, planner, gamma, rewards,
-  tolerance, iterations;
-- ``ps_toml``: the parameter set's TOML text; ``scene``: the scene as JSON data (obstacles with
-  mesh paths resolved against their scene file, so it loads from any folder);
-- the grid (``lower``, ``upper``, ``bins``) and ``goal`` (x, y, z);
+- ``meta``: a JSON object: format, robot, its ``joint_names`` (base to tip; files written before
+  they were stored have three joints and load as before), URDF and scene hashes, planner, gamma,
+  rewards, tolerance, iterations;
+- ``ps_toml``: the robot's TOML text (a parameter set, or a URDF robot naming its URDF by
+  absolute path: the URDF hash must still match); ``scene``: the scene as JSON data (obstacles
+  with mesh paths resolved against their scene file, so it loads from any folder);
+- the grid (``lower``, ``upper``, ``bins``: one value per joint) and ``goal`` (x, y, z);
 - the table: ``collides`` and the motion proof ``motion_up`` as packed bits; next states, the
   six motion verdicts and TCPs are derived on load (:mod:`armtwin.rl.derive`). A table that is
   not its grid's own stores ``next_state``, ``motion_collides`` (bits) and ``tcp`` instead;
@@ -15,7 +17,7 @@ Format ``armtwin-policy-2`` (compressed npz; every entry is validated on load):
 - the planner's ``policy`` (int8) and ``value``: its distinct levels (``value_levels``) and a
   code per state (``value_code``), or ``value`` itself when it has too many levels;
 - trained with ``--samples K``: ``collision_probability`` (S,) and ``motion_collision_probability``
-  (S, 6), float32 in 0..1 (:mod:`armtwin.rl.uncertainty`), and in ``meta`` the ``samples``, their
+  (S, 2n), float32 in 0..1 (:mod:`armtwin.rl.uncertainty`), and in ``meta`` the ``samples``, their
   ``seed`` and the ``robust`` threshold the plan treated as failure above. The table stays the
   nominal twin's; the robust plan's outcomes are stored.
 
@@ -54,7 +56,7 @@ class PolicyFile:
     """A loaded policy file (see the module docstring). ``ps`` is the parameter set parsed from
     the stored TOML; ``scene()`` rebuilds the scene; ``table`` is the stored table, and
     ``collides``, ``next_state``, ``motion_collides``, ``tcp``, ``outcome`` read through it.
-    ``collision_probability`` (S,) / ``motion_collision_probability`` (S, 6) and ``uncertainty``
+    ``collision_probability`` (S,) / ``motion_collision_probability`` (S, 2n) and ``uncertainty``
     (``{"samples", "seed", "robust"}``) are None unless it was trained with ``--samples``."""
 
     def __init__(self, *, grid: Grid, ps_toml: str, urdf_hash: str, scene_data: dict, scene_hash: str,
@@ -186,7 +188,7 @@ def save_policy(path, *, ps, scene, table, goal, tolerance, outcome, result, gam
     meta = {"format": FORMAT, "urdf_hash": table.meta.get("urdf_hash") or ps.urdf_hash(),
             "scene_hash": scene.hash(), "planner": result.planner, "gamma": float(gamma),
             "rewards": [float(r) for r in rewards], "tolerance": float(tolerance), "robot": ps.name,
-            "iterations": int(result.iterations)}
+            "joint_names": list(ps.joint_names), "iterations": int(result.iterations)}
     arrays = {"collides": pack(table.collides), "goal_states": np.flatnonzero(goal_mask).astype(np.int32),
               "policy": np.asarray(result.policy, np.int8), **_value_arrays(result.value)}
     if table.motion_up is not None:
@@ -265,8 +267,11 @@ def _parse(path, data: dict, ps):
     meta = json.loads(_text(data, "meta"))
     if not isinstance(meta, dict):
         raise ValueError(f"meta (a JSON {type(meta).__name__}, expected an object)")
-    grid = Grid(_array(data, "lower", "f", (3,)), _array(data, "upper", "f", (3,)), _array(data, "bins", "iu", (3,)))
-    S = grid.n_states
+    n = int(np.shape(data["lower"])[0]) if np.ndim(data["lower"]) == 1 else -1
+    if not 1 <= n <= 64:
+        raise ValueError(f"lower holds {np.shape(data['lower'])} values; expected one per joint")
+    grid = Grid(_array(data, "lower", "f", (n,)), _array(data, "upper", "f", (n,)), _array(data, "bins", "iu", (n,)))
+    S, A = grid.n_states, grid.n_actions
     goal = _array(data, "goal", "f", (3,)).astype(float)
     if not np.all(np.isfinite(goal)):
         raise ValueError(f"goal is {goal.tolist()}; expected three finite numbers")
@@ -281,7 +286,14 @@ def _parse(path, data: dict, ps):
     if not (isinstance(urdf_hash, str) and isinstance(scene_hash, str)):
         raise ValueError("meta hashes are not text; expected sha256 hex digests")
     file_ps = parse_robot_toml(_text(data, "ps_toml"), f"{path}: stored parameter set")
+    names = meta.get("joint_names", list(file_ps.joint_names) if file_ps.nq == n else None)
+    if names != list(file_ps.joint_names) or file_ps.nq != n:
+        raise ValueError(f"the grid has {n} joints and meta joint_names {names!r}; the stored robot "
+                         f"{file_ps.name!r} has {list(file_ps.joint_names)}")
     if file_ps.urdf_hash() != urdf_hash:
+        if file_ps.kind == "urdf":
+            raise ArmtwinError(f"{path}: the URDF {file_ps.source} changed since the policy was trained (its hash "
+                               f"differs); expected the same file: retrain with 'armtwin train'")
         raise ArmtwinError(f"{path}: the stored parameter set does not match the stored URDF hash; the file is damaged")
     if ps is not None and ps.urdf_hash() != urdf_hash:
         raise ArmtwinError(f"{path} was trained for robot {file_ps.name!r} (URDF {urdf_hash[:12]}); "
@@ -292,11 +304,11 @@ def _parse(path, data: dict, ps):
     collides = unpack(data["collides"], (S,), "collides")
     kw = {}
     if "motion_up" in data:
-        kw["motion_up"] = unpack(data["motion_up"], (S, 3), "motion_up")
+        kw["motion_up"] = unpack(data["motion_up"], (S, n), "motion_up")
     else:
-        kw["motion_collides"] = unpack(data["motion_collides"], (S, 6), "motion_collides")
+        kw["motion_collides"] = unpack(data["motion_collides"], (S, A), "motion_collides")
     if "next_state" in data:
-        ns = _array(data, "next_state", "i", (S, 6))
+        ns = _array(data, "next_state", "i", (S, A))
         if ns.min() < 0 or ns.max() >= S:
             raise ValueError(f"next_state refers to states outside 0..{S - 1}")
         kw["next_state"] = ns
@@ -316,8 +328,8 @@ def _parse(path, data: dict, ps):
     if collides[gs].any():
         raise ValueError("a goal state collides; expected free goal states")
     policy = _array(data, "policy", "i", (S,))
-    if policy.min() < 0 or policy.max() > 5:
-        raise ValueError("policy holds actions outside 0..5")
+    if policy.min() < 0 or policy.max() >= A:
+        raise ValueError(f"policy holds actions outside 0..{A - 1}")
     if "value" in data:
         value = _array(data, "value", "f", (S,)).astype(np.float64)
     else:
@@ -327,10 +339,10 @@ def _parse(path, data: dict, ps):
         value = levels.astype(np.float64)[code]
     if not np.all(np.isfinite(value)):
         raise ValueError("value holds non-finite numbers")
-    probabilities = _probabilities(data, meta, S)
+    probabilities = _probabilities(data, meta, S, A)
     outcome = None
     if "outcome" in data:
-        outcome = _array(data, "outcome", "i", (S, 6))
+        outcome = _array(data, "outcome", "i", (S, A))
         if not np.all(np.isin(outcome, (SUCCESS, FAILURE, NEUTRAL))):
             raise ValueError(f"outcome holds codes other than {SUCCESS}, {FAILURE}, {NEUTRAL} (success, failure, neutral)")
     if outcome is not None or probabilities:
@@ -369,7 +381,7 @@ def _checked_outcome(table: Table, goal_mask: np.ndarray, stored, probabilities:
     return np.array(got, dtype=np.int8)
 
 
-def _probabilities(data: dict, meta: dict, S: int) -> dict:
+def _probabilities(data: dict, meta: dict, S: int, A: int) -> dict:
     """The collision probabilities of a policy trained with --samples (both arrays, or neither)."""
     have = [k for k in _PROBABILITIES if k in data]
     if not have:
@@ -378,7 +390,7 @@ def _probabilities(data: dict, meta: dict, S: int) -> dict:
         raise ValueError("collision probabilities come as both arrays with meta uncertainty; got only "
                          + ", ".join(have + (["meta uncertainty"] if isinstance(meta.get("uncertainty"), dict) else [])))
     out: dict = {}
-    for name, shape in zip(_PROBABILITIES, ((S,), (S, 6))):
+    for name, shape in zip(_PROBABILITIES, ((S,), (S, A))):
         a = _array(data, name, "f", shape).astype(np.float32)
         if not np.all(np.isfinite(a)) or a.min() < 0 or a.max() > 1:
             raise ValueError(f"{name} holds values outside 0..1; expected probabilities")

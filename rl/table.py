@@ -4,9 +4,11 @@ For a grid of S states the table holds whether each state collides (exactly what
 ``twin.in_collision`` says) and whether the motion to each neighbour collides (an end state
 collides, or its clearance proof failed, :mod:`armtwin.rl.motion`); next states and TCPs (the
 URDF's kinematic chain, cross-checked against the twin) are derived, not stored. The strategy
-depends on the arm: :mod:`armtwin.rl.fill_rotational` for arms whose joint 1 turns the whole arm
-about the vertical axis, :mod:`armtwin.rl.fill_generic` otherwise. Tables are cached on disk
-(:mod:`armtwin.rl.cache`).
+depends on the arm: where the fast bounds engines can model it (three joints, primitive shapes:
+:func:`fast_fill_applies`) :mod:`armtwin.rl.fill_rotational` for arms whose joint 1 turns the
+whole arm about the vertical axis, :mod:`armtwin.rl.fill_generic` otherwise; any other arm (any
+number of joints, meshes) gets the reference fill, :mod:`armtwin.rl.fill_reference`. Tables are
+cached on disk (:mod:`armtwin.rl.cache`).
 """
 
 from __future__ import annotations
@@ -23,24 +25,49 @@ from armtwin.twin.geometry import rotational_structure
 from .cache import cache_path, default_cache_dir, load_cached, save_cached, table_key
 from .derive import chain_tcp, grid_tcp, states_q
 from .fill_generic import fill_generic
+from .fill_reference import fill_reference
 from .fill_rotational import fill_rotational
 from .grid import Grid, check_table_grid
 from .motion import MOTION_RESOLUTION
 from .transitions import Table
 
-__all__ = ["MOTION_RESOLUTION", "build_table", "default_cache_dir", "table_key"]
+__all__ = ["FILLS", "MOTION_RESOLUTION", "build_table", "default_cache_dir", "fast_fill_applies", "table_key"]
+
+#: the fills build_table chooses from ("auto": the fastest that can model the arm)
+FILLS = ("auto", "fast", "reference")
+_PRIMITIVES = ("box", "cylinder", "sphere")
+
+
+def fast_fill_applies(twin) -> bool:
+    """Whether the fast bounds engines can model the twin's arm: three revolute or prismatic
+    joints on a chain that starts at the root, no joints held off the chain, and every link's
+    collision shapes primitives (boxes, cylinders, spheres)."""
+    m = twin.model
+    return (m.nq == 3 and m.base == m.root and not m.held
+            and all(t in ("revolute", "prismatic") for t in m.joint_types)
+            and all(g.kind in _PRIMITIVES for lk in m.all_links for g in lk.collisions))
 
 
 def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int = 2,
-                motion_resolution: float = MOTION_RESOLUTION, motions: bool = True) -> Table:
+                motion_resolution: float = MOTION_RESOLUTION, motions: bool = True, fill: str = "auto") -> Table:
     """The goal-independent :class:`Table` of ``grid`` for ``twin`` (scene and held object
     included). ``cache_dir``: a folder, None for the default (``$XDG_CACHE_HOME/armtwin`` or
     ``~/.cache/armtwin``), or False to disable the cache. ``progress``: None shows a tqdm bar
     on a TTY for large fills. ``workers``: processes for the PyBullet checks (this one counts).
     ``motions=False`` skips the motion checks (no motion collides but at colliding ends; never
-    cached)."""
+    cached). ``fill``: "auto", "fast" (the bounds engines; ArmtwinError where they cannot model
+    the arm) or "reference" (:mod:`armtwin.rl.fill_reference`; never cached, always computed)."""
     ps = twin.params
     check_table_grid(ps, grid)
+    if fill not in FILLS:
+        raise ArmtwinError(f"fill must be one of {', '.join(FILLS)}; got {fill!r}")
+    fast = fast_fill_applies(twin)
+    if fill == "fast" and not fast:
+        raise ArmtwinError(f"the fast table fill cannot model {ps.name} ({ps.nq} joints; it needs three revolute "
+                           "or prismatic joints and primitive collision shapes); expected fill='reference'")
+    use_reference = fill == "reference" or not fast
+    if fill == "reference":
+        cache_dir = False
     if not motion_resolution > 0:
         raise ArmtwinError(f"motion_resolution must be > 0 m; got {motion_resolution}")
     tcp_fn = partial(grid_tcp, ps, grid)
@@ -68,8 +95,10 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
         bar = tqdm(unit="check", desc="twin checks", file=sys.stderr, leave=False,
                    disable=not sys.stderr.isatty() and progress is None)
     try:
-        symmetric = rotational_structure(twin)
-        if symmetric:
+        symmetric = not use_reference and rotational_structure(twin)
+        if use_reference:
+            result = fill_reference(twin, grid, None, motions, motion_resolution, workers, bar)
+        elif symmetric:
             result = fill_rotational(twin, grid, None, motions, motion_resolution, workers, bar)
         else:
             result = fill_generic(twin, grid, states_q(grid), motions, motion_resolution, workers, bar)
@@ -83,6 +112,7 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
     meta = {"robot": ps.name, "urdf_hash": hashlib.sha256(twin.urdf_text.encode()).hexdigest(),
             "scene_hash": twin.scene.hash(), "scene_name": twin.scene.name, "held": twin.held_radius,
             "twin_checks": int(checks), "plane_symmetry": bool(symmetric), "motion_samples": [int(v) for v in n],
+            "fill": "reference" if use_reference else "fast", "joint_names": list(ps.joint_names),
             "motion_resolution": motion_resolution}
     if need is not None:
         meta["motion_margins"] = [float(v) for v in need]

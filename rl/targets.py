@@ -21,27 +21,28 @@ REACH_TOL_M = 1e-4
 
 def ik_solutions(ps, target, n_starts: int = 32, seed: int = 0, iterations: int = 60) -> tuple[np.ndarray, np.ndarray]:
     """Joint states within the limits whose model TCP is nearest ``target``, from ``n_starts``
-    seeded starts (the home pose first), all at once: Levenberg-Marquardt on the symbolic model,
-    each step clipped into the joint limits and kept only when it brings the TCP closer.
-    Returns ``(q (K, 3), error (K,) m)``, nearest first."""
+    seeded starts (the home pose first), all at once: Levenberg-Marquardt on the robot's model
+    (a family's symbolic one), each step clipped into the joint limits and kept only when it
+    brings the TCP closer. Returns ``(q (K, nq), error (K,) m)``, nearest first."""
     target = vec3(target, "target")
     lo, hi = ps.lower, ps.upper
+    n = len(lo)
     rng = np.random.default_rng(seed)
-    q = np.vstack([np.clip(ps.home, lo, hi), rng.uniform(lo, hi, size=(n_starts - 1, 3))])
-    p, fk = ps.p, ps.family.fk
+    q = np.vstack([np.clip(ps.home, lo, hi), rng.uniform(lo, hi, size=(n_starts - 1, n))])
+    tcp = ps.tcp
     h = 1e-7 * np.maximum(hi - lo, 1.0)
-    eye = np.eye(3)
-    f = fk(q, p) - target
+    eye = np.eye(n)
+    f = tcp(q) - target
     err = np.linalg.norm(f, axis=1)
     lam = np.full(len(q), 1e-3)
     for _ in range(iterations):
-        probe = q[:, None, :] + h[None, :, None] * eye[None]                                   # (N, 3, 3)
-        J = np.transpose((fk(probe, p) - (f + target)[:, None, :]) / h[None, :, None], (0, 2, 1))  # (N, xyz, q)
+        probe = q[:, None, :] + h[None, :, None] * eye[None]                                   # (N, n, n)
+        J = np.transpose((tcp(probe) - (f + target)[:, None, :]) / h[None, :, None], (0, 2, 1))   # (N, xyz, q)
         JtJ = np.einsum("nij,nik->njk", J, J)
         damp = lam[:, None, None] * (np.einsum("nii->ni", JtJ)[:, :, None] * eye + 1e-12 * eye)
         dq = -np.linalg.solve(JtJ + damp, np.einsum("nij,ni->nj", J, f)[..., None])[..., 0]
         q_new = np.clip(q + dq, lo, hi)
-        f_new = fk(q_new, p) - target
+        f_new = tcp(q_new) - target
         err_new = np.linalg.norm(f_new, axis=1)
         better = err_new < err
         q[better], f[better], err[better] = q_new[better], f_new[better], err_new[better]
@@ -83,7 +84,7 @@ def check_target(twin, target, what: str = "target") -> np.ndarray:
     q, err = ik_solutions(ps, target)
     if err[0] > REACH_TOL_M:
         raise ArmtwinError(f"{where} is out of reach of {ps.name}: the nearest point the arm reaches within its "
-                           f"joint limits is {1000 * err[0]:.1f} mm away ({fmt_vec(ps.family.fk(q[0], ps.p))} m); "
+                           f"joint limits is {1000 * err[0]:.1f} mm away ({fmt_vec(ps.tcp(q[0]))} m); "
                            "expected a point inside the workspace")
     reach = q[err <= REACH_TOL_M]
     hits: dict[str, int] = {}

@@ -1,8 +1,9 @@
 """Transition tables as plain arrays, goal sets and outcomes (numpy only).
 
-A :class:`Table` holds what the twin says about a :class:`~armtwin.rl.grid.Grid`, and none of
-it depends on a goal: ``next_state`` (S, 6) int32, ``collides`` (S,) bool, ``motion_collides``
-(S, 6) bool (the motion between neighbours collides) and ``tcp`` (S, 3) float32. A goal adds
+A :class:`Table` holds what the twin says about a :class:`~armtwin.rl.grid.Grid` of ``n``
+joints, and none of it depends on a goal: ``next_state`` (S, A) int32 (A actions: ``2 n`` on
+the grid's own moves), ``collides`` (S,) bool, ``motion_collides`` (S, A) bool (the motion
+between neighbours collides) and ``tcp`` (S, 3) float32. A goal adds
 ``goal_states`` and ``outcomes``; only that part is recomputed for a new goal.
 
 A table filled by the twin stores only ``collides`` and the motion proof ``motion_up``; the rest
@@ -55,16 +56,19 @@ class Table:
         if collides is None:
             raise ArmtwinError("a table needs its collision verdicts (collides)")
         self.collides = _array(collides, (S,), bool, "collides")
-        self.motion_up = None if motion_up is None else _array(motion_up, (S, 3), bool, "motion_up")
+        n, A = grid.n_joints, grid.n_actions
+        self.motion_up = None if motion_up is None else _array(motion_up, (S, n), bool, "motion_up")
         if (motion_up is None) == (motion_collides is None):
-            raise ArmtwinError("a table takes either motion_collides (S, 6) or the motion proof motion_up (S, 3)")
+            raise ArmtwinError(f"a table takes either motion_collides (S, {A}) or the motion proof motion_up (S, {n})")
         self._grid_moves = next_state is None
-        self._next_state = None if next_state is None else _array(next_state, (S, 6), np.int32, "next_state")
+        if next_state is not None:
+            A = int(np.shape(next_state)[-1]) if np.ndim(next_state) == 2 else A
+        self._next_state = None if next_state is None else _array(next_state, (S, A), np.int32, "next_state")
         if self._next_state is not None and (self._next_state.min() < 0 or self._next_state.max() >= S):
             raise ArmtwinError("table next_state refers to states outside the grid")
         if self.motion_up is not None and self._next_state is not None:
             raise ArmtwinError("a table with a motion proof (motion_up) moves as its grid does; give no next_state")
-        self._motion = None if motion_collides is None else _array(motion_collides, (S, 6), bool, "motion_collides")
+        self._motion = None if motion_collides is None else _array(motion_collides, (S, A), bool, "motion_collides")
         self._tcp = None if tcp is None else _array(tcp, (S, 3), np.float32, "tcp")
         if tcp is None and tcp_fn is None:
             raise ArmtwinError("a table needs its TCPs (tcp) or a function that derives them (tcp_fn)")
@@ -108,7 +112,7 @@ class Table:
         return self._tcp_fn is not None
 
     def failure_mask(self) -> np.ndarray:
-        """(S, 6) bool: the move ends in a colliding state or its motion collides (stays never
+        """(S, A) bool: the move ends in a colliding state or its motion collides (stays never
         fail). Computed once per table, reused for every goal."""
         fail = self._fail
         if fail is None:
@@ -160,7 +164,7 @@ def goal_states(table: Table, goal_xyz, tolerance) -> np.ndarray:
 
 
 def outcomes(table: Table, goal_mask) -> np.ndarray:
-    """(S, 6) int8: FAILURE where the move collides (state or motion), SUCCESS where it enters
+    """(S, A) int8: FAILURE where the move collides (state or motion), SUCCESS where it enters
     a goal state, NEUTRAL otherwise (also every stay at the grid's edge).
 
     Only the edges into the goal states depend on the goal: they are found from the goal states
@@ -179,7 +183,7 @@ def outcomes(table: Table, goal_mask) -> np.ndarray:
         return _outcomes_dense(table, goal_mask, fail)
     out = table._base.copy()
     goals = np.flatnonzero(goal_mask)
-    nb = table.next_state[goals]                                  # (G, 6)
+    nb = table.next_state[goals]                                  # (G, A)
     succ_u, succ_a = [], []
     for b in range(nb.shape[1]):
         u = nb[:, b]

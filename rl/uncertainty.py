@@ -46,7 +46,7 @@ MAX_SAMPLES = 10_000
 @dataclass
 class CollisionProbabilities:
     """The fraction of ``samples`` sampled twins in which each state (``state``, (S,)) and each
-    move (``motion``, (S, 6), the move's end states included) collides, float32 in 0..1;
+    move (``motion``, (S, 2 nq), the move's end states included) collides, float32 in 0..1;
     ``lengths`` (K, n): the draws, in the family's parameter order."""
 
     state: np.ndarray
@@ -124,7 +124,7 @@ def accumulate(grid: Grid):
     lengths)``. Whole numbers: the order the fills are added in does not change the result."""
     n_states = grid.n_states
     state = np.zeros(n_states, dtype=np.uint16)
-    motion = np.zeros((n_states, 6), dtype=np.uint16)
+    motion = np.zeros((n_states, grid.n_actions), dtype=np.uint16)
     seen = []
 
     def add(fill: PackedFill) -> None:
@@ -150,11 +150,11 @@ def collision_probabilities(ps, scene, grid: Grid, samples: int, *, seed: int = 
     (``seed``), filled on ``client`` (a ``distributed.Client``, e.g. from
     :func:`armtwin.rl.cluster.open_client`) or, with None, one after another in this process.
     The same arrays either way. ``progress``: None shows a bar over the fills on a TTY."""
-    from armtwin.twin.scene import load_scene
+    from armtwin.twin.scene import robot_scene
 
     from .cluster import run_tasks
 
-    scene = load_scene(scene, family=ps.family.name)
+    scene = robot_scene(scene, ps)
     check_table_grid(ps, grid)
     tasks = sample_tasks(ps, scene, grid, samples, seed, held_radius=held_radius, motion_resolution=motion_resolution)
     add, result = accumulate(grid)
@@ -224,7 +224,7 @@ def robust_table(table: Table, probabilities: CollisionProbabilities, threshold:
     if not 0.0 <= threshold <= 1.0:
         raise ArmtwinError(f"robust threshold must be a probability 0..1; got {threshold}")
     S = table.n_states
-    if probabilities.state.shape != (S,) or probabilities.motion.shape != (S, 6):
+    if probabilities.state.shape != (S,) or probabilities.motion.shape != (S, table.grid.n_actions):
         raise ArmtwinError(f"collision probabilities of shape {probabilities.state.shape} do not fit a table of "
                            f"{S} states")
     collides = table.collides | (probabilities.state > threshold)
@@ -237,8 +237,8 @@ def robust_table(table: Table, probabilities: CollisionProbabilities, threshold:
 
 def state_probabilities(ps, scene, Q, samples: int, seed: int = 0, *, held_radius=None) -> np.ndarray:
     """(N,) float: the fraction of ``samples`` sampled twins (as :func:`draw_lengths`) in which each
-    joint state of ``Q`` (N, 3) collides; checked in this process (a path's states, not a grid)."""
-    Q = np.asarray(Q, dtype=float).reshape(-1, 3)
+    joint state of ``Q`` (N, nq) collides; checked in this process (a path's states, not a grid)."""
+    Q = np.asarray(Q, dtype=float).reshape(-1, ps.nq)
     hits = np.zeros(len(Q))
     for p in sampled_sets(ps, samples, seed):
         hits += _checks(p, scene, held_radius, Q)
@@ -247,15 +247,15 @@ def state_probabilities(ps, scene, Q, samples: int, seed: int = 0, *, held_radiu
 
 def path_probabilities(ps, scene, path_q, samples: int, seed: int = 0, *, per_move: int = 8,
                        held_radius=None) -> np.ndarray:
-    """(N,) float: for each state of the joint path ``path_q`` (N, 3), the fraction of sampled
+    """(N,) float: for each state of the joint path ``path_q`` (N, nq), the fraction of sampled
     twins in which it, or the straight move from it to the next state (``per_move`` samples
     along it), collides."""
-    P = np.asarray(path_q, dtype=float).reshape(-1, 3)
+    P = np.asarray(path_q, dtype=float).reshape(-1, ps.nq)
     if len(P) == 0:
         return np.zeros(0)
     t = np.arange(per_move) / per_move
     dense = np.concatenate([P[:-1, None, :] + t[None, :, None] * (P[1:] - P[:-1])[:, None, :], P[-1:, None, :]
-                            .repeat(per_move, axis=1)]).reshape(-1, 3)
+                            .repeat(per_move, axis=1)]).reshape(-1, ps.nq)
     Q, inverse = np.unique(dense, axis=0, return_inverse=True)
     hits = np.zeros(len(P))
     for p in sampled_sets(ps, samples, seed):

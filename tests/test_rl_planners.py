@@ -406,8 +406,33 @@ def test_grid_errors():
         Grid(np.zeros(3), np.ones(3), (3, 1, 3))
     with pytest.raises(ArmtwinError, match="below"):
         Grid(np.ones(3), np.ones(3), 4)
-    with pytest.raises(ArmtwinError):
-        Grid(np.zeros(2), np.ones(2), 4)
+    with pytest.raises(ArmtwinError, match="one value per joint"):
+        Grid(np.zeros(2), np.ones(3), 4)
+    with pytest.raises(ArmtwinError, match="one int or 4 ints"):
+        Grid(np.zeros(4), np.ones(4), (3, 3, 3))
+
+
+@pytest.mark.parametrize("bins", [(4, 3), (3, 2, 4, 3), (2, 3, 2, 2, 3, 2, 2)])
+def test_grids_of_any_number_of_joints(bins):
+    """n joints: 2n actions, moves one bin along one joint (the derived moves equal the grid's)."""
+    from armtwin.rl import derive
+
+    n = len(bins)
+    grid = Grid(-np.ones(n), np.ones(n), bins)
+    assert grid.n_joints == n and grid.n_actions == 2 * n and grid.n_states == int(np.prod(bins))
+    ns = grid.next_states()
+    assert ns.shape == (grid.n_states, 2 * n) and np.array_equal(ns, derive.next_states(grid))
+    idx = grid.decode(np.arange(grid.n_states))
+    for a in range(2 * n):
+        j, d = divmod(a, 2)
+        moved = idx.copy()
+        moved[:, j] += 1 if d else -1
+        inside = (moved[:, j] >= 0) & (moved[:, j] < bins[j])
+        assert np.array_equal(ns[inside, a], grid.encode(moved[inside]))
+        assert np.array_equal(ns[~inside, a], np.flatnonzero(~inside))
+    assert np.array_equal(derive.states_q(grid), grid.q(np.arange(grid.n_states)))
+    q = grid.q(7 % grid.n_states)
+    assert grid.nearest(q) == 7 % grid.n_states
 
 
 def test_goal_states_and_outcomes():

@@ -426,16 +426,36 @@ class Twin:
     def clearance(self, q=None, max_distance: float = 1.0) -> float:
         """Smallest signed distance (m) over all checked pairs; <= 0 when in contact."""
         self._maybe_set(q)
-        c, rid = self.client, self.robot_id
+        return self._clearance_now(max_distance)
+
+    def clearance_batch(self, Q, max_distance: float = 1.0) -> np.ndarray:
+        """:meth:`clearance` (N,) at joint states ``Q`` (N, nq) whose limits the caller has
+        validated (distances at or above ``max_distance`` read as it)."""
+        Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
+        out = np.empty(len(Q))
+        for i, q in enumerate(Q):
+            self.set_q_unchecked(q)
+            out[i] = self._clearance_now(max_distance)
+        return out
+
+    def _clearance_now(self, max_distance: float) -> float:
+        c = self.client
+        queries = getattr(self, "_pair_queries", None)
+        if queries is None:              # (bodyA, bodyB, linkA, linkB) of every checked pair
+            rid = self.robot_id
+            queries = []
+            for a, b in self.checked_pairs:
+                ia, ib = self.link_index.get(a), self.link_index.get(b)
+                if ia is not None and ib is not None:
+                    queries.append((rid, rid, ia, ib))
+                else:
+                    link, body = (a, b) if ia is not None else (b, a)
+                    queries.append((rid, self.obstacle_ids[body], self.link_index[link], -1))
+            self._pair_queries = queries
         best = max_distance
-        for a, b in self.checked_pairs:
-            ia, ib = self.link_index.get(a), self.link_index.get(b)
-            if ia is not None and ib is not None:
-                pts = pb.getClosestPoints(rid, rid, max_distance, ia, ib, physicsClientId=c)
-            else:
-                link, body = (a, b) if ia is not None else (b, a)
-                pts = pb.getClosestPoints(rid, self.obstacle_ids[body], max_distance, self.link_index[link], -1, physicsClientId=c)
-            for pt in pts:
+        closest = pb.getClosestPoints
+        for ba, bb, la, lb in queries:
+            for pt in closest(ba, bb, best, la, lb, physicsClientId=c):
                 best = min(best, pt[8])
         if self._held_id is not None:
             for bid in self.obstacle_ids.values():

@@ -32,8 +32,8 @@ def register(sub) -> None:
 
     p = sub.add_parser("run", help="roll a trained policy out in the twin")
     p.add_argument("policy", metavar="POLICY.npz")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
-                   help="start joint state (default: the robot's zero pose, clipped to its limits)")
+    p.add_argument("--start", nargs="+", type=finite_float, metavar="Q",
+                   help="start joint state, one value per joint (default: the robot's home pose)")
     p.add_argument("--max-steps", type=int_range(1, 10_000_000), default=10_000)
     _out_args(p)
     p.set_defaults(func=cmd_run)
@@ -46,7 +46,8 @@ def register(sub) -> None:
     add_scene_arg(p)
     p.add_argument("--pick", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
     p.add_argument("--place", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
-    p.add_argument("--home", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"))
+    p.add_argument("--home", nargs="+", type=finite_float, metavar="Q",
+                   help="home joint state, one value per joint (default: the robot's home pose)")
     p.add_argument("--held-radius", type=positive_float, default=None,
                    help="held sphere radius (m) (default: the robot family's, 0.02 for rrr, 0.01 for rrp)")
     p.add_argument("--approach", type=positive_float, default=0.04, metavar="M",
@@ -101,7 +102,8 @@ def _cluster(args, grid):
 def _grid_args(p, per_joint: bool = False):
     if per_joint:
         p.add_argument("--bins", type=positive_int, nargs="+", default=[DEFAULT_BINS], metavar="N",
-                       help=f"grid bins per joint: one value, or one per joint (default {DEFAULT_BINS})")
+                       help=f"grid bins per joint: one value, or one per joint (default {DEFAULT_BINS}; a URDF "
+                       "robot of many joints needs few, or a sub-chain: --tip)")
     else:
         p.add_argument("--bins", type=positive_int, default=DEFAULT_BINS, help=f"grid bins per joint (default {DEFAULT_BINS})")
     p.add_argument("--tolerance", type=positive_float, default=None,
@@ -122,12 +124,13 @@ def _grid(ps, bins):
     from armtwin.rl import Grid
 
     if isinstance(bins, list):
-        if len(bins) not in (1, 3):
-            raise ArmtwinError(f"--bins takes one value or one per joint (3); got {len(bins)}")
+        if len(bins) not in (1, ps.nq):
+            raise ArmtwinError(f"--bins takes one value or one per joint ({ps.nq}: {', '.join(ps.joint_names)}); "
+                               f"got {len(bins)}")
         bins = bins[0] if len(bins) == 1 else tuple(bins)
     if np.min(bins) < 2:
         raise ArmtwinError(f"bins must be >= 2 per joint; got {bins}")
-    n = int(np.prod(bins)) if isinstance(bins, tuple) else int(bins) ** 3
+    n = int(np.prod(bins)) if isinstance(bins, tuple) else int(bins) ** ps.nq
     check_grid_cost(n, f"--bins {' '.join(map(str, np.atleast_1d(bins)))}")   # before any work: refuse what cannot fit
     return Grid.for_robot(ps, bins)
 
@@ -152,7 +155,7 @@ def cmd_train(args) -> int:
         raise ArmtwinError(f"--samples: {ps.name} has no [uncertainty]; expected the lengths' standard errors "
                            "(identify --write-params writes them; --set uncertainty.std.l2=0.002 sets one by hand)")
     grid = _grid(ps, args.bins)
-    tolerance = ps.family.task_tolerance if args.tolerance is None else args.tolerance
+    tolerance = ps.task_tolerance if args.tolerance is None else args.tolerance
     t0 = time.perf_counter()
     with Twin(ps.with_uncertainty(None), scene) as twin:    # the table does not depend on the uncertainty
         from armtwin.rl.targets import check_target
@@ -200,7 +203,7 @@ def cmd_train(args) -> int:
     if args.json:
         print_json(summary)
     else:
-        print(f"{ps.name} in scene {scene.name}: {grid.n_states} states ({grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}), "
+        print(f"{ps.name} in scene {scene.name}: {grid.n_states} states ({'x'.join(map(str, grid.shape))}), "
               f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region "
               f"(within {1000 * tolerance:g} mm)")
         if probs is not None:
@@ -223,7 +226,7 @@ def _play(args, ps, scene, path_q, points, risk=None):
         with TwinView(ps, scene) as view:
             for name, xyz, tol in points:
                 view.add_point(name, xyz, tol)
-            view.show_path(np.array([ps.family.fk(q, ps.p) for q in path_q]), risk=risk)
+            view.show_path(np.asarray(ps.tcp(np.asarray(path_q, dtype=float))), risk=risk)
             sys.stderr.write(f"armtwin: live view at {view.url}\n")
             view.play(path_q)
             _hold(args.view_hold)

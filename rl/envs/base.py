@@ -2,8 +2,9 @@
 the exact model ``P``, seeded resets with options, and frames drawn by the twin.
 
 A subclass describes its task by arrays over its ``n`` states and hands them to
-:meth:`TableEnv._install`: next states ``(n, 6)``, outcomes ``(n, 6)`` (SUCCESS, FAILURE,
-NEUTRAL), the sparse rewards ``(n, 6)``, the TCP of every state ``(n, 3)`` and its straight
+:meth:`TableEnv._install`: next states ``(n, A)``, outcomes ``(n, A)`` (SUCCESS, FAILURE,
+NEUTRAL; ``A = 2 nq`` actions for a robot of ``nq`` joints), the sparse rewards ``(n, A)``, the
+TCP of every state ``(n, 3)`` and its straight
 distance to the target ``(n,)`` in metres (for the dense reward's potential, see
 :mod:`.shaping`), and the default start states ``(n,)``. Everything a learner sees (``step``,
 ``P``, observations) is derived from those arrays, so ``step`` and ``P`` agree in every mode;
@@ -21,9 +22,9 @@ from gymnasium import spaces
 
 from armtwin.errors import ArmtwinError
 from armtwin.twin.camera import FOV_DEG, fit_camera
-from armtwin.urdf import load_robot
+from armtwin.urdf import ParameterSet, UrdfRobot, load_robot
 
-from ..grid import N_ACTIONS, Grid
+from ..grid import Grid
 from ..planners import FAILURE, NEUTRAL, SUCCESS, shortest_path
 from .shaping import DISTANCES, route_distance
 
@@ -101,7 +102,6 @@ class TableEnv(gym.Env):
         self.observation, self.reward_mode, self.rewards, self.gamma = observation, reward, rewards, gamma
         self.distance = distance
         self.render_mode, self.width, self.height = render_mode, int(width), int(height)
-        self.action_space = spaces.Discrete(N_ACTIONS)
         self._s: int | None = None
         self._P = None
         self._trail: list[np.ndarray] = []
@@ -111,10 +111,13 @@ class TableEnv(gym.Env):
 
         from armtwin.twin import Twin
 
-        ps = robot if hasattr(robot, "family") else load_robot(robot)
+        ps = robot if isinstance(robot, (ParameterSet, UrdfRobot)) else load_robot(robot)
         self.twin = Twin(ps, scene)
-        self.family = ps.family.name
+        #: the robot family's name (its task defaults), None for a URDF robot
+        self.family: str | None = ps.family.name if isinstance(ps, ParameterSet) else None
         self.grid = Grid.for_robot(ps, bins)
+        #: ``Discrete(2 nq)``: action ``2 j + k`` moves joint ``j`` one bin down (k = 0) or up
+        self.action_space = spaces.Discrete(self.grid.n_actions)
 
     def _install(self, next_state, outcome, sparse_reward, tcp, target_distance, start_mask, unreachable: str):
         """Check that some default start reaches a success without a collision, then derive the
@@ -144,7 +147,7 @@ class TableEnv(gym.Env):
 
     def _make_observation_space(self, layout: tuple[str, ...]):
         """The space of the observation mode; ``layout`` names the "joints" entries after the
-        three normalised joints: ``"m"`` a point (3 values, m), ``"phase"`` one value in [0, 1]."""
+        robot's normalised joints: ``"m"`` a point (3 values, m), ``"phase"`` one value in [0, 1]."""
         n = self.n_states
         if self.observation == "index":
             return spaces.Discrete(n)
@@ -155,8 +158,9 @@ class TableEnv(gym.Env):
         margin = self.tolerance + 1e-3
         lo_m, hi_m = self._tcp_cloud.min(axis=0) - margin, self._tcp_cloud.max(axis=0) + margin
         parts = {"m": (lo_m, hi_m), "phase": (np.zeros(1), np.ones(1))}
-        lo = np.concatenate([-np.ones(3)] + [parts[k][0] for k in layout])
-        hi = np.concatenate([np.ones(3)] + [parts[k][1] for k in layout])
+        nq = self.grid.n_joints
+        lo = np.concatenate([-np.ones(nq)] + [parts[k][0] for k in layout])
+        hi = np.concatenate([np.ones(nq)] + [parts[k][1] for k in layout])
         return spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
 
     # ------------------------------------------------------------------ the model
@@ -176,16 +180,17 @@ class TableEnv(gym.Env):
         ``P[s][a] == [(1.0, next_s, reward, terminated)]`` with this env's reward mode."""
         if self._P is None:
             ns, R, T = self._ns.tolist(), self._R.tolist(), self._terminal.tolist()
-            self._P = {s: {a: [(1.0, ns[s][a], R[s][a], T[s][a])] for a in range(N_ACTIONS)}
+            A = self.grid.n_actions
+            self._P = {s: {a: [(1.0, ns[s][a], R[s][a], T[s][a])] for a in range(A)}
                        for s in range(len(ns))}
         return self._P
 
     def transition_arrays(self):
-        """``(next_state, outcome)``, both ``(n, 6)``: the planners' input (armtwin.rl.planners)."""
+        """``(next_state, outcome)``, both ``(n, 2 nq)``: the planners' input (armtwin.rl.planners)."""
         return self._ns, self._oc
 
     def reward_array(self) -> np.ndarray:
-        """``(n, 6)`` float64: the reward of every transition in this env's reward mode."""
+        """``(n, 2 nq)`` float64: the reward of every transition in this env's reward mode."""
         return self._R
 
     def observe(self, state):
@@ -204,7 +209,7 @@ class TableEnv(gym.Env):
         return np.clip(2.0 * (g.q(grid_state) - g.lower) / (g.upper - g.lower) - 1.0, -1.0, 1.0)
 
     def _parse_start(self, value) -> int:
-        """A start given as an environment state (int) or joint values (3 numbers, nearest grid state)."""
+        """A start given as an environment state (int) or joint values (one per joint, nearest grid state)."""
         arr = np.asarray(value)
         if arr.ndim == 0 and arr.dtype.kind in "iu":
             s = int(arr)
@@ -216,7 +221,8 @@ class TableEnv(gym.Env):
             s = int(self.grid.nearest(q))
             where = f"start {np.round(q, 4).tolist()} (nearest grid state {np.round(self.grid.q(s), 4).tolist()})"
         else:
-            raise ArmtwinError(f"start must be a state index (int) or joint values (3 numbers); got {value!r}")
+            raise ArmtwinError(f"start must be a state index (int) or joint values ({self.grid.n_joints} numbers); "
+                               f"got {value!r}")
         if self._collides(s):
             raise ArmtwinError(f"{where} collides; expected a collision-free start")
         return s
@@ -247,7 +253,7 @@ class TableEnv(gym.Env):
         if self._s is None:
             raise ArmtwinError("step() before reset(); call reset() first")
         if not self.action_space.contains(action):
-            raise ArmtwinError(f"action must be 0..{N_ACTIONS - 1}; got {action!r}")
+            raise ArmtwinError(f"action must be 0..{self.grid.n_actions - 1}; got {action!r}")
         s, a = self._s, int(action)
         self._s = s2 = int(self._ns[s, a])
         terminated = bool(self._terminal[s, a])
@@ -341,6 +347,6 @@ class TableEnv(gym.Env):
 
 
 def sparse_rewards(outcome, rewards) -> np.ndarray:
-    """``(n, 6)`` float64: success, failure or neutral reward per outcome."""
+    """``(n, A)`` float64: success, failure or neutral reward per outcome."""
     rs, rf, rn = rewards
     return np.where(outcome == SUCCESS, rs, np.where(outcome == FAILURE, rf, rn)).astype(np.float64)

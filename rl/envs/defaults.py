@@ -30,12 +30,22 @@ def _table() -> dict[str, dict]:
 FAMILY_DEFAULTS: dict[str, dict] = _table()
 
 
-def resolve(family: str, key: str, value):
-    """``value``, or the family's default for ``key`` when it is None."""
+def resolve(family: str | None, key: str, value):
+    """``value``, or the family's default for ``key`` when it is None (``family`` None: a URDF
+    robot, whose tolerance and held sphere have the general defaults and whose points must be
+    given)."""
     if value is not None:
         return value
     from armtwin.urdf import get_family
 
+    if family is None:
+        from armtwin.urdf.robot import TASK_HELD_RADIUS_M, TASK_TOLERANCE_M
+
+        defaults = {"tolerance": TASK_TOLERANCE_M, "held_radius": TASK_HELD_RADIUS_M}
+        if key in defaults:
+            return defaults[key]
+        raise ArmtwinError(f"no default {key} for a URDF robot (only a robot family has task defaults); "
+                           f"pass {key}= explicitly")
     tasks = get_family(family).tasks
     if tasks is None:
         raise ArmtwinError(f"no default {key} for robot family {family!r} (its module defines no task "

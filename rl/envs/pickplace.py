@@ -21,19 +21,19 @@ class PickPlaceEnv(TableEnv):
     ## Description
     The task of the paper's pick-and-place demo on the twin's tables (see ReachEnv for the
     grid and the toy_text model ``P``). An environment state is ``phase * S + s``: ``s`` the
-    flat grid index of the joint state (``S = bins**3``), ``phase`` 0 while going to the pick
+    flat grid index of the joint state (``S = bins**nq``), ``phase`` 0 while going to the pick
     point and 1 while carrying. Phase 0 uses the table of the bare arm; phase 1 the table built
     with a sphere of ``held_radius`` held at the TCP (it collides with the scene's obstacles).
 
     ## Action Space
-    ``Discrete(6)``, as in ReachEnv: action ``2*j + k`` moves joint ``j`` one bin down (k = 0)
+    ``Discrete(2 nq)`` (6 for the built-in arms), as in ReachEnv: action ``2*j + k`` moves joint ``j`` one bin down (k = 0)
     or up (k = 1); a move off the grid leaves the state unchanged.
 
     ## Observation Space
     Chosen by ``observation``; fully observed in every mode.
 
     - ``"index"`` (default): ``Discrete(2 S)``, the environment state ``phase * S + s``.
-    - ``"joints"``: ``Box(float32, (13,))``: the three joint values normalised to [-1, 1] over
+    - ``"joints"``: ``Box(float32, (nq + 10,))`` (13 for the built-in arms): the joint values normalised to [-1, 1] over
       the grid's range, the current TCP (m), the current target (m: the pick point in phase 0,
       the place point in phase 1) — the nine entries of ReachEnv's observation — then the phase
       (0.0 or 1.0) and the place point (m). Metre entries are bounded by the box of every grid

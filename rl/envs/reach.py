@@ -28,15 +28,17 @@ class ReachEnv(TableEnv):
     observation mode; ``env.unwrapped.observe(s)`` is the observation of state ``s``.
 
     ## Action Space
-    ``Discrete(6)``: action ``2*j + k`` moves joint ``j`` (0..2, base to tip) one grid bin down
-    (``k = 0``) or up (``k = 1``). A move off the grid leaves the state unchanged.
+    ``Discrete(2 nq)`` for a robot of ``nq`` joints (``Discrete(6)`` for the built-in arms):
+    action ``2*j + k`` moves joint ``j`` (0..nq-1, base to tip) one grid bin down (``k = 0``) or
+    up (``k = 1``). A move off the grid leaves the state unchanged.
 
     ## Observation Space
     Chosen by ``observation``; the state is fully observed in every mode.
 
     - ``"index"`` (default): ``Discrete(S)``, the flat grid index ``s`` of the joint state,
-      ``S = bins**3`` (``np.ravel_multi_index``, joint 1 varying slowest). For tabular methods.
-    - ``"joints"``: ``Box(float32, (9,))``: the three joint values normalised to [-1, 1] over the
+      ``S = bins**nq`` (``np.ravel_multi_index``, joint 1 varying slowest). For tabular methods.
+    - ``"joints"``: ``Box(float32, (nq + 6,))`` (9 for the built-in arms): the ``nq`` joint
+      values normalised to [-1, 1] over the
       grid's range (``2 (q - lower) / (upper - lower) - 1``), then the current TCP (x, y, z) and
       the goal (x, y, z), in metres in the robot's base frame. The metre entries are bounded by
       the box of every grid TCP widened by ``tolerance`` + 1 mm. For function approximation.
@@ -102,11 +104,13 @@ class ReachEnv(TableEnv):
              rewards=(1.0, -1.0, 0.0), gamma=0.99, shaping=None, distance="route",
              render_mode=None, width=160, height=120, cache_dir=None)
     ```
-    - ``robot``: a built-in robot name (``hebi-rrr``, ``makeblock-rrp``), a robot TOML path or a
-      ParameterSet. ``scene``: a scene name (``"default"``: the family's default scene,
+    - ``robot``: a built-in robot name (``hebi-rrr``, ``makeblock-rrp``), a robot TOML path, a
+      URDF path (its default chain; a :class:`~armtwin.urdf.UrdfRobot` for another), a
+      ParameterSet or a UrdfRobot. ``scene``: a scene name (``"default"``: the family's default scene,
       ``"none"``), a scene TOML path or a Scene. ``bins``: grid values per joint (one int or three).
-    - ``goal`` (m) and ``tolerance`` (m): default per robot family (``FAMILY_DEFAULTS``); a goal
-      that no collision-free start can reach raises ArmtwinError at construction.
+    - ``goal`` (m) and ``tolerance`` (m): default per robot family (``FAMILY_DEFAULTS``; a URDF
+      robot has no default goal: give one); a goal that no collision-free start can reach raises
+      ArmtwinError at construction.
     - ``observation``, ``reward``, ``rewards``, ``gamma``, ``shaping`` (None: the default
       above), ``distance``: see above.
     - ``render_mode="rgb_array"``: ``render()`` returns a ``(height, width, 3)`` uint8 frame from
