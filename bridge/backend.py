@@ -63,9 +63,10 @@ class Backend(Protocol):
 
 class BaseBackend:
     """Shared behaviour: a monotonic clock, sleeping, and the context manager
-    (``with backend:`` connects, and stops then closes on the way out)."""
+    (``with backend:`` connects, and stops then closes on the way out). ``n_joints``: how many
+    model joints the backend drives (set by each driver from its robot)."""
 
-    n_joints = 3
+    n_joints: int = 0
     connected = False
 
     def connect(self) -> None:
@@ -123,7 +124,7 @@ class JointMapping:
         return cls(ps.mapping_scale, ps.mapping_offset)
 
     @classmethod
-    def identity(cls, n: int = 3) -> "JointMapping":
+    def identity(cls, n: int) -> "JointMapping":
         return cls(np.ones(n), np.zeros(n))
 
     def to_model(self, q_real) -> np.ndarray:
@@ -136,7 +137,7 @@ class JointMapping:
         return self.scale * np.asarray(dq_real, dtype=float)
 
 
-def check_command(q, n: int = 3) -> np.ndarray:
+def check_command(q, n: int) -> np.ndarray:
     """A joint command as a float vector of length ``n``; raises ``BridgeFault('command')``
     when it has the wrong length or non-finite values."""
     try:

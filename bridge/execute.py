@@ -29,7 +29,7 @@ class ExecuteReport:
 
 def execute_path(arm, path_q, *, settle_tol: "float | np.ndarray" = 0.01, timeout_s: float | None = None,
                  measure_tcp=None, on_sample=None) -> ExecuteReport:
-    """Follow ``path_q`` (N, 3) with ``arm`` (a :class:`SafeArm`); ``measure_tcp()`` (optional)
+    """Follow ``path_q`` (N, nq) with ``arm`` (a :class:`SafeArm`); ``measure_tcp()`` (optional)
     gives an external TCP measurement at the end; ``on_sample(state, q_cmd)`` sees every cycle
     (e.g. a mirror :class:`Sampler`). Faults propagate as ``BridgeFault`` after the arm stopped."""
     path = np.asarray(path_q, dtype=float)
@@ -56,7 +56,7 @@ def execute_path(arm, path_q, *, settle_tol: "float | np.ndarray" = 0.01, timeou
     final_tcp = twin.tcp(np.clip(final_q, ps.lower, ps.upper))
     planned_tcp = twin.tcp(arm.sanitize(path[-1]))
     measured = None if measure_tcp is None else np.asarray(measure_tcp(), dtype=float)
-    e = np.asarray(errs) if errs else np.zeros((1, 3))
+    e = np.asarray(errs) if errs else np.zeros((1, path.shape[1]))
     return ExecuteReport(
         final_q=final_q, planned_q=path[-1].copy(), final_tcp_twin=final_tcp, planned_tcp=planned_tcp,
         measured_tcp=measured, tcp_error=float(np.linalg.norm(final_tcp - planned_tcp)),

@@ -85,18 +85,30 @@ def feedback_flags(fbk) -> tuple[str, ...]:
     return tuple(flags)
 
 
-class HebiBackend(BaseBackend):
-    """A HEBI group of three modules ``names`` in ``family`` (model joint order)."""
+#: the module names of the paper's HEBI arm (hebi-rrr), base to tip
+DEFAULT_NAMES = ("J1_base", "J2_shoulder", "J3_elbow")
 
-    def __init__(self, ps=None, *, family: str = "Arm", names=("J1_base", "J2_shoulder", "J3_elbow"),
+
+class HebiBackend(BaseBackend):
+    """A HEBI group of one module per joint, ``names`` in ``family`` (model joint order, base to
+    tip; default :data:`DEFAULT_NAMES` for a robot of as many joints)."""
+
+    def __init__(self, ps=None, *, family: str = "Arm", names=None,
                  group=None, imitation: bool = False, mapping: JointMapping | None = None,
                  lookup_wait_s: float = 2.0, lookup_timeout_ms: int = 1000, feedback_timeout_ms: int = 50,
                  command_lifetime_ms: int = 250, feedback_hz: float = 100.0):
+        n = ps.nq if ps is not None else len(DEFAULT_NAMES if names is None else names)
+        names = list(DEFAULT_NAMES if names is None and n == len(DEFAULT_NAMES) else (names or []))
+        if len(names) != n:
+            what = f"{ps.name}'s {n} joints ({', '.join(ps.joint_names)})" if ps is not None else f"{n} joints"
+            raise BridgeFault("command", f"the HEBI group needs one module name per joint, base to tip, for "
+                                         f"{what}; got {len(names)} names {names}")
         if mapping is None:
-            mapping = JointMapping.from_params(ps) if ps is not None else JointMapping.identity()
+            mapping = JointMapping.from_params(ps) if ps is not None else JointMapping.identity(n)
         self.mapping = mapping
+        self.n_joints = n
         self.family = family
-        self.names = list(names)
+        self.names = names
         self.group: Any = group          # a hebi.Group once connected
         self.imitation = bool(imitation)    # hebi-py's offline group instead of modules on the LAN
         self.lookup_wait_s = lookup_wait_s
@@ -107,12 +119,13 @@ class HebiBackend(BaseBackend):
         self._fbk: Any = None
         self._cmd: Any = None
         self._n = 0
-        self._last = JointState(0.0, np.zeros(3), None, 0, False)
+        self._last = JointState(0.0, np.zeros(n), None, 0, False)
 
     def connect(self) -> None:
         hebi = import_hebi()
+        n = self.n_joints
         if self.group is None and self.imitation:
-            self.group = hebi.util.create_imitation_group(3)
+            self.group = hebi.util.create_imitation_group(n)
         if self.group is None:
             lookup = hebi.Lookup()
             time.sleep(self.lookup_wait_s)       # let the broadcast find the modules
@@ -122,9 +135,9 @@ class HebiBackend(BaseBackend):
                 raise BridgeFault("no-device", f"no HEBI group with family {self.family!r} and modules "
                                                f"{self.names} answered on the network; expected the "
                                                "arm powered and on this computer's LAN (check with Scope)")
-        if self.group.size != 3:
-            raise BridgeFault("no-device", f"HEBI group has {self.group.size} modules; expected 3 "
-                                           "(model joint order, base to tip)")
+        if self.group.size != n:
+            raise BridgeFault("no-device", f"HEBI group has {self.group.size} modules; expected {n} "
+                                           "(one per model joint, base to tip)")
         self.group.command_lifetime = self.command_lifetime_ms
         self.group.feedback_frequency = self.feedback_hz
         self._fbk = hebi.GroupFeedback(self.group.size)
@@ -152,7 +165,7 @@ class HebiBackend(BaseBackend):
         return state
 
     def write(self, q_target) -> None:
-        q = check_command(q_target)
+        q = check_command(q_target, self.n_joints)
         if not self.connected:
             raise BridgeFault("disconnected", "HEBI backend is not connected; call connect() first")
         self._cmd.position = self.mapping.to_real(q)

@@ -31,8 +31,18 @@ from armtwin.values import json_safe
 class LogWriteError(ArmtwinError):
     """Writing the sample log failed (a full disk, an I/O error); the message counts what was written."""
 
-#: CSV columns of a mirror sample (q1..q3, x, y, z, t come first, as in the measurement files of docs/kinematics.md)
-SAMPLE_COLUMNS = ("q1", "q2", "q3", "x", "y", "z", "t", "seq", "valid", "age", "collision", "flags")
+#: CSV columns of a mirror sample after the joints (the joints, x, y, z, t come first, as in the
+#: measurement files of docs/kinematics.md)
+SAMPLE_TAIL = ("x", "y", "z", "t", "seq", "valid", "age", "collision", "flags")
+
+
+def sample_columns(joint_names) -> tuple[str, ...]:
+    """The CSV columns of a mirror log of a robot with ``joint_names`` (base to tip)."""
+    return (*joint_names, *SAMPLE_TAIL)
+
+
+#: the columns of the built-in robots' logs (joint1, joint2, joint3, ...)
+SAMPLE_COLUMNS = sample_columns(("joint1", "joint2", "joint3"))
 
 #: how often the writer looks for queued samples (s)
 POLL_S = 0.01

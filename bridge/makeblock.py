@@ -19,6 +19,8 @@ from .protocol import Message, encode, next_seq, parse
 
 #: rpm: the fastest MOVE the firmware accepts (MeSmartServo moveTo's speed range)
 MAX_SERVO_RPM = 50.0
+#: the board drives three servos: the Makeblock arm (makeblock-rrp) and nothing else
+MAKEBLOCK_JOINTS = 3
 
 
 def _serial():
@@ -206,8 +208,12 @@ class MakeblockBackend(BaseBackend):
 
     def __init__(self, ps=None, port: str = "", *, mapping: JointMapping | None = None,
                  speed_rpm: float | None = None, watchdog_ms: int = 500, **link_options):
+        if ps is not None and ps.nq != MAKEBLOCK_JOINTS:
+            raise BridgeFault("command", f"the makeblock board drives {MAKEBLOCK_JOINTS} joints; {ps.name} has "
+                                         f"{ps.nq} ({', '.join(ps.joint_names)}); expected a three-joint robot")
+        self.n_joints = MAKEBLOCK_JOINTS
         if mapping is None:
-            mapping = JointMapping.from_params(ps) if ps is not None else JointMapping.identity()
+            mapping = JointMapping.from_params(ps) if ps is not None else JointMapping.identity(MAKEBLOCK_JOINTS)
         self.mapping = mapping
         if speed_rpm is not None and not 0 < float(speed_rpm) <= MAX_SERVO_RPM:
             raise BridgeFault("command", f"servo speed must be in (0, {MAX_SERVO_RPM:g}] rpm; got {speed_rpm}")
@@ -219,7 +225,7 @@ class MakeblockBackend(BaseBackend):
         self._last_cmd_t = 0.0
         self.watchdog_ms = int(watchdog_ms)
         self.link = SerialLink(port, expect_name="armtwin-mb", **link_options)
-        self._last = JointState(0.0, np.zeros(3), None, 0, False)
+        self._last = JointState(0.0, np.zeros(MAKEBLOCK_JOINTS), None, 0, False)
         self._n_read = 0
 
     def connect(self) -> None:
@@ -269,7 +275,7 @@ class MakeblockBackend(BaseBackend):
         return state
 
     def write(self, q_target) -> None:
-        q = check_command(q_target)
+        q = check_command(q_target, MAKEBLOCK_JOINTS)
         self._check_reboot()
         deg = np.degrees(self.mapping.to_real(q))
         reply = self.link.request("MOVE", *[float(d) for d in deg], self._servo_rpm(deg), timeout_s=self._wait())

@@ -1,6 +1,7 @@
 """Measurement capture for identification: move to each pose, wait until settled, read the
-joints, take the TCP position from a source, append one row ``q1,q2,q3,x,y,z,t`` (docs/kinematics.md's
-measurement format; ``t`` is Unix time) - flushed and fsynced per row, resumable.
+joints, take the TCP position from a source, append one row ``<joint names>,x,y,z,t``
+(docs/kinematics.md's measurement format, the columns named by the robot's joints; ``t`` is Unix
+time) - flushed and fsynced per row, resumable (files with the older ``q1..qn`` columns too).
 
 The output is held by :class:`MeasurementFile` for the whole run: an exclusive lock
 (``fcntl.flock``) keeps a second run off the file (it is told the pid that holds it), and
@@ -20,7 +21,13 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 from armtwin.values import vec3
 
-MEASURE_COLUMNS = ("q1", "q2", "q3", "x", "y", "z", "t")
+#: the columns after the joints of a measurement row
+MEASURE_TAIL = ("x", "y", "z", "t")
+
+
+def measure_columns(joint_names) -> tuple[str, ...]:
+    """The header of a measurement file for a robot with ``joint_names``."""
+    return (*joint_names, *MEASURE_TAIL)
 
 
 def _xyz(values, what: str) -> np.ndarray:
@@ -110,21 +117,25 @@ def _data_lines(text: str) -> tuple[str | None, list[str]]:
     return header, rows
 
 
-def _check_text(path: str, text: str) -> list[str]:
-    """The data rows of an existing measurement file, after checking its header and last line."""
+def _check_text(path: str, text: str, joint_names) -> list[str]:
+    """The data rows of an existing measurement file, after checking its header (the robot's
+    joint names, or the older q1..qn, then x,y,z) and last line."""
     header, rows = _data_lines(text.lstrip("\ufeff"))
     if header is None:
         return []
-    if [h.strip() for h in header.split(",")][:6] != list(MEASURE_COLUMNS[:6]):
-        raise ArmtwinError(f"{path} exists but its header is {header!r}; expected "
-                           f"{','.join(MEASURE_COLUMNS)} (choose another -o file)")
+    n = len(joint_names)
+    got = [h.strip() for h in header.split(",")][:n + 3]
+    legacy = [f"q{j + 1}" for j in range(n)]
+    if got not in ([*joint_names, "x", "y", "z"], [*legacy, "x", "y", "z"]):
+        raise ArmtwinError(f"{path} exists but its header is {header[:200]!r}; expected "
+                           f"{','.join(measure_columns(joint_names))} (choose another -o file)")
     if not text.endswith("\n"):
         raise ArmtwinError(f"{path}: the last row is incomplete ({text.splitlines()[-1]!r}); fix or remove that "
                            "line and run again to continue")
     return rows
 
 
-def measurement_progress(out_csv) -> int:
+def measurement_progress(out_csv, joint_names) -> int:
     """Rows already in ``out_csv`` (0 if it does not exist); checks its header and that the
     last row is complete. Comment and blank lines are not rows."""
     path = str(out_csv)
@@ -132,7 +143,7 @@ def measurement_progress(out_csv) -> int:
         return 0
     from armtwin.io import MAX_CSV_BYTES, read_text_file
 
-    return len(_check_text(path, read_text_file(path, "measurement file", limit=MAX_CSV_BYTES)))
+    return len(_check_text(path, read_text_file(path, "measurement file", limit=MAX_CSV_BYTES), joint_names))
 
 
 def _lock_holder(fd: int) -> int | None:
@@ -163,11 +174,13 @@ class MeasurementFile:
     appended with flush and fsync. Use as a context manager (closing releases the lock).
 
     A second run on the same file (another process) raises ArmtwinError naming the holder's
-    pid. A new or empty file gets the header.
+    pid. A new or empty file gets the header: ``joint_names`` (the robot's, base to tip), then
+    ``x,y,z,t``.
     """
 
-    def __init__(self, path):
+    def __init__(self, path, joint_names):
         self.path = str(path)
+        self.joint_names = tuple(joint_names)
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o666)
         except IsADirectoryError:
@@ -190,9 +203,9 @@ class MeasurementFile:
             except UnicodeDecodeError as exc:
                 raise ArmtwinError(f"{self.path} is not UTF-8 text ({exc.reason} at byte {exc.start}); expected "
                                    "a measurement CSV") from None
-            rows = _check_text(self.path, text)
+            rows = _check_text(self.path, text, self.joint_names)
             if _data_lines(text.lstrip("\ufeff"))[0] is None:
-                self._f.write(",".join(MEASURE_COLUMNS) + "\n")
+                self._f.write(",".join(measure_columns(self.joint_names)) + "\n")
                 self._sync()
             self.q_done = self._joint_values(rows)
         except BaseException:
@@ -200,14 +213,17 @@ class MeasurementFile:
             raise
 
     def _joint_values(self, rows: list[str]) -> np.ndarray:
-        out = np.empty((len(rows), 3))
+        n = len(self.joint_names)
+        out = np.empty((len(rows), n))
         for i, row in enumerate(rows):
             cells = row.split(",")
             try:
-                out[i] = [float(c) for c in cells[:3]]
+                if len(cells) < n:
+                    raise ValueError
+                out[i] = [float(c) for c in cells[:n]]
             except ValueError:
-                raise ArmtwinError(f"{self.path}: row {i + 1} ({row!r}) does not start with three joint values; "
-                                   "expected q1,q2,q3,x,y,z,t rows") from None
+                raise ArmtwinError(f"{self.path}: row {i + 1} ({row[:200]!r}) does not start with {n} joint values; "
+                                   f"expected {','.join(measure_columns(self.joint_names))} rows") from None
         return out
 
     @property
@@ -222,7 +238,7 @@ class MeasurementFile:
         if self.done > len(poses):
             raise ArmtwinError(f"{self.path} already holds {self.done} rows but the pose list has {len(poses)}; "
                                "expected the pose list the file was started with (or another -o file)")
-        tol = np.broadcast_to(np.asarray(tol, dtype=float), (3,))
+        tol = np.broadcast_to(np.asarray(tol, dtype=float), (len(self.joint_names),))
         for i, q in enumerate(self.q_done):
             if np.any(np.abs(q - poses[i]) > tol):
                 raise ArmtwinError(
@@ -232,10 +248,13 @@ class MeasurementFile:
         return self.done
 
     def append(self, values) -> None:
-        """One row (``q1,q2,q3,x,y,z,t``), flushed and fsynced; it counts as done from now on."""
+        """One row (the joints, ``x,y,z,t``), flushed and fsynced; it counts as done from now on."""
+        n = len(self.joint_names)
+        if len(values) != n + len(MEASURE_TAIL):
+            raise ArmtwinError(f"a measurement row has {n} joint values and x, y, z, t; got {len(values)} values")
         self._f.write(",".join(repr(float(v)) for v in values) + "\n")
         self._sync()
-        self.q_done = np.vstack([self.q_done, np.asarray(values[:3], dtype=float)[None]])
+        self.q_done = np.vstack([self.q_done, np.asarray(values[:n], dtype=float)[None]])
 
     def _sync(self) -> None:
         try:
@@ -264,10 +283,12 @@ def resume_tolerance(ps, settle_tol: float) -> np.ndarray:
 
 
 class ManualArm:
-    """For arms moved by hand: asks the operator to move to each pose, then reads the joints."""
+    """For arms moved by hand: asks the operator to move to each pose, then reads the joints
+    (``ps``: the robot, whose joints name the file's columns)."""
 
-    def __init__(self, backend, ask=input, out=sys.stderr):
+    def __init__(self, backend, ask=input, out=sys.stderr, ps=None):
         self.backend = backend
+        self.ps = ps
         self.ask = ask
         self.out = out
         self.period = 0.01
@@ -292,23 +313,27 @@ class ManualArm:
 
 def measure(arm, poses_q, out_csv, *, tcp_source, settle_tol: "float | np.ndarray" = 0.005, timeout_s: float = 20.0,
             average: int = 5, on_row=None) -> dict:
-    """Measure ``poses_q`` (N, 3) with ``arm`` (a :class:`SafeArm` or :class:`ManualArm`),
+    """Measure ``poses_q`` (N, n) with ``arm`` (a :class:`SafeArm` or :class:`ManualArm`),
     appending rows to ``out_csv`` (a path, or a :class:`MeasurementFile` the caller holds). An
     existing file is continued: its rows must be the first poses done (see
     :meth:`MeasurementFile.check_poses`). ``average`` valid joint reads after settling are
     averaged. Returns ``{"done": rows already there, "new": rows written, "total": ...}``."""
     poses = np.asarray(poses_q, dtype=float)
-    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) == 0:
-        raise ArmtwinError(f"poses must have shape (N, 3) with N >= 1; got {poses.shape}")
+    ps = getattr(arm, "ps", None)
+    n = ps.nq if ps is not None else (poses.shape[1] if poses.ndim == 2 else 0)
+    if poses.ndim != 2 or poses.shape[1] != n or len(poses) == 0:
+        raise ArmtwinError(f"poses must have shape (N, {n}) with N >= 1; got {poses.shape}")
     if isinstance(out_csv, MeasurementFile):
         return _measure_into(arm, poses, out_csv, tcp_source, settle_tol, timeout_s, average, on_row)
-    with MeasurementFile(out_csv) as mf:
+    names = ps.joint_names if ps is not None else tuple(f"q{j + 1}" for j in range(n))
+    with MeasurementFile(out_csv, names) as mf:
         return _measure_into(arm, poses, mf, tcp_source, settle_tol, timeout_s, average, on_row)
 
 
 def _measure_into(arm, poses, mf: MeasurementFile, tcp_source, settle_tol, timeout_s, average, on_row) -> dict:
     ps = getattr(arm, "ps", None)
-    tol = resume_tolerance(ps, settle_tol) if ps is not None else np.full(3, max(0.05, 5.0 * settle_tol))
+    tol = resume_tolerance(ps, settle_tol) if ps is not None else \
+        np.full(poses.shape[1], max(0.05, 5.0 * float(np.max(settle_tol))))
     done = mf.check_poses(poses, tol)
     new = 0
     for i in range(done, len(poses)):

@@ -1,5 +1,7 @@
 """Mirroring: read the arm's feedback at a fixed rate, set the twin, compute the twin's TCP and
 collision state, log every sample and hand it to subscribers (a live view, a status line).
+A sample holds the joints as ``q`` (a list, base to tip) and by the robot's joint names (the log's
+columns, :func:`armtwin.bridge.log.sample_columns`).
 
 A sample whose feedback is missing, older than ``stale_after_s`` or frozen (its measurement
 time no longer advances) carries the flag ``stale``; non-finite joints carry ``non-finite``.
@@ -14,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import BridgeFault
-from .log import SampleLog
+from .log import SampleLog, sample_columns
 
 #: feedback older than this (s) is flagged ``stale`` (the safety layer's default limit)
 STALE_AFTER_S = 0.25
@@ -31,6 +33,7 @@ class Sampler:
         self.twin = twin
         self.stale_after_s = float(stale_after_s)
         self.ps = twin.params
+        self.joint_names = tuple(self.ps.joint_names)
         self.log = log
         self.on_sample = on_sample
         self.check_collision = check_collision
@@ -54,8 +57,9 @@ class Sampler:
             tcp, collision = np.full(3, np.nan), False
             flags.append("non-finite")
         self.twin_time += time.perf_counter() - t0
+        joints = [float(v) for v in q]
         sample = {"t": float(state.t), "seq": int(state.seq), "valid": bool(state.valid), "age": float(age),
-                  "q1": float(q[0]), "q2": float(q[1]), "q3": float(q[2]),
+                  **dict(zip(self.joint_names, joints)), "q": joints,
                   "x": float(tcp[0]), "y": float(tcp[1]), "z": float(tcp[2]),
                   "collision": bool(collision), "flags": flags}
         if q_cmd is not None:
@@ -93,7 +97,7 @@ class MirrorStats:
 def status_text(sample: dict) -> str:
     """The one-line live status of a sample."""
     flags = ",".join(sample["flags"]) or "-"
-    return (f"seq {sample['seq']:>7}  q=({sample['q1']:+.3f},{sample['q2']:+.3f},{sample['q3']:+.3f})  "
+    return (f"seq {sample['seq']:>7}  q=({','.join(f'{v:+.3f}' for v in sample['q'])})  "
             f"tcp=({sample['x']:+.3f},{sample['y']:+.3f},{sample['z']:+.3f}) m  age {max(sample['age'], 0.0) * 1e3:5.1f} ms  "
             f"{'COLLISION' if sample['collision'] else 'clear'}  {'ok' if sample['valid'] else 'NO FEEDBACK'}  {flags}")
 
@@ -120,7 +124,8 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
                                      f"{give_up_after_s}")
     if not getattr(backend, "connected", True):
         backend.connect()
-    log = SampleLog(log_path, log_format, truncate=log_truncate) if log_path else None
+    log = SampleLog(log_path, log_format, columns=sample_columns(twin.params.joint_names),
+                    truncate=log_truncate) if log_path else None
     sampler = Sampler(twin, log=log, on_sample=on_sample, check_collision=check_collision,
                       stale_after_s=stale_after_s)
     stats = MirrorStats()

@@ -13,6 +13,10 @@ from armtwin.errors import ArmtwinError
 def _sim(ps, *, true_ps=None, scene=None, port=None, **options):
     from .sim import SimBackend
 
+    if true_ps is not None and ps is not None and tuple(true_ps.joint_names) != tuple(ps.joint_names):
+        raise ArmtwinError(f"the simulated true arm {true_ps.name} has the joints {', '.join(true_ps.joint_names)}; "
+                           f"expected the chain of {ps.name} ({', '.join(ps.joint_names)}): the same joints, only "
+                           "their origins may differ")
     return SimBackend(true_ps if true_ps is not None else ps, scene, **options)
 
 

@@ -42,12 +42,14 @@ class SafetyStats:
     clamped: int = 0           # commands moved inside the joint limits
     step_limited: int = 0      # commands shortened to max_step
     missed: int = 0            # invalid feedback samples seen
-    max_tracking_error: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: the largest |measured - commanded| seen per joint (sized to the robot's joints by SafeArm)
+    max_tracking_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
     faults: list = field(default_factory=list)
 
 
 class SafeArm:
-    """A backend wrapped in the safety checks, moving in model joints of ``twin.params``.
+    """A backend wrapped in the safety checks, moving in model joints of ``twin.params`` (any
+    number of joints: the robot's).
 
     ``max_step`` (per joint, per cycle; default: the velocity limit times the cycle time),
     ``stale_after_s`` (oldest acceptable feedback), ``max_missed`` (consecutive invalid or
@@ -65,7 +67,9 @@ class SafeArm:
         self.ps = twin.params
         self.rate_hz = float(rate_hz or getattr(backend, "rate_hz", 100.0))
         self.period = 1.0 / self.rate_hz
-        n = 3
+        n = self.ps.nq
+        #: the number of joints commanded (the robot's)
+        self.n_joints = n
         self.max_step = _per_joint(self.ps.velocity * self.period if max_step is None else max_step, n, "max_step")
         span = self.ps.upper - self.ps.lower
         # the parameter set's tolerance is the error allowed at rest; a moving arm lags its ramped
@@ -79,7 +83,7 @@ class SafeArm:
         self.max_missed = int(max_missed)
         self.check_collision = check_collision
         self.on_state = on_state
-        self.stats = SafetyStats()
+        self.stats = SafetyStats(max_tracking_error=np.zeros(n))
         self.q_cmd: np.ndarray | None = None
         self.last: JointState | None = None
         self._missed = 0
@@ -216,7 +220,7 @@ class SafeArm:
     # --- commands ----------------------------------------------------------------------------
     def sanitize(self, q) -> np.ndarray:
         """Reject (wrong length, non-finite) or clamp a target to the joint limits."""
-        q = check_command(q)
+        q = check_command(q, self.n_joints)
         clamped = np.clip(q, self.ps.lower, self.ps.upper)
         if np.any(clamped != q):
             self.stats.clamped += 1
@@ -264,7 +268,7 @@ class SafeArm:
         bad = np.nonzero(err > self.tracking_tol)[0]
         if bad.size:
             j = int(bad[0])
-            self._fault("tracking", f"joint {j + 1} is {err[j]:.4g} from its command "
+            self._fault("tracking", f"joint {j + 1} ({self.ps.joint_names[j]}) is {err[j]:.4g} from its command "
                                     f"(tolerance {self.tracking_tol[j]:.4g}); motion aborted")
 
     # --- motions -----------------------------------------------------------------------------
@@ -272,7 +276,7 @@ class SafeArm:
         waypoints = [self.sanitize(w) for w in waypoints]
         if not waypoints:
             raise BridgeFault("command", "a path needs at least one joint state")
-        tol = self.settle_floor(_per_joint(settle_tol, 3, "settle_tol"))
+        tol = self.settle_floor(_per_joint(settle_tol, self.n_joints, "settle_tol"))
         clock, sleep = self.backend.clock, self.backend.sleep
         t_start = clock()
         i, settled = 0, 0
@@ -314,7 +318,7 @@ class SafeArm:
         reports in steps (``backend.resolution``: whole degrees on a Makeblock servo) stops up to
         half a step from a target between steps, so no joint is asked to come closer than 0.6 of
         a step."""
-        tol = np.broadcast_to(np.asarray(tol, dtype=float), (3,)).copy()
+        tol = np.broadcast_to(np.asarray(tol, dtype=float), (self.n_joints,)).copy()
         res = getattr(self.backend, "resolution", None)
         return tol if res is None else np.maximum(tol, 0.6 * np.asarray(res, dtype=float))
 
@@ -324,12 +328,13 @@ class SafeArm:
         return self._drive([q], settle_tol, timeout_s)
 
     def follow(self, path_q, *, settle_tol=0.01, timeout_s: float | None = None) -> JointState:
-        """Stream a joint path (N, 3) through the ramp without stopping at the waypoints, then
+        """Stream a joint path (N, nq) through the ramp without stopping at the waypoints, then
         settle at the last one. ``timeout_s`` defaults to twice the path's duration at the
         ramp speed plus 5 s."""
         path = np.asarray(path_q, dtype=float)
-        if path.ndim != 2 or path.shape[1] != 3:
-            raise BridgeFault("command", f"a joint path must have shape (N, 3); got {path.shape}")
+        n = self.n_joints
+        if path.ndim != 2 or path.shape[1] != n:
+            raise BridgeFault("command", f"a joint path must have shape (N, {n}); got {path.shape}")
         if timeout_s is None:
             start = self.last.q if self.last is not None else path[0]
             pts = np.vstack([start, path])

@@ -1,7 +1,8 @@
 """The simulated arm: a second PyBullet :class:`~armtwin.twin.Twin` built from the *true*
-parameter set (which may differ from the model the operator's twin uses), with a joint
-position controller at ``rate_hz`` limited by the true robot's velocity limits, feedback
-noise and latency, noisy TCP measurements and fault-injection knobs.
+robot (a parameter set, or a URDF robot of the same chain whose origins differ: ``--true-urdf``;
+either may differ from the model the operator's twin uses), with a joint position controller at
+``rate_hz`` limited by the true robot's velocity limits, feedback noise and latency, noisy TCP
+measurements and fault-injection knobs.
 
 Time is the backend's own clock: wall time (``realtime=True``) or a virtual clock
 (``realtime=False``) that only advances when a caller sleeps through :meth:`SimBackend.sleep`
@@ -12,8 +13,9 @@ The tracker (:meth:`SimBackend.measure_tcp`, :meth:`SimBackend.measure_tcp_stamp
 :class:`armtwin.bridge.tcp_source.SimTracker` polls it at a rate) adds Gaussian noise
 (``tcp_noise``), glitches (``faults.tcp_glitch_rate``: the fraction of measurements off by
 ``faults.tcp_glitch_size`` m in a random direction) and follows a ``drift`` of the true lengths
-(``"l3=+0.001/60"``: l3 grows by 1 mm per 60 s of the backend's clock from connect), applied to
-the true arm's kinematics exactly (the TCP is affine in the lengths: the PyBullet TCP plus
+(``"l3=+0.001/60"``: l3 grows by 1 mm per 60 s of the backend's clock from connect; a URDF
+robot drifts in its origin translations, ``"joint2.origin.z=+0.001/60"``), applied to the true
+arm's kinematics exactly (the TCP is affine in the lengths: the PyBullet TCP plus
 ``fk(q, p(t)) - fk(q, p(0))``); the true arm's collision shapes keep their lengths.
 
 ``motion="sweep"`` makes the arm follow a scripted, collision-free motion about its home pose
@@ -121,9 +123,16 @@ class SimBackend(BaseBackend):
         self.latency_s = float(latency_s)
         self.rng = np.random.default_rng(seed)
         self.faults = faults if isinstance(faults, SimFaults) else SimFaults(**(faults or {}))
+        self.n_joints = int(true_ps.nq)
+        family = getattr(true_ps, "family", None)
+        #: what may drift: a family's lengths, a URDF robot's origin translations (model quantities)
+        self.drift_names = tuple(family.param_names) if family is not None else \
+            tuple(true_ps.model().parameter_names(offsets=False))
         #: m/s by length name: the true arm's lengths change at these rates (:func:`parse_drift`)
-        self.drift = parse_drift(drift, true_ps.family.param_names)
-        self._drift_rates = np.array([self.drift.get(k, 0.0) for k in true_ps.family.param_names])
+        self.drift = parse_drift(drift, self.drift_names)
+        self._drift_rates = np.array([self.drift.get(k, 0.0) for k in self.drift_names])
+        self._p0 = np.asarray(true_ps.p, dtype=float) if family is not None else \
+            np.array([true_ps.model().parameter(k) for k in self.drift_names])
         self.n_tcp_glitches = 0
         #: time stamps (the measured state's tick) of the glitched TCP measurements, newest last
         self.tcp_glitch_times: collections.deque = collections.deque(maxlen=100_000)
@@ -132,7 +141,7 @@ class SimBackend(BaseBackend):
             raise BridgeFault("command", f"unknown scripted motion {motion!r}; expected 'sweep' or 'none'")
         self.motion = None if motion in (None, "none") else motion
         self._script = None
-        q0 = np.zeros(3) if initial_q is None else np.asarray(initial_q, dtype=float)
+        q0 = np.zeros(self.n_joints) if initial_q is None else np.asarray(initial_q, dtype=float)
         self._q0 = np.clip(q0, true_ps.lower, true_ps.upper)
         self.twin: "Twin | None" = None
         self.written: collections.deque = collections.deque(maxlen=100_000)   # (t, q_target) sent
@@ -188,7 +197,7 @@ class SimBackend(BaseBackend):
         meas = self._q.copy()
         if self.feedback_noise:
             # the noise is in the device's joint units (servo radians), seen through the mapping
-            meas = meas + self.rng.normal(0.0, self.feedback_noise, 3) * np.abs(self.true_ps.mapping_scale)
+            meas = meas + self.rng.normal(0.0, self.feedback_noise, self.n_joints) * np.abs(self.true_ps.mapping_scale)
         self._hist.append((self._k, self._q.copy(), meas))
 
     def _advance(self) -> None:
@@ -232,7 +241,7 @@ class SimBackend(BaseBackend):
                 sample = entry
         k, q_true, meas = sample
         prev = next((e for e in self._hist if e[0] == k - 1), None)
-        dq = (q_true - prev[1]) * self.rate_hz if prev is not None else np.zeros(3)
+        dq = (q_true - prev[1]) * self.rate_hz if prev is not None else np.zeros(self.n_joints)
         if self.faults.feedback_offset is not None:
             meas = meas + np.asarray(self.faults.feedback_offset, dtype=float)
         state = JointState(k * self.period, meas.copy(), dq, k + 1, True)
@@ -240,7 +249,7 @@ class SimBackend(BaseBackend):
         return state
 
     def write(self, q_target) -> None:
-        q = check_command(q_target)
+        q = check_command(q_target, self.n_joints)
         self._count_call()
         self._advance()
         self._scripted = False
@@ -266,16 +275,22 @@ class SimBackend(BaseBackend):
         """The true arm's lengths at time ``t`` of the backend's clock (default now): the true
         parameter set's plus the drift."""
         tt = self.clock() if t is None else float(t)
-        p = self.true_ps.p + self._drift_rates * tt
-        return dict(zip(self.true_ps.family.param_names, map(float, p)))
+        p = self._p0 + self._drift_rates * tt
+        return dict(zip(self.drift_names, map(float, p)))
 
     def _true_tcp_at(self, q: np.ndarray, t: float) -> np.ndarray:
         if self.twin is None:
             raise BridgeFault("disconnected", "simulated arm is not connected; call connect() first")
         xyz = np.asarray(self.twin.tcp(q), dtype=float)
         if self.drift:
-            fam, p0 = self.true_ps.family, self.true_ps.p
-            xyz = xyz + fam.fk(q, p0 + self._drift_rates * t) - fam.fk(q, p0)
+            p0 = self._p0
+            fam = getattr(self.true_ps, "family", None)
+            if fam is not None:
+                xyz = xyz + fam.fk(q, p0 + self._drift_rates * t) - fam.fk(q, p0)
+            else:
+                model = self.true_ps.model()
+                moved = model.with_parameters(dict(zip(self.drift_names, p0 + self._drift_rates * t)))
+                xyz = xyz + moved.tcp(q) - model.tcp(q)
         return xyz
 
     def true_tcp(self) -> np.ndarray:
@@ -309,23 +324,28 @@ class SimBackend(BaseBackend):
         return self.measure_tcp_stamped()[1]
 
 
-#: s: the period of the scripted sweep (joint 1; joints 2 and 3 at two and three times its rate)
+#: s: the period of the scripted sweep (joint 1; joint j at j times its rate)
 SWEEP_PERIOD_S = 8.0
+#: fractions of a joint's swing the sweep tries, widest first
+SWEEP_FRACTIONS = (1.0, 0.5, 0.25, 0.125, 0.0)
 
 
 def sweep_motion(twin, q_home, *, period_s: float = SWEEP_PERIOD_S, samples: int = 400):
     """A scripted motion ``t -> q`` about ``q_home`` that never collides in ``twin``'s scene:
-    every joint swings sinusoidally (joint 1 once per period, joints 2 and 3 twice and three
-    times as fast) over up to a sixth of its range; the widest swing (joint 1 first) whose
-    ``samples`` states along a whole period are collision-free and at least a centimetre clear
-    of everything is chosen. None when no joint can swing at all (the arm then holds still)."""
+    every joint swings sinusoidally (joint 1 once per period, joint j j times as fast) over up
+    to a sixth of its range; the widest swing (joint 1 first) whose ``samples`` states along a
+    whole period are collision-free and at least a centimetre clear of everything is chosen.
+    Three joints or fewer try every combination of :data:`SWEEP_FRACTIONS`; more joints swing
+    all but the first by one common fraction. None when no joint can swing at all (the arm then
+    holds still)."""
     import itertools
 
     ps = twin.params
     home = np.clip(np.asarray(q_home, dtype=float), ps.lower, ps.upper)
     span = ps.upper - ps.lower
     full = np.minimum(span / 6.0, np.maximum(np.minimum(home - ps.lower, ps.upper - home), span / 12.0))
-    rates = np.array([1.0, 2.0, 3.0])
+    n = len(home)
+    rates = np.arange(1.0, n + 1.0)
 
     def states(a, n):
         t = np.linspace(0.0, period_s, n, endpoint=False)
@@ -335,8 +355,11 @@ def sweep_motion(twin, q_home, *, period_s: float = SWEEP_PERIOD_S, samples: int
         Q = states(a, n)
         return not twin.check_batch(Q)[0].any() and min(twin.clearance(q, 0.01) for q in Q[::8]) >= 0.01
 
-    fractions = (1.0, 0.5, 0.25, 0.125, 0.0)
-    combos = sorted(itertools.product(fractions, repeat=3), key=lambda f: (-f[0], -(f[1] + f[2]), -f[1]))
+    fractions = SWEEP_FRACTIONS
+    if n <= 3:
+        combos = sorted(itertools.product(fractions, repeat=n), key=lambda f: (-f[0], -sum(f[1:]), -f[min(1, n - 1)]))
+    else:
+        combos = sorted(((f0,) + (f,) * (n - 1) for f0 in fractions for f in fractions), key=lambda f: (-f[0], -f[1]))
     for f in combos:
         a = full * np.array(f)
         if not a.any():

@@ -1,10 +1,12 @@
 """Reading measurement CSV files (docs/kinematics.md, "Measurement files").
 
-Format: a header ``q1,q2,q3,x,y,z`` (any order; extra columns such as ``t`` are ignored), one
-row per measured pose: joint values base to tip (rad; m for a prismatic joint) and the TCP in
-metres in the base frame. Optional ``sx,sy,sz`` columns give per-axis standard deviations (m);
-they come as a set of three. Lines starting with ``#`` are comments; a comment
-``# family: rrr`` declares the robot family and is checked.
+Format: a header naming the robot's joints and ``x,y,z`` (any order; extra columns such as ``t``
+are ignored), one row per measured pose: joint values (rad; m for a prismatic joint) and the TCP
+in metres in the base frame. The joint columns are the robot's joint names
+(``joint1,joint2,joint3,x,y,z`` for the built-in robots; a URDF robot's own names); the older
+columns ``q1 .. qn`` (joints base to tip) still read. Optional ``sx,sy,sz`` columns give per-axis
+standard deviations (m); they come as a set of three. Lines starting with ``#`` are comments; a
+comment ``# family: rrr`` declares the robot family and is checked.
 
 Every problem raises one ArmtwinError line naming the file, the row (the 1-based line number
 in the file, the header being row 1 when there are no comments) and the column.
@@ -24,10 +26,28 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-__all__ = ["Measurements", "read_measurements", "REQUIRED_COLUMNS", "SIGMA_COLUMNS"]
+__all__ = ["Measurements", "SIGMA_COLUMNS", "TCP_COLUMNS", "joint_columns", "legacy_columns", "read_measurements"]
 
-REQUIRED_COLUMNS = ("q1", "q2", "q3", "x", "y", "z")
+TCP_COLUMNS = ("x", "y", "z")
 SIGMA_COLUMNS = ("sx", "sy", "sz")
+
+
+def legacy_columns(n: int) -> tuple[str, ...]:
+    """The older joint columns ``q1 .. qn``."""
+    return tuple(f"q{j + 1}" for j in range(n))
+
+
+def joint_columns(header, joint_names, where: str) -> tuple[str, ...]:
+    """The joint columns of a file with ``header``: the robot's joint names, else the older
+    ``q1 .. qn``; ArmtwinError naming the first missing column otherwise."""
+    names = tuple(joint_names)
+    for cols in (names, legacy_columns(len(names))):
+        if all(c in header for c in cols):
+            return cols
+    missing = next(c for c in names if c not in header)
+    raise ArmtwinError(f"{where}, column {missing!r}: missing column; expected a header with "
+                       f"{','.join(names + TCP_COLUMNS)} (or the older {','.join(legacy_columns(len(names)) + TCP_COLUMNS)}; "
+                       f"extra columns allowed), got {','.join(header)[:200]}")
 
 # Rows of a file must agree on the family's pose-independent quantity (rrr: o1, rrp: l4)
 # to within this (m); a larger spread means the file was taken on another kind of robot.
@@ -36,15 +56,16 @@ FAMILY_CHECK_TOLERANCE_M = 0.02
 
 @dataclass(frozen=True)
 class Measurements:
-    """Measured poses: ``q`` (N, 3) joints, ``tcp`` (N, 3) base2tcp positions (m),
+    """Measured poses: ``q`` (N, n) joints, ``tcp`` (N, 3) base2tcp positions (m),
     ``sigma`` (N, 3) per-axis standard deviations (m) or None, ``path`` the file read,
-    ``rows`` (N,) the file row (line number) of each pose."""
+    ``rows`` (N,) the file row (line number) of each pose, ``columns`` the joint columns read."""
 
     q: np.ndarray
     tcp: np.ndarray
     sigma: np.ndarray | None
     path: str
     rows: tuple[int, ...] = ()
+    columns: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -63,15 +84,16 @@ def _limits_of(limits):
     return np.asarray(lower, float), np.asarray(upper, float)
 
 
-def _unit(family, j: int) -> str:
-    types = getattr(family, "joint_types", ("revolute",) * 3)
-    return "m" if types[j] == "prismatic" else "rad"
+def _unit(robot, j: int) -> str:
+    types = getattr(robot, "joint_types", ())
+    return "m" if j < len(types) and types[j] == "prismatic" else "rad"
 
 
-def read_measurements(path, family, *, limits=None) -> Measurements:
-    """Read a measurement CSV for a robot of ``family``.
+def read_measurements(path, robot, *, limits=None) -> Measurements:
+    """Read a measurement CSV for ``robot`` (a parameter set or a URDF robot: its joint names
+    are the columns; or a robot family).
 
-    ``limits`` is ``(lower, upper)`` (each (3,)) or an object with ``.lower``/``.upper`` (a
+    ``limits`` is ``(lower, upper)`` (each (n,)) or an object with ``.lower``/``.upper`` (a
     ParameterSet); joint values outside them raise ArmtwinError. Raises ArmtwinError, one line
     naming file, row and column, for: a missing file, an empty file, a missing column, a
     non-numeric / NaN / infinite cell, a row with the wrong number of cells, a non-positive
@@ -79,16 +101,20 @@ def read_measurements(path, family, *, limits=None) -> Measurements:
     """
     from armtwin.io import MAX_CSV_BYTES, read_text_file
 
+    family = robot if hasattr(robot, "param_names") else getattr(robot, "family", None)
+    joint_names = tuple(robot.joint_names)
+    n = len(joint_names)
+    columns = ",".join(joint_names + TCP_COLUMNS)
     name = os.fspath(path)
     if not os.path.lexists(name):
         raise ArmtwinError(f"{name}: no such measurement file; expected a CSV with header "
-                           f"{','.join(REQUIRED_COLUMNS)}")
+                           f"{columns}")
     try:
         # a regular UTF-8 file (a byte-order mark is dropped); a folder or device is named as such
         text = read_text_file(name, "measurement file", limit=MAX_CSV_BYTES)
     except ArmtwinError as exc:
         msg = str(exc)
-        hint = f"a UTF-8 CSV with header {','.join(REQUIRED_COLUMNS)}"
+        hint = f"a UTF-8 CSV with header {columns}"
         raise ArmtwinError(msg.replace("expected a file", f"expected {hint}") if "expected" in msg
                            else f"{msg}; expected {hint}") from None
 
@@ -108,8 +134,8 @@ def read_measurements(path, family, *, limits=None) -> Measurements:
         break
     if header_row is None:
         raise ArmtwinError(f"{name}: the file is empty; expected a header row "
-                           f"{','.join(REQUIRED_COLUMNS)} and at least one data row")
-    if declared is not None and declared[1] != family.name:
+                           f"{columns} and at least one data row")
+    if declared is not None and family is not None and declared[1] != family.name:
         raise ArmtwinError(
             f"{name}, row {declared[0]}, column 'family': the file declares family "
             f"{declared[1]!r}; expected {family.name!r} for this robot")
@@ -123,17 +149,18 @@ def read_measurements(path, family, *, limits=None) -> Measurements:
             raise ArmtwinError(f"{name}, row {hrow}, column {h!r}: duplicate column; "
                                f"expected each column once")
         seen.add(h)
-    for col in REQUIRED_COLUMNS:
+    jcols = joint_columns(header, joint_names, f"{name}, row {hrow}")
+    for col in TCP_COLUMNS:
         if col not in header:
             raise ArmtwinError(
                 f"{name}, row {hrow}, column {col!r}: missing column; expected a header with "
-                f"{','.join(REQUIRED_COLUMNS)} (extra columns allowed), got {','.join(header)}")
+                f"{','.join(jcols + TCP_COLUMNS)} (extra columns allowed), got {','.join(header)}")
     sig_present = [c for c in SIGMA_COLUMNS if c in header]
     if sig_present and len(sig_present) != 3:
         missing = [c for c in SIGMA_COLUMNS if c not in header][0]
         raise ArmtwinError(f"{name}, row {hrow}, column {missing!r}: missing column; the "
                            f"standard deviations sx,sy,sz come together")
-    wanted = list(REQUIRED_COLUMNS) + (list(SIGMA_COLUMNS) if sig_present else [])
+    wanted = list(jcols + TCP_COLUMNS) + (list(SIGMA_COLUMNS) if sig_present else [])
     index = {c: header.index(c) for c in wanted}
     lim = _limits_of(limits)
 
@@ -165,25 +192,27 @@ def read_measurements(path, family, *, limits=None) -> Measurements:
                                    f"{v:g} m; expected a value > 0")
             vals.append(v)
         if lim is not None:
-            for j in range(3):
+            for j in range(n):
                 v = vals[j]
                 slack = LIMIT_SLACK * (lim[1][j] - lim[0][j])
                 if not (lim[0][j] - slack <= v <= lim[1][j] + slack):
-                    u = _unit(family, j)
+                    u = _unit(robot, j)
+                    kind = f"family {family.name}" if family is not None else f"{n} joints"
                     raise ArmtwinError(
-                        f"{name}, row {row}, column 'q{j + 1}': {v:g} {u} is outside the joint "
+                        f"{name}, row {row}, column {jcols[j]!r}: {v:g} {u} is outside the joint "
                         f"limits [{lim[0][j]:g}, {lim[1][j]:g}] {u} of this robot; expected a "
-                        f"joint state of this robot (family {family.name})")
+                        f"joint state of this robot ({kind})")
         values.append(vals)
         rows.append(row)
     if not values:
         raise ArmtwinError(f"{name}: the file has a header but no data rows; expected at "
                            f"least one measured pose")
     arr = np.asarray(values, dtype=float)
-    q, tcp = arr[:, 0:3].copy(), arr[:, 3:6].copy()
-    sigma = arr[:, 6:9].copy() if sig_present else None
-    _check_family(name, family, q, tcp, rows)
-    return Measurements(q=q, tcp=tcp, sigma=sigma, path=name, rows=tuple(rows))
+    q, tcp = arr[:, :n].copy(), arr[:, n:n + 3].copy()
+    sigma = arr[:, n + 3:n + 6].copy() if sig_present else None
+    if family is not None:
+        _check_family(name, family, q, tcp, rows)
+    return Measurements(q=q, tcp=tcp, sigma=sigma, path=name, rows=tuple(rows), columns=jcols)
 
 
 def _check_family(name, family, q, tcp, rows) -> None:

@@ -33,8 +33,8 @@ def test_measure_is_resumable_and_in_spec_format(make_twin, tmp_path):
     text = out.read_text()
     assert text.startswith(before)                                 # continued, never truncated
     rows = list(csv.DictReader(io.StringIO(text)))
-    assert list(rows[0]) == ["q1", "q2", "q3", "x", "y", "z", "t"] and len(rows) == 4
-    q = np.array([[float(r[k]) for k in ("q1", "q2", "q3")] for r in rows])
+    assert list(rows[0]) == ["joint1", "joint2", "joint3", "x", "y", "z", "t"] and len(rows) == 4
+    q = np.array([[float(r[k]) for k in ("joint1", "joint2", "joint3")] for r in rows])
     xyz = np.array([[float(r[k]) for k in "xyz"] for r in rows])
     assert np.allclose(q, POSES, atol=0.002)
     assert np.max(np.linalg.norm(xyz - PS.tcp(q), axis=1)) < 0.004    # true TCP + 0.5 mm noise

@@ -77,7 +77,7 @@ def test_suggest_poses_cli_collision_free(tmp_path, capsys):
     out = tmp_path / "next.csv"
     assert main(["suggest-poses", "hebi-rrr", "--bins", "6", "-n", "4", "-o", str(out)]) == 0
     rows = out.read_text().splitlines()
-    assert rows[0] == "q1,q2,q3" and len(rows) == 5
+    assert rows[0] == "joint1,joint2,joint3" and len(rows) == 5         # the robot's joint names
     Q = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
     ps = load_robot("hebi-rrr")
     assert np.all(ps.within_limits(Q))

@@ -33,7 +33,7 @@ def test_suggested_poses_are_reachable_and_measure_plans_around_the_obstacles(ca
 
     robot, _, poses_csv, meas = campaign
     ps = load_robot(robot)
-    poses = read_poses(str(poses_csv))
+    poses = read_poses(str(poses_csv), ps)
     twin = make_twin(ps, load_scene("default", family=ps.family.name))
     assert not twin.check_batch(poses)[0].any()
     # the straight joint line between some consecutive poses (from home) collides: measure

@@ -81,7 +81,7 @@ def test_mirroring_the_simulated_arm_shows_a_collision_free_sweep(robot, tmp_pat
     assert main(["mirror", robot, "--backend", "sim", "--fast", "--duration", "8", "--log", str(log), "--quiet"]) == 0
     with open(log, newline="") as f:
         rows = list(csv.DictReader(f))
-    q = np.array([[float(r["q1"]), float(r["q2"]), float(r["q3"])] for r in rows])
+    q = np.array([[float(r["joint1"]), float(r["joint2"]), float(r["joint3"])] for r in rows])
     assert len(rows) > 700
     assert np.ptp(q[:, 0]) > 0.3                       # joint 1 swings
     assert not any(r["collision"] in ("1", "True", "true") for r in rows)
@@ -89,7 +89,7 @@ def test_mirroring_the_simulated_arm_shows_a_collision_free_sweep(robot, tmp_pat
     assert main(["mirror", robot, "--backend", "sim", "--fast", "--duration", "1", "--log", str(log), "--quiet",
                  "--motion", "none"]) == 0
     with open(log, newline="") as f:
-        still = np.array([[float(r["q1"]), float(r["q2"]), float(r["q3"])] for r in csv.DictReader(f)])
+        still = np.array([[float(r["joint1"]), float(r["joint2"]), float(r["joint3"])] for r in csv.DictReader(f)])
     assert np.ptp(still, axis=0).max() < 1e-9
 
 
@@ -116,7 +116,7 @@ def test_measure_on_the_makeblock_board_settles_at_whole_servo_degrees(tmp_path,
     assert code == 0, capsys.readouterr().err
     with open(out, newline="") as f:
         rows = [r for r in csv.DictReader(f)]
-    got = np.array([float(rows[0][k]) for k in ("q1", "q2", "q3")])
+    got = np.array([float(rows[0][k]) for k in ("joint1", "joint2", "joint3")])
     assert len(rows) == 1
     assert np.all(np.abs(got[:2] - pose[:2]) <= np.radians(0.5) + 1e-9)      # the whole degree next to the pose
     assert np.abs(np.degrees(got[:2]) - np.round(np.degrees(got[:2]))).max() < 1e-6

@@ -61,6 +61,10 @@ DEFAULT_VELOCITY = {"rad": 1.0, "m": 0.1}
 #: the goal radius and held sphere of a robot without a family's task defaults (m)
 TASK_TOLERANCE_M, TASK_HELD_RADIUS_M = 0.03, 0.02
 _TOP_KEYS = {"name", "description", "urdf", "base", "tip", "home", "limits", "mapping"}
+#: column names of armtwin's files besides the joints (measurements, poses, mirror logs): a joint
+#: may not be called like one of them
+RESERVED_COLUMNS = frozenset({"x", "y", "z", "t", "sx", "sy", "sz", "seq", "valid", "age", "collision", "flags",
+                              "q", "q_cmd"})
 MAX_MAPPING_SCALE, MIN_MAPPING_SCALE, MAX_MAPPING_OFFSET = 1000.0, 1e-6, 10.0
 
 
@@ -139,6 +143,11 @@ class UrdfRobot:
         """Every value finite and plausible (ArmtwinError naming it)."""
         src = f"{self.source} ({where})" if where else self.source
         n = self.nq
+        clash = [j for j in self.joint_names if j in RESERVED_COLUMNS]
+        if clash:
+            raise ArmtwinError(f"{src}: the chain has a joint named {clash[0]!r}, which armtwin's files use as a column "
+                               f"name ({', '.join(sorted(RESERVED_COLUMNS))}); expected other joint names (rename it "
+                               "in the URDF)")
         if not isinstance(self.name, str) or not self.name or len(self.name) > 200:
             raise ArmtwinError(f"{src}: name must be a non-empty string of at most 200 characters; got {self.name!r}")
         for key, arr in (("limits.velocity", self.velocity), ("mapping.scale", self.mapping_scale),

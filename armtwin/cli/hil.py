@@ -21,7 +21,10 @@ def _add_backend_args(p) -> None:
                    help="the arm: sim (a simulated true robot), hebi (hebi-py) or makeblock (serial)")
     p.add_argument("--port", metavar="DEV", help="serial port of the makeblock board (e.g. /dev/ttyUSB0)")
     p.add_argument("--true-set", dest="true_set", action="append", default=[], metavar="NAME=VALUE",
-                   help="sim: make the true robot differ from ROBOT, e.g. l3=0.27 (repeatable)")
+                   help="sim: make the true robot differ from ROBOT, e.g. l3=0.27 (repeatable; a parameter set)")
+    p.add_argument("--true-urdf", dest="true_urdf", metavar="REAL.urdf",
+                   help="sim: the true arm is this URDF (the same chain as ROBOT's, its origins may differ: a "
+                   "URDF robot's 'real' arm)")
     p.add_argument("--feedback-noise", type=nonnegative_float, default=0.0, metavar="RAD",
                    help="sim: joint feedback noise (std)")
     p.add_argument("--tcp-noise", type=nonnegative_float, default=0.001, metavar="M",
@@ -30,8 +33,9 @@ def _add_backend_args(p) -> None:
     p.add_argument("--seed", type=seed_int, default=None, help="sim: random seed (>= 0)")
     p.add_argument("--fast", action="store_true", help="sim: virtual clock (faster than real time)")
     p.add_argument("--family", default="Arm", help="hebi: module family (default Arm)")
-    p.add_argument("--names", default="J1_base,J2_shoulder,J3_elbow",
-                   help="hebi: module names base to tip, comma separated")
+    p.add_argument("--names", default=None,
+                   help="hebi: module names base to tip, comma separated, one per joint (default for a "
+                   "three-joint robot: J1_base,J2_shoulder,J3_elbow)")
     p.add_argument("--imitation", action="store_true",
                    help="hebi: hebi-py's offline imitation group instead of modules on the LAN (its joints "
                    "follow the commands at once; try the HEBI path without an arm)")
@@ -58,7 +62,9 @@ def register(sub) -> None:
     add_scene_arg(p)
     _add_backend_args(p)
     p.add_argument("-o", "--output", required=True, metavar="CSV", help="measurement file (appended, never truncated)")
-    p.add_argument("--poses", metavar="CSV", help="poses q1,q2,q3 per line (e.g. from suggest-poses); default: typed")
+    p.add_argument("--poses", metavar="CSV",
+                   help="poses, one joint state per line, with a header of the robot's joint names or none (e.g. "
+                   "from suggest-poses); default: typed")
     p.add_argument("--tcp", default=None, metavar="SOURCE",
                    help="where TCP positions come from: 'sim' (default with --backend sim), 'prompt' (typed), "
                         "a file of x,y,z lines, or '-' (lines on stdin)")
@@ -72,8 +78,8 @@ def register(sub) -> None:
                    help="a policy file from 'armtwin train' (its path is rolled out from --start), a task file "
                    "from 'armtwin pick-place -o' (the path with its gripper actions), or an .npz with a joint path "
                    "'path_q' (N, 3) and the robot")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar="Q",
-                   help="start joint state of the policy's rollout (default: the home pose)")
+    p.add_argument("--start", nargs="+", type=finite_float, metavar="Q",
+                   help="start joint state of the policy's rollout, one value per joint (default: the home pose)")
     p.add_argument("--robot", metavar="ROBOT", help="parameter set (default: the one stored in the file)")
     add_robot_args(p, positional=False)
     add_scene_arg(p)
@@ -99,9 +105,15 @@ def _add_plan_args(p) -> None:
 
 
 def _plan_table(args, twin):
-    """The transition table paths between poses are planned on (cached)."""
+    """The transition table paths between poses are planned on (cached); None where the fast
+    table fill cannot model the arm (the arm then moves on straight joint lines the twin checks)."""
     from armtwin.rl import Grid, build_table
+    from armtwin.rl.table import fast_fill_applies
 
+    if not fast_fill_applies(twin):
+        sys.stderr.write(f"armtwin: note: {twin.params.name} moves between the poses on straight joint lines, each "
+                         "checked in the twin first (planned paths need a table the fast fill builds)\n")
+        return None
     return build_table(twin, Grid.for_robot(twin.params, args.plan_bins), cache_dir=False if args.no_cache else None)
 
 
@@ -111,17 +123,29 @@ def _backend(args, ps, scene):
 
     if args.imitation and args.backend != "hebi":
         raise ArmtwinError(f"--imitation only applies to --backend hebi; got --backend {args.backend}")
+    true_urdf = getattr(args, "true_urdf", None)
     if args.backend == "sim":
-        true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
+        if true_urdf and args.true_set:
+            raise ArmtwinError("--true-urdf and --true-set both describe the true arm; expected one of them")
+        if true_urdf:
+            require_file(true_urdf, "--true-urdf file")
+            model = ps.model()
+            true_ps = load_robot(true_urdf, base=model.base, tip=model.tip)
+        else:
+            true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
         return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
                             tcp_noise=args.tcp_noise, latency_s=args.latency, seed=args.seed,
                             realtime=not args.fast, motion=getattr(args, "motion", None))
-    if args.true_set:
-        raise ArmtwinError("--true-set only applies to --backend sim")
+    if args.true_set or true_urdf:
+        raise ArmtwinError(f"{'--true-set' if args.true_set else '--true-urdf'} only applies to --backend sim")
     if args.backend == "hebi":
-        names = [n.strip() for n in args.names.split(",") if n.strip()]
-        if len(names) != 3:
-            raise ArmtwinError(f"--names needs three module names base to tip; got {args.names!r}")
+        if args.names is None and ps.nq != 3:
+            raise ArmtwinError(f"--names needs {ps.nq} HEBI module names base to tip, one per joint of {ps.name} "
+                               f"({', '.join(ps.joint_names)})")
+        names = None if args.names is None else [n.strip() for n in args.names.split(",") if n.strip()]
+        if names is not None and len(names) != ps.nq:
+            raise ArmtwinError(f"--names needs {ps.nq} module names base to tip (one per joint: "
+                               f"{', '.join(ps.joint_names)}); got {args.names!r}")
         return open_backend("hebi", ps, family=args.family, names=names, imitation=args.imitation)
     return open_backend("makeblock", ps, port=args.port)
 
@@ -137,7 +161,7 @@ def _view_feed(view):
     collision state, the bridge's status and a ghost of the last commanded target."""
 
     def on_sample(s):
-        view.set_q([s["q1"], s["q2"], s["q3"]], s["collision"])
+        view.set_q(s["q"], s["collision"])
         view.set_status(f"seq {s['seq']}  age {max(s['age'], 0.0) * 1e3:.1f} ms  {','.join(s['flags']) or 'ok'}")
         if "q_cmd" in s:
             view.set_ghost(s["q_cmd"])
@@ -201,7 +225,7 @@ def cmd_measure(args) -> int:
                       what="measurement file")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
-    poses = read_poses(args.poses) if args.poses else typed_poses()
+    poses = read_poses(args.poses, ps) if args.poses else typed_poses(ps)
     backend = _backend(args, ps, scene)
 
     def on_row(i, q, xyz):
@@ -222,7 +246,7 @@ def cmd_measure(args) -> int:
 
 def cmd_execute(args) -> int:
     from armtwin.bridge import SafeArm, execute_path
-    from armtwin.bridge.log import SampleLog
+    from armtwin.bridge.log import SampleLog, sample_columns
     from armtwin.bridge.mirroring import Sampler
     from armtwin.twin import Twin
 
@@ -235,9 +259,13 @@ def cmd_execute(args) -> int:
     robot = args.robot or stored_robot
     if robot is None:
         raise ArmtwinError(f"{args.policy} names no robot; pass --robot ROBOT")
-    ps = load_robot(robot, overrides=args.set)
-    if path_q.ndim != 2 or path_q.shape[1] != 3 or len(path_q) == 0:
-        raise ArmtwinError(f"path_q must have shape (N, 3); got {path_q.shape}")
+    if isinstance(robot, str):
+        ps = load_robot(robot, overrides=args.set, base=args.base, tip=args.tip)
+    else:
+        ps = load_robot(robot, overrides=args.set) if args.set else robot
+    if path_q.ndim != 2 or path_q.shape[1] != ps.nq or len(path_q) == 0:
+        raise ArmtwinError(f"path_q must have shape (N, {ps.nq}) for {ps.name} ({', '.join(ps.joint_names)}); "
+                           f"got {path_q.shape}")
     for i, q in enumerate(path_q):
         ps.check_q(q, f"path point {i + 1}")
     if args.goal:
@@ -246,7 +274,7 @@ def cmd_execute(args) -> int:
     if loaded.gripper:
         return _execute_task(args, ps, scene, loaded, goal)
     backend = _backend(args, ps, scene)
-    log = SampleLog(args.log, truncate=args.force) if args.log else None
+    log = SampleLog(args.log, columns=sample_columns(ps.joint_names), truncate=args.force) if args.log else None
     view = _view(ps, scene) if args.view else None
     if view is not None and goal is not None:
         view.add_point("goal", goal, 0.0)
@@ -281,13 +309,13 @@ def cmd_execute(args) -> int:
 
 def _execute_task(args, ps, scene, loaded, goal) -> int:
     """A task file from ``pick-place -o``: the path with its gripper actions, on the arm."""
-    from armtwin.bridge.log import SampleLog
+    from armtwin.bridge.log import SampleLog, sample_columns
     from armtwin.bridge.mirroring import Sampler
     from armtwin.twin import Twin
 
     from .arm_task import run_on_arm
 
-    log = SampleLog(args.log) if args.log else None
+    log = SampleLog(args.log, columns=sample_columns(ps.joint_names)) if args.log else None
     view = _view(ps, scene) if args.view else None
     if view is not None:
         for name, xyz in (("pick", loaded.pick), ("place", loaded.place)):

@@ -18,11 +18,13 @@ from .common import (add_command, add_force_arg, check_grid_cost, check_output, 
 def register(sub) -> None:
     p = add_command(
         sub, "identify", cmd_identify, "recover link lengths from measured poses",
-        "Identify the robot's lengths from a measurement CSV (header q1,q2,q3,x,y,z; "
-        "optional sx,sy,sz standard deviations in m). Methods: per-point (the paper's eqs. 5/8, "
-        "needs --zero-x), lstsq (default; weighted linear least squares with standard errors), "
-        "nonlinear (lengths plus joint zero offsets). A joint value outside the robot's limits is "
-        "an error. Nothing is written when the fit fails.")
+        "Identify the robot's lengths from a measurement CSV (a header of the robot's joint names, or "
+        "q1..qn, and x,y,z; optional sx,sy,sz standard deviations in m). Methods: per-point (the paper's "
+        "eqs. 5/8, needs --zero-x), lstsq (default; weighted linear least squares with standard errors), "
+        "nonlinear (lengths plus joint zero offsets). A URDF robot is calibrated over its joint origins "
+        "(lstsq: the origin translations; nonlinear: and the joint offsets), reduced to what TCP positions "
+        "can identify (the report says what is held and why); --write-urdf rewrites exactly those origins. "
+        "A joint value outside the robot's limits is an error. Nothing is written when the fit fails.")
     p.add_argument("measurements", metavar="MEASUREMENTS.csv", help="measurement CSV file")
     p.add_argument("--zero-x", type=finite_float, metavar="METRES",
                    help="TCP_x measured at the all-zero joint state (m)")
@@ -41,7 +43,9 @@ def register(sub) -> None:
         "Pick K collision-free joint-grid states the arm can reach from home in the scene (planned on a "
         "transition table, as measure moves between them) that most improve the fit "
         "(greedy D-optimal: maximise det(YᵀY) given the zero-pose row and --given poses) and "
-        "write them as a CSV of joint states q1,q2,q3.", scene=True)
+        "write them as a CSV of joint states with the robot's joint names as header. A URDF robot picks "
+        "from random candidates reached from home on straight joint lines (as measure moves it), D-optimal "
+        "for its identifiable origin parameters.", scene=True)
     p.add_argument("--bins", type=positive_int, default=9, help="grid points per joint (default 9)")
     p.add_argument("-n", dest="k", type=int_range(1, 10_000), required=True, metavar="K",
                    help="number of poses to pick (at most 10000)")
@@ -51,6 +55,9 @@ def register(sub) -> None:
     p.add_argument("--plan-bins", type=positive_int, default=24, metavar="N",
                    help="grid bins of the table that decides which poses the arm can reach from home "
                    "(default 24, as in measure)")
+    p.add_argument("--candidates", type=int_range(1, 1_000_000), default=None, metavar="N",
+                   help="URDF robot: random candidate poses to pick from (default 2000; instead of a grid)")
+    p.add_argument("--seed", type=seed_int, default=0, help="URDF robot: seed of the candidates (default 0)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the table cache")
     p.add_argument("-o", "--output", metavar="FILE", help="output CSV (default: stdout)")
     add_force_arg(p, "an existing output")
@@ -112,8 +119,12 @@ def cmd_identify(args) -> int:
     check_output(args, args.write_urdf, args.urdf, args.measurements, what="URDF")
     check_output(args, args.write_params, args.urdf, args.measurements, what="parameter set")
     ps = robot_from_args(args)
+    if ps.kind == "urdf":
+        from .ident_chain import cmd_identify_chain
+
+        return cmd_identify_chain(args, ps)
     fam = ps.family
-    meas = read_measurements(args.measurements, fam, limits=ps)
+    meas = read_measurements(args.measurements, ps, limits=ps)
     res = identify(fam, meas.q, meas.tcp, zero_x=args.zero_x, sigma=meas.sigma,
                    method=args.method, nominal=ps.lengths, limits=(ps.lower, ps.upper))
     res.robot = ps.name
@@ -158,10 +169,14 @@ def cmd_suggest_poses(args) -> int:
 
     if args.bins < 2:
         raise ArmtwinError(f"bins must be >= 2 per joint; got {args.bins}")
-    check_grid_cost(int(args.bins) ** 3, f"--bins {args.bins}", bytes_per_state=64)
     check_output(args, args.output, args.given, what="poses CSV")
     ps = robot_from_args(args)
-    given = read_measurements(args.given, ps.family, limits=ps).q if args.given else None
+    if ps.kind == "urdf":
+        from .ident_chain import cmd_suggest_chain
+
+        return cmd_suggest_chain(args, ps, scene_from_args(args, ps))
+    check_grid_cost(int(args.bins) ** ps.nq, f"--bins {args.bins}", bytes_per_state=64)
+    given = read_measurements(args.given, ps, limits=ps).q if args.given else None
     scene = scene_from_args(args, ps)
     Q = lattice(ps.lower, ps.upper, args.bins)
     from armtwin.rl import Grid, build_table
@@ -172,10 +187,10 @@ def cmd_suggest_poses(args) -> int:
         reachable = poses_reachable(table, twin, Q, ps.home)
     cand = Q[reachable]
     if len(cand) == 0:
-        raise ArmtwinError(f"no state of the {args.bins}^3 grid is collision-free and reachable from home "
+        raise ArmtwinError(f"no state of the {args.bins}^{ps.nq} grid is collision-free and reachable from home "
                            f"{ps.home.round(4).tolist()}; expected a scene that leaves room for the arm")
     idx = suggest_poses(ps.family, ps.p, cand, args.k, given_q=given, offsets=args.offsets)
-    lines = ["q1,q2,q3"] + [",".join(f"{v:.9g}" for v in cand[i]) for i in idx]
+    lines = [",".join(ps.joint_names)] + [",".join(f"{v:.9g}" for v in cand[i]) for i in idx]
     text = "\n".join(lines) + "\n"
     if args.output:
         atomic_write(args.output, text)
@@ -206,13 +221,15 @@ def cmd_explain(args) -> int:
 
     require_file(args.policy, "policy file")
     check_output(args, args.plot, args.policy, args.measurements, what="plot")
+    from armtwin.urdf import require_family
+
     pol = load_policy(args.policy)
-    ps = pol.ps
+    ps = require_family(pol.ps, "explain (the paper's per-point method over a family's lengths)")
     if args.measurements:
         if args.zero_x is None:
             raise ArmtwinError("explain --measurements needs --zero-x METRES (TCP_x measured on "
                                "the real arm at the all-zero pose)")
-        meas = read_measurements(args.measurements, ps.family, limits=ps)
+        meas = read_measurements(args.measurements, ps, limits=ps)
         res = explain(ps, meas.q, meas.tcp, zero_x=args.zero_x, source=f"real arm ({meas.path})")
     else:
         from armtwin.twin import Twin
@@ -223,8 +240,8 @@ def cmd_explain(args) -> int:
             _, tcp = twin.check_batch(Q)
             zero_x = args.zero_x
             if zero_x is None:
-                zero_x = float(twin.tcp(np.clip(np.zeros(3), ps.lower, ps.upper))[0]) \
-                    if np.all(ps.within_limits(np.zeros(3))) else None
+                zero = np.zeros(ps.nq)
+                zero_x = float(twin.tcp(np.clip(zero, ps.lower, ps.upper))[0]) if np.all(ps.within_limits(zero)) else None
         res = explain(ps, Q, tcp, zero_x=zero_x, source="twin (PyBullet)")
     from armtwin.workflows.risk import explain_uncertainty
 

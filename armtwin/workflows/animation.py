@@ -32,9 +32,9 @@ def frame_indices(n: int, max_frames: int = MAX_FRAMES) -> np.ndarray:
 
 def path_camera(twin, path_q, points=(), held=None, held_radius=None, width: int = 320, height: int = 240) -> dict:
     """The fixed camera (``twin.render(camera=...)``) whose picture holds every link of the arm
-    at every state of ``path_q`` (N, 3), the scene's obstacles, every point of ``points`` and,
+    at every state of ``path_q`` (N, nq), the scene's obstacles, every point of ``points`` and,
     where ``held`` (N,) is set, the sphere of ``held_radius`` at the TCP."""
-    path_q = np.asarray(path_q, dtype=float).reshape(-1, 3)
+    path_q = np.asarray(path_q, dtype=float).reshape(-1, twin.model.nq)
     pts = [box_corners(twin.link_bounds(q)) for q in path_q] + [box_corners(twin.obstacle_bounds())]
     r = MARKER_RADIUS_M if held_radius is None else max(MARKER_RADIUS_M, float(held_radius))
     ball = r * np.vstack([np.eye(3), -np.eye(3)])
@@ -46,11 +46,11 @@ def path_camera(twin, path_q, points=(), held=None, held_radius=None, width: int
 
 def path_frames(twin, path_q, points=(), held=None, held_radius=None, *, width: int = 320, height: int = 240,
                 max_frames: int = MAX_FRAMES) -> list[np.ndarray]:
-    """Pictures (height, width, 3) of ``path_q`` (N, 3) in ``twin``: ``points`` ``(xyz, rgba)``
+    """Pictures (height, width, 3) of ``path_q`` (N, nq) in ``twin``: ``points`` ``(xyz, rgba)``
     drawn as discs over the picture (rings where something hides them); with ``held`` (N,) bool
     over ``path_q`` the object (radius ``held_radius``) lies at the first point until it is
     gripped, moves with the TCP while it is carried and lies at the second point once released."""
-    path_q = np.asarray(path_q, dtype=float).reshape(-1, 3)
+    path_q = np.asarray(path_q, dtype=float).reshape(-1, twin.model.nq)
     idx = frame_indices(len(path_q), max_frames)
     camera = path_camera(twin, path_q[idx], [xyz for xyz, _ in points],
                          None if held is None else np.asarray(held, dtype=bool)[idx], held_radius, width, height)

@@ -19,7 +19,7 @@ from armtwin.errors import ArmtwinError
 
 
 def split_at_events(path_q, events) -> list[tuple[np.ndarray, str | None]]:
-    """``[(path piece, gripper action after it or None), ...]`` from a joint path (N, 3) and
+    """``[(path piece, gripper action after it or None), ...]`` from a joint path (N, nq) and
     ``events`` ``[(index into path_q, "close" | "open"), ...]`` (the action follows that point)."""
     path_q = np.asarray(path_q, dtype=float)
     pieces, start = [], 0
@@ -89,7 +89,7 @@ TASK_FORMATS = ("armtwin-task-1", TASK_FORMAT)
 
 def save_task(path, plan, ps, scene) -> None:
     """Write ``plan`` (a :class:`~armtwin.rl.pickplace.TaskPlan`) as a path file ``execute``
-    takes: ``path_q`` (N, 3), the parameter set (TOML), the scene as data with its hash (mesh
+    takes: ``path_q`` (N, nq) and the robot's ``joint_names``, the robot (TOML), the scene as data with its hash (mesh
     files by absolute path and checksum, as a policy file holds it:
     :func:`armtwin.rl.policy_io.scene_data`), the gripper events (``gripper_index``,
     ``gripper_action``), ``held_radius``, ``pick`` and ``place`` (atomic)."""
@@ -102,6 +102,7 @@ def save_task(path, plan, ps, scene) -> None:
     events = plan.gripper_events()
     buf = io.BytesIO()
     np.savez(buf, format=np.array(TASK_FORMAT), path_q=plan.path_q(), robot=np.array(ps.name),
+             joint_names=np.array(list(ps.joint_names)),
              ps_toml=np.array(ps.to_toml()), scene=np.array(json.dumps(scene_data(scene))),
              scene_hash=np.array(scene.hash()), gripper_index=np.array([i for i, _ in events], dtype=np.int64),
              gripper_action=np.array([a for _, a in events]), held_radius=np.array(plan.held_radius),

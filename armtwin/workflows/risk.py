@@ -18,13 +18,13 @@ SAMPLES = 16
 
 
 def uncertain_path_states(ps, scene, paths, *, samples: int = SAMPLES, seed: int = 0) -> dict:
-    """For joint ``paths`` (a list of (N, 3) arrays): ``states`` (how many), ``uncertain`` (how many
+    """For joint ``paths`` (a list of (N, nq) arrays): ``states`` (how many), ``uncertain`` (how many
     collide, or move on into a collision, in some but not all of ``samples`` twins drawn from
     ``ps.uncertainty``; none without one), ``certain`` (in all of them), ``worst`` (the largest
     probability), ``samples`` and ``std_m`` (the standard errors, m)."""
     from armtwin.rl.uncertainty import path_probabilities, uncertain_count
 
-    paths = [np.asarray(p, dtype=float).reshape(-1, 3) for p in paths]
+    paths = [np.asarray(p, dtype=float).reshape(-1, ps.nq) for p in paths]
     paths = [p[ps.within_limits(p)] for p in paths if len(p)]
     paths = [p for p in paths if len(p)]
     std = {} if ps.uncertainty is None else dict(ps.uncertainty.std)

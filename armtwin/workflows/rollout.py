@@ -94,7 +94,7 @@ def policy_paths(pf, *, seed: int = 0, n_starts: int = 8, max_steps: int | None 
 
 
 def sample_policy_poses(pf, n_samples: int, *, seed: int = 0, n_starts: int = 8, max_steps: int | None = None):
-    """Joint states (n, 3) visited while following the policy from several collision-free
+    """Joint states (n, nq) visited while following the policy from several collision-free
     start states (seeded)."""
     grid = pf.grid
     rng = np.random.default_rng(seed)
@@ -102,12 +102,12 @@ def sample_policy_poses(pf, n_samples: int, *, seed: int = 0, n_starts: int = 8,
     visited = np.concatenate(paths) if paths else np.zeros(0, dtype=np.int64)
     states = np.unique(visited) if len(visited) else np.flatnonzero(~np.asarray(pf.collides, dtype=bool))
     pick = rng.choice(len(states), size=min(n_samples, len(states)), replace=False)
-    return np.asarray(grid.q(states[np.sort(pick)]), dtype=float).reshape(-1, 3)
+    return np.asarray(grid.q(states[np.sort(pick)]), dtype=float).reshape(-1, grid.n_joints)
 
 
 @dataclass(frozen=True)
 class PathFile:
-    """A joint path to execute: ``path_q`` (N, 3) and what the file says about it; a task file
+    """A joint path to execute: ``path_q`` (N, nq) and what the file says about it; a task file
     from ``armtwin pick-place -o`` adds the gripper events ``(index into path_q, "close" |
     "open")``, the held object's radius and the pick and place points."""
 
@@ -123,8 +123,8 @@ class PathFile:
 
 def load_path(path: str, start=None) -> PathFile:
     """The joint path stored in ``path``: a policy file from ``armtwin train`` (rolled out from
-    ``start``, default the robot's home) or an ``.npz`` with a joint path ``path_q`` (N, 3) and
-    optionally the ``robot``."""
+    ``start``, default the robot's home) or an ``.npz`` with a joint path ``path_q`` (N, nq) and
+    optionally the ``robot`` (a task file also stores the robot's ``joint_names``)."""
     import os
 
     if not os.path.isfile(path):
@@ -135,17 +135,19 @@ def load_path(path: str, start=None) -> PathFile:
             path_q = np.asarray(data["path_q"], dtype=float) if "path_q" in files else None
             robot = str(data["robot"]) if "robot" in files else None
             extra = {k: data[k] for k in ("format", "ps_toml", "scene", "scene_hash", "scene_toml", "gripper_index",
-                                          "gripper_action", "held_radius", "pick", "place") if k in files}
+                                          "gripper_action", "held_radius", "pick", "place", "joint_names")
+                     if k in files}
     except (OSError, ValueError, EOFError) as exc:
         raise ArmtwinError(f"cannot read {path} as an .npz file ({type(exc).__name__}); expected a policy "
                            "file from 'armtwin train' or a joint path") from None
     if path_q is not None:
-        if path_q.ndim != 2 or path_q.shape[1] != 3 or len(path_q) == 0 or not np.all(np.isfinite(path_q)):
-            raise ArmtwinError(f"{path}: path_q must be finite joint states of shape (N, 3); got shape {path_q.shape}")
+        if path_q.ndim != 2 or path_q.shape[1] == 0 or len(path_q) == 0 or not np.all(np.isfinite(path_q)):
+            raise ArmtwinError(f"{path}: path_q must be finite joint states of shape (N, joints); got shape "
+                               f"{path_q.shape}")
         return _task_file(path, path_q, robot, extra)
     if "policy" not in files:
         raise ArmtwinError(f"{path} has neither a policy nor a 'path_q' array; expected a policy file from "
-                           f"'armtwin train' or a planned joint path (N, 3) (found {', '.join(files) or 'nothing'})")
+                           f"'armtwin train' or a planned joint path (N, joints) (found {', '.join(files) or 'nothing'})")
     from armtwin.rl.policy_io import load_policy
 
     pf = load_policy(path)
@@ -170,6 +172,10 @@ def _task_file(path, path_q, robot, extra) -> PathFile:
         from armtwin.urdf.params import parse_robot_toml
 
         ps = parse_robot_toml(str(extra["ps_toml"]), f"{path} (robot)")
+        names = [str(n) for n in np.asarray(extra.get("joint_names", ps.joint_names)).reshape(-1)]
+        if names != list(ps.joint_names) or path_q.shape[1] != ps.nq:
+            raise ArmtwinError(f"{path}: path_q has {path_q.shape[1]} joints named {names}; the stored robot "
+                               f"{ps.name!r} has {list(ps.joint_names)}; the file is damaged")
     scene = _stored_scene(path, extra)
     index = np.asarray(extra.get("gripper_index", np.zeros(0)), dtype=np.int64).reshape(-1)
     action = [str(a) for a in np.asarray(extra.get("gripper_action", np.zeros(0, dtype=str))).reshape(-1)]

@@ -16,7 +16,7 @@ from armtwin.errors import ArmtwinError
 
 
 def path_to_pose(table, twin, q_from, q_goal, *, planner: str = "shortest") -> np.ndarray:
-    """Joint path (N, 3) from ``q_from`` through the table to exactly ``q_goal`` (its last row);
+    """Joint path (N, nq) from ``q_from`` through the table to exactly ``q_goal`` (its last row);
     ``q_goal`` must be collision-free in ``twin``."""
     from armtwin.rl.paths import path_to_pose as plan_to_pose
     from armtwin.rl.pickplace import segment_checker
@@ -32,7 +32,7 @@ def path_to_pose(table, twin, q_from, q_goal, *, planner: str = "shortest") -> n
 
 def path_to_target(table, twin, q_from, target, tolerance, *, planner: str = "shortest") -> tuple[np.ndarray, bool]:
     """Joint path from ``q_from`` into the grid states within ``tolerance`` of TCP ``target``,
-    then onto the target by the IK refinement when it is collision-free: ``(path (N, 3), refined)``."""
+    then onto the target by the IK refinement when it is collision-free: ``(path (N, nq), refined)``."""
     from armtwin.rl import goal_states
     from armtwin.rl.paths import plan_path
     from armtwin.rl.pickplace import refine_ik, segment_checker
@@ -66,7 +66,7 @@ def reachable_from(table, twin, q_start) -> np.ndarray:
 
 
 def poses_reachable(table, twin, poses, q_start) -> np.ndarray:
-    """(N,) bool: which joint states ``poses`` (N, 3) the arm can visit from ``q_start``: collision-free,
+    """(N,) bool: which joint states ``poses`` (N, nq) the arm can visit from ``q_start``: collision-free,
     and joined on a checked straight segment from a grid state of the start's free component."""
     from armtwin.rl.paths import neighbour_states
     from armtwin.rl.pickplace import segment_checker
@@ -87,7 +87,13 @@ def poses_reachable(table, twin, poses, q_start) -> np.ndarray:
 def settle_tolerance(ps, tcp_m: float) -> np.ndarray:
     """Per-joint settling tolerances that keep the TCP within about ``tcp_m`` of where it
     settles: ``tcp_m`` for a prismatic joint, ``tcp_m`` over the arm's total length (a bound on
-    the TCP's lever about any axis) for a revolute one."""
-    lever = float(np.sum(np.abs(ps.p)))
-    return np.array([tcp_m if ps.family.joint_types[j] == "prismatic" else tcp_m / lever
-                     for j in range(ps.family.n_joints)])
+    the TCP's lever about any axis; a URDF robot's: its chain's origin translations and prismatic
+    travel) for a revolute one."""
+    if getattr(ps, "family", None) is not None:
+        lever = float(np.sum(np.abs(ps.p)))
+    else:
+        chain = ps.model().chain
+        lever = float(sum(np.linalg.norm(j.origin[:3, 3]) + (max(abs(j.lower), abs(j.upper))
+                          if j.type == "prismatic" else 0.0) for j in chain))
+    lever = max(lever, 1e-3)
+    return np.array([tcp_m if t == "prismatic" else tcp_m / lever for t in ps.joint_types])

@@ -53,12 +53,12 @@ def test_the_lock_is_held_for_the_whole_run(tmp_path):
     from armtwin.bridge.measuring import MeasurementFile
 
     out = tmp_path / "m.csv"
-    with MeasurementFile(out) as mf:
-        assert mf.done == 0 and out.read_text() == HEADER
+    with MeasurementFile(out, PS.joint_names) as mf:
+        assert mf.done == 0 and out.read_text() == "joint1,joint2,joint3,x,y,z,t\n"   # the robot's joint names
         with pytest.raises(Exception, match="is being written by another process"):
-            MeasurementFile(out)
+            MeasurementFile(out, PS.joint_names)
         mf.append([*POSES[0], 0.1, 0.2, 0.3, 1.0])
-    with MeasurementFile(out) as mf:                      # released on close
+    with MeasurementFile(out, PS.joint_names) as mf:      # released on close
         assert mf.done == 1
 
 

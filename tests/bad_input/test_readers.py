@@ -69,9 +69,10 @@ def test_a_byte_order_mark_is_accepted(cli, inputs):
     assert plain.replace("m.csv", "X") == bom.replace("bom.csv", "X")
     poses = inputs / "poses.csv"
     poses.write_bytes("\ufeffq1,q2,q3\n0.1,0.2,0.3\n".encode("utf-8"))
+    from armtwin.urdf import load_robot
     from armtwin.workflows.measure_campaign import read_poses
 
-    assert read_poses(str(poses)).tolist() == [[0.1, 0.2, 0.3]]
+    assert read_poses(str(poses), load_robot("hebi-rrr")).tolist() == [[0.1, 0.2, 0.3]]
 
 
 def test_the_urdf_librarys_log_lines_stay_off_stderr(cli, inputs):

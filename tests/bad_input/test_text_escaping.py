@@ -106,7 +106,7 @@ def test_csv_log_cells_are_quoted_and_json_lines_strict(tmp_path):
     from armtwin.bridge.log import SAMPLE_COLUMNS, SampleLog
 
     flags = ['device-error:a,b"c', "new\nline"]
-    sample = {"q1": float("nan"), "q2": float("inf"), "q3": 0.5, "x": 1.0, "y": 2.0, "z": 3.0, "t": 0.0,
+    sample = {"joint1": float("nan"), "joint2": float("inf"), "joint3": 0.5, "x": 1.0, "y": 2.0, "z": 3.0, "t": 0.0,
               "seq": 1, "valid": True, "age": 0.0, "collision": False, "flags": flags}
     with SampleLog(tmp_path / "s.csv") as log:
         log.put(sample)
@@ -121,7 +121,7 @@ def test_csv_log_cells_are_quoted_and_json_lines_strict(tmp_path):
         raise AssertionError(f"{c} is not JSON")
 
     obj = json.loads((tmp_path / "s.jsonl").read_text(), parse_constant=no_constants)
-    assert obj["q1"] is None and obj["q2"] is None and obj["flags"] == flags
+    assert obj["joint1"] is None and obj["joint2"] is None and obj["flags"] == flags
 
 
 def test_messages_are_one_printable_line(cli, tmp_path):
