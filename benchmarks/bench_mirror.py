@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from armtwin.bridge import SimBackend, mirror
-from armtwin.twin import Twin, load_scene
+from armtwin.twin import Twin, robot_scene
 from armtwin.urdf import load_robot
 
 
@@ -25,7 +25,7 @@ def main() -> None:
     ap.add_argument("--robot", default="hebi-rrr")
     a = ap.parse_args()
     ps = load_robot(a.robot)
-    scene = load_scene("default", family=ps.family.name)
+    scene = robot_scene("default", ps)
 
     # baseline: the bare read loop (virtual clock, no twin, no log)
     base = SimBackend(ps, scene, realtime=False, feedback_noise=0.001, seed=0)

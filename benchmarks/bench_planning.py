@@ -44,7 +44,7 @@ import pybullet as pb  # the naive baseline calls PyBullet directly
 from armtwin.rl import (Grid, build_table, goal_states, outcomes, plan, policy_iteration, shortest_path,
                         value_iteration)
 from armtwin.rl.planners import apply_backups
-from armtwin.twin import CONTACT_TOLERANCE, Twin, confirmed, load_scene
+from armtwin.twin import CONTACT_TOLERANCE, Twin, confirmed, robot_scene
 from armtwin.urdf import load_robot
 
 GOALS = [(0.3, 0.0, 0.2), (0.15, 0.3, 0.15), (0.3, -0.1, 0.1)]
@@ -98,7 +98,7 @@ def main():
         table_rows(args.quick)
         return
     ps = load_robot("hebi-rrr")
-    scene = load_scene("default", family=ps.family.name)
+    scene = robot_scene("default", ps)
     if args.planners:
         with Twin(ps, scene) as twin:
             g64, g100 = Grid.for_robot(ps, 64), Grid.for_robot(ps, 100)
@@ -486,7 +486,7 @@ def table_rows(quick=False):
     cases = [("hebi-rrr", 48 if quick else 100, 3.0), ("makeblock-rrp", (41, 41, 15) if quick else (164, 164, 60), 2.0)]
     for robot, bins, target in cases:
         ps = load_robot(robot)
-        scene = load_scene("default", family=ps.family.name)
+        scene = robot_scene("default", ps)
         grid = Grid.for_robot(ps, bins)
         with tempfile.TemporaryDirectory() as tmp, Twin(ps, scene) as twin:
             Q = grid.q(np.arange(grid.n_states))

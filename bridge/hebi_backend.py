@@ -98,7 +98,8 @@ class HebiBackend(BaseBackend):
                  lookup_wait_s: float = 2.0, lookup_timeout_ms: int = 1000, feedback_timeout_ms: int = 50,
                  command_lifetime_ms: int = 250, feedback_hz: float = 100.0):
         n = ps.nq if ps is not None else len(DEFAULT_NAMES if names is None else names)
-        names = list(DEFAULT_NAMES if names is None and n == len(DEFAULT_NAMES) else (names or []))
+        names: list[str] = [str(v) for v in (DEFAULT_NAMES if names is None and n == len(DEFAULT_NAMES)
+                                             else (names or []))]
         if len(names) != n:
             what = f"{ps.name}'s {n} joints ({', '.join(ps.joint_names)})" if ps is not None else f"{n} joints"
             raise BridgeFault("command", f"the HEBI group needs one module name per joint, base to tip, for "

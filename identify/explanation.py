@@ -93,7 +93,7 @@ def explain(ps, samples_q, samples_tcp, *, zero_x=None, source="twin") -> Explai
     if len(q) == 0:
         raise ArmtwinError("explain needs at least one sampled pose; got none")
     if zero_x is None:
-        zero_x = float(fam.fk(np.zeros(3), ps.p)[0])
+        zero_x = float(fam.fk(np.zeros(fam.n_joints), ps.p)[0])
     from .perpoint import SINGULAR_LIMIT, per_point_condition
     keep = per_point_condition(fam, q) < SINGULAR_LIMIT
     if not np.any(keep):
@@ -142,9 +142,10 @@ def _warnings(fam, q, tcp, zero_x, skipped) -> list[str]:
     except ArmtwinError:
         return out
     p = alone.p
-    predicted = float(fam.fk(np.zeros(3), p)[0])
+    zero = np.zeros(fam.n_joints)
+    predicted = float(fam.fk(zero, p)[0])
     eps = 1e-6
-    grad = np.array([(fam.fk(np.zeros(3), p + eps * e)[0] - predicted) / eps for e in np.eye(len(p))])
+    grad = np.array([(fam.fk(zero, p + eps * e)[0] - predicted) / eps for e in np.eye(len(p))])
     std = np.array([alone.std.get(k, 0.0) for k in fam.param_names])
     spread = float(np.sqrt(np.sum((grad * std) ** 2)))
     limit = max(ZERO_X_FLOOR_M, 4.0 * spread, 2.0 * alone.residual_rms_m)

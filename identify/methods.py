@@ -89,13 +89,13 @@ class Identification:
 def _as_inputs(q, tcp, sigma):
     q = np.atleast_2d(np.asarray(q, dtype=float))
     tcp = np.atleast_2d(np.asarray(tcp, dtype=float))
-    if q.ndim != 2 or q.shape[1] != 3 or tcp.shape != q.shape:
-        raise ArmtwinError(f"joint states and TCP positions must both be (N, 3) arrays; got "
+    if q.ndim != 2 or q.shape[1] == 0 or tcp.shape != (len(q), 3):
+        raise ArmtwinError(f"joint states and TCP positions must be (N, joints) and (N, 3) arrays; got "
                            f"{q.shape} and {tcp.shape}")
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(tcp))):
         raise ArmtwinError("joint states and TCP positions must be finite numbers")
     if sigma is not None:
-        sigma = np.broadcast_to(np.asarray(sigma, dtype=float), q.shape).copy()
+        sigma = np.broadcast_to(np.asarray(sigma, dtype=float), tcp.shape).copy()
         if not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
             raise ArmtwinError("standard deviations sigma must be finite and > 0 (m)")
     return q, tcp, sigma
@@ -197,12 +197,13 @@ def free_offsets(family, p_nominal=None) -> list[int]:
     """
     reg = regressor_for(family)
     p = np.ones(len(family.param_names)) * 0.1 if p_nominal is None else np.asarray(p_nominal)
-    qs = np.random.default_rng(1).uniform(-1.2, 1.2, size=(12, 3))
+    n_j = reg.n_joints
+    qs = np.random.default_rng(1).uniform(-1.2, 1.2, size=(12, n_j))
     cols = reg.Y(qs).reshape(-1, len(p))
-    jq = reg.jac_q(qs, p).reshape(-1, 3)
+    jq = reg.jac_q(qs, p).reshape(-1, n_j)
     free = []
     base_rank = np.linalg.matrix_rank(cols)
-    for j in range(3):
+    for j in range(n_j):
         trial = np.hstack([cols] + [jq[:, [k]] for k in free + [j]])
         if np.linalg.matrix_rank(trial) == base_rank + len(free) + 1:
             free.append(j)
@@ -290,7 +291,7 @@ def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> 
     wz = 1.0 if sigma is None else 1.0 / float(np.mean(sigma[:, 0]))
 
     def unpack(x):
-        dq = np.zeros(3)
+        dq = np.zeros(reg.n_joints)
         dq[free] = x[npar:]
         return x[:npar], dq
 

@@ -53,8 +53,9 @@ def suggest_poses(family, p_nominal, candidates_q, k, *, given_q=None, offsets=F
     offsets, linearised at ``p_nominal``).
     """
     cand = np.asarray(candidates_q, dtype=float)
-    if cand.ndim != 2 or cand.shape[1] != 3:
-        raise ArmtwinError(f"candidate joint states must be an (M, 3) array; got {cand.shape}")
+    n = family.n_joints
+    if cand.ndim != 2 or cand.shape[1] != n:
+        raise ArmtwinError(f"candidate joint states must be an (M, {n}) array; got {cand.shape}")
     k = int(k)
     if k < 1:
         raise ArmtwinError(f"the number of poses to suggest must be >= 1; got {k}")

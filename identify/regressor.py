@@ -55,30 +55,32 @@ class Regressor:
     _y: Callable[..., np.ndarray]
     _c: Callable[..., np.ndarray]
     _jq: Callable[..., np.ndarray]
+    #: the family's joints (the last axis of every q)
+    n_joints: int
 
     def Y(self, q) -> np.ndarray:
-        """Regressor ``d base2tcp / d p``: q (..., 3) -> (..., 3, n_params)."""
+        """Regressor ``d base2tcp / d p``: q (..., n) -> (..., 3, n_params)."""
         q = np.asarray(q, dtype=float)
-        return self._y(q[..., 0], q[..., 1], q[..., 2])
+        return self._y(*np.moveaxis(q, -1, 0))
 
     def c(self, q) -> np.ndarray:
-        """Length-free part of the TCP: q (..., 3) -> (..., 3)."""
+        """Length-free part of the TCP: q (..., n) -> (..., 3)."""
         q = np.asarray(q, dtype=float)
-        return self._c(q[..., 0], q[..., 1], q[..., 2])[..., 0]
+        return self._c(*np.moveaxis(q, -1, 0))[..., 0]
 
     def tcp(self, q, p) -> np.ndarray:
-        """base2tcp position from the regressor: q (..., 3), p (n_params,) -> (..., 3)."""
+        """base2tcp position from the regressor: q (..., n), p (n_params,) -> (..., 3)."""
         return self.Y(q) @ np.asarray(p, dtype=float) + self.c(q)
 
     def jac_q(self, q, p) -> np.ndarray:
-        """``d base2tcp / d q``: q (..., 3), p (n_params,) -> (..., 3, 3)."""
+        """``d base2tcp / d q``: q (..., n), p (n_params,) -> (..., 3, n)."""
         q = np.asarray(q, dtype=float)
         p = np.asarray(p, dtype=float)
-        return self._jq(q[..., 0], q[..., 1], q[..., 2], *p)
+        return self._jq(*np.moveaxis(q, -1, 0), *p)
 
     def zero_x_row(self) -> tuple[np.ndarray, float]:
         """The all-zero-pose TCP_x measurement as a row: ``TCP_x(0) = row @ p + const``."""
-        q0 = np.zeros(3)
+        q0 = np.zeros(self.n_joints)
         return self.Y(q0)[0].copy(), float(self.c(q0)[0])
 
 
@@ -110,6 +112,7 @@ def regressor_for(family) -> Regressor:
         _y=_lambdify_matrix(q_syms, y_expr),
         _c=_lambdify_matrix(q_syms, c_expr),
         _jq=_lambdify_matrix(q_syms + p_syms, jq_expr),
+        n_joints=len(q_syms),
     )
     _CACHE[key] = reg
     return reg

@@ -33,7 +33,7 @@ def length_components(family) -> dict[str, list[int]]:
     """joint name -> indices (0=x, 1=y, 2=z) of its origin that depend on the lengths."""
     a = _origins(family, {k: 0.1 + 0.01 * i for i, k in enumerate(family.param_names)})
     b = _origins(family, {k: 0.3 + 0.02 * i for i, k in enumerate(family.param_names)})
-    return {j: [i for i in range(3) if a[j][i] != b[j][i]] for j in a if a[j] != b[j]}
+    return {j: [i for i in range(3) if a[j][i] != b[j][i]] for j in a if a[j] != b[j]}  # xyz
 
 
 def _load(urdf_text_or_path):

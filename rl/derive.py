@@ -131,11 +131,11 @@ def grid_tcp(ps, grid: Grid) -> np.ndarray:
         if fam.joint_types[j] == "prismatic":
             a = np.asarray(fam.joint_axes[j], dtype=float)
             a = a / np.linalg.norm(a)
-            for k in range(3):
+            for k in range(3):  # xyz
                 out[:, :, k] = (o[k] + v[None, :, k]) + q[:, None] * a[k]
         else:
             R = _rotation(fam.joint_axes[j], q)
-            for k in range(3):
+            for k in range(3):  # xyz
                 out[:, :, k] = o[k] + (R[:, k, 0, None] * v[None, :, 0] + R[:, k, 1, None] * v[None, :, 1]
                                        + R[:, k, 2, None] * v[None, :, 2])
         v = out.reshape(-1, 3)

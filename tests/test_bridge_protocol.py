@@ -85,7 +85,7 @@ def test_mapping_of_the_original_arm():
 @pytest.mark.parametrize("q", [[0.0, 0.0], [0, 0, 0, 0], [0, float("nan"), 0], [float("inf"), 0, 0], "abc"])
 def test_check_command_rejects(q):
     with pytest.raises(BridgeFault) as exc:
-        check_command(q)
+        check_command(q, 3)
     assert exc.value.kind == "command"
 
 

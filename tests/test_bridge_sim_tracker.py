@@ -8,7 +8,7 @@ import pytest
 from armtwin.bridge import BridgeFault, SimBackend, SimTracker, TcpMatcher, parse_drift
 from armtwin.errors import ArmtwinError
 from armtwin.identify import OnlineEstimator, regressor_for
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 ROBOTS = ["hebi-rrr", "makeblock-rrp"]
 
@@ -42,7 +42,7 @@ def test_sim_tracker_converges_and_rejects_every_glitch(robot):
     """20 s of work, tracker at 20 Hz (1 mm noise, 5 % glitches of 3 cm), feedback 20 ms late:
     the estimate ends within 3 standard errors of the true lengths, and exactly the glitched
     samples were rejected."""
-    ps = load_robot(robot)
+    ps = load_params(robot)
     true_ps = _true_set(ps)
     sim = SimBackend(true_ps, None, realtime=False, seed=4, tcp_noise=0.001, latency_s=0.02,
                      faults={"tcp_glitch_rate": 0.05, "tcp_glitch_size": 0.03})
@@ -69,7 +69,7 @@ def test_sim_tracker_converges_and_rejects_every_glitch(robot):
 def test_sim_drift_is_followed_with_forgetting(robot):
     """l3 grows by 1 mm per 4 s on the true arm; with forget=0.98 and the tracker at 10 Hz the
     estimate follows with the lag forget/(1 - forget) * 0.1 s = 4.9 s (within 30 %)."""
-    ps = load_robot(robot)
+    ps = load_params(robot)
     sim = SimBackend(ps, None, realtime=False, seed=2, tcp_noise=0.001, drift="l3=+0.001/4")
     sim.connect()
     try:
@@ -92,7 +92,7 @@ def test_sim_drift_is_followed_with_forgetting(robot):
 
 
 def test_sim_tracker_polls_at_its_rate_on_the_tick_grid():
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     sim = SimBackend(ps, None, realtime=False, seed=1, tcp_noise=0.0)
     sim.connect()
     try:

@@ -14,7 +14,7 @@ from armtwin.bridge import (LineTcpSource, TcpLineError, TcpMatcher, TcpSample, 
                             parse_tcp_line)
 from armtwin.errors import ArmtwinError
 from armtwin.identify import OnlineEstimator, regressor_for
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 ROBOTS = ["hebi-rrr", "makeblock-rrp"]
 
@@ -195,7 +195,7 @@ def test_a_tracker_script_on_udp_feeds_the_estimator(robot):
     """A tracker sends JSON lines (20 Hz, stamped on the arm's clock) of the true TCP; joints
     arrive at 100 Hz; the matcher interpolates and the estimate converges within 3 standard
     errors of the truth, the glitched lines rejected by the gate."""
-    ps = load_robot(robot)
+    ps = load_params(robot)
     reg = regressor_for(ps.family)
     dev = ps.family.demo.deviation if ps.family.demo is not None else {}
     truth = ps.p + np.array([dev.get(k, 0.0) for k in ps.family.param_names])

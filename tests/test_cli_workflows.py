@@ -46,9 +46,9 @@ def test_train_and_explain_follow_the_robot_family(robot, tmp_path, capsys):
     import gymnasium as gym
 
     from armtwin.rl.envs import ReachEnv
-    from armtwin.urdf import load_robot
+    from armtwin.urdf import load_params
 
-    tasks = load_robot(robot).family.tasks
+    tasks = load_params(robot).family.tasks
     assert tasks is not None
     out = tmp_path / "reach.npz"
     assert main(["train", robot, "--goal", *map(str, tasks.goal), "--bins", "16", "-o", str(out), "--json"]) == 0
@@ -78,9 +78,9 @@ def test_execute_rejects_a_file_without_policy_or_path(tmp_path):
 def test_nonlinear_identification_folds_joint_offsets_into_the_mapping(tmp_path, capsys):
     """Encoders off by a few hundredths of a radian: the nonlinear fit recovers the offsets and
     --write-params stores them as the parameter set's mapping offsets."""
-    from armtwin.urdf import load_robot
+    from armtwin.urdf import load_params
 
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     rng = np.random.default_rng(3)
     q_true = rng.uniform(ps.lower * 0.8, ps.upper * 0.8, size=(20, 3))
     dq = np.array([0.02, -0.03, 0.015])
@@ -93,7 +93,7 @@ def test_nonlinear_identification_folds_joint_offsets_into_the_mapping(tmp_path,
     zero_x = float(ps.tcp(dq)[0])                 # the arm at its measured zero pose
     assert main(["identify", "hebi-rrr", str(csv), "--method", "nonlinear", "--zero-x", repr(zero_x),
                  "--write-params", str(out)]) == 0
-    fixed = load_robot(str(out))
+    fixed = load_params(str(out))
     np.testing.assert_allclose(fixed.mapping_offset, dq, atol=1e-6)
     np.testing.assert_allclose(fixed.p, ps.p, atol=1e-6)
     assert "mapping.offset" in capsys.readouterr().out

@@ -45,9 +45,9 @@ def test_report_and_files(demo_report):
     assert max(r["explanation"]["avg_dev_m"].values()) < 1e-5
     for name in ("twin-corrected.urdf", "twin-corrected.toml", "measurements.csv", "before-after.png"):
         assert (out / name).stat().st_size > 0
-    from armtwin.urdf import load_robot
+    from armtwin.urdf import load_params
 
-    corrected = load_robot(str(out / "twin-corrected.toml"))
+    corrected = load_params(str(out / "twin-corrected.toml"))
     assert corrected.lengths == pytest.approx(r["identified"], abs=1e-12)
 
 
@@ -84,9 +84,9 @@ def test_the_corrected_set_carries_the_identified_uncertainty(demo_report):
     assert b["samples"] == a["samples"] == 16 and b["states"] > 0 and a["states"] > 0
     assert a["uncertain"] <= b["uncertain"]
     assert max(a["std_m"].values()) * 10 < max(b["std_m"].values())
-    from armtwin.urdf import load_robot
+    from armtwin.urdf import load_params
 
-    corrected = load_robot(str(out / "twin-corrected.toml"))
+    corrected = load_params(str(out / "twin-corrected.toml"))
     assert corrected.uncertainty is not None
     assert corrected.uncertainty.std == pytest.approx(r["std"], rel=1e-9)
     assert a["std_m"] == pytest.approx(r["std"], rel=1e-9)

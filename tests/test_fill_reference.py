@@ -30,6 +30,7 @@ def arm4(tmp_path_factory):
 
 def _moves(grid, table):
     """(state, joint) of every move between free neighbours, and whether the table calls it free."""
+    assert table.motion_up is not None
     strides = grid.strides()
     out = []
     idx = grid.decode(np.arange(grid.n_states))
@@ -82,6 +83,7 @@ def test_the_fast_engines_agree_with_the_reference(robot, make_twin):
     assert fast.meta["fill"] == "fast" and ref.meta["fill"] == "reference"
     assert np.array_equal(fast.collides, ref.collides)            # state verdicts: the twin's, exactly
     moves = _moves(grid, fast)
+    assert ref.motion_up is not None
     both = np.array([[f, not ref.motion_up[s, j]] for s, j, f in moves])
     agree = float(np.mean(both[:, 0] == both[:, 1]))
     assert agree > 0.9, agree
@@ -142,8 +144,9 @@ def test_dispatch_cache_and_errors(arm4, make_twin, tmp_path):
         build_table(twin, grid, fill="fast")
     first = build_table(twin, grid, cache_dir=tmp_path)
     again = build_table(twin, grid, cache_dir=tmp_path)            # from the cache, (S, n) motion proof
+    assert again.motion_up is not None and first.motion_up is not None
     assert again.meta == first.meta and np.array_equal(again.motion_up, first.motion_up)
-    assert again.motion_up is not None and again.motion_up.shape == (grid.n_states, 3)
+    assert again.motion_up.shape == (grid.n_states, 3)
     assert np.allclose(again.tcp, robot.tcp(grid.q(np.arange(grid.n_states))), atol=1e-6)
     with pytest.raises(ArmtwinError, match="grid has 4 joints"):
         build_table(twin, Grid(np.zeros(4), np.ones(4) * 0.01, 2), cache_dir=False)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from armtwin.identify import explain
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 # pip PyBullet keeps transforms in float32: derived lengths agree to that rounding.
 FLOAT32_LEVEL_M = 1e-6
@@ -14,7 +14,7 @@ FLOAT32_LEVEL_M = 1e-6
 
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
 def test_explain_on_twin_samples_is_at_floating_point_level(robot, make_twin, rng):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     twin = make_twin(ps)
     Q = rng.uniform(ps.lower, ps.upper, size=(10, 3))
     _, tcp = twin.check_batch(Q)
@@ -32,7 +32,7 @@ def test_explain_on_twin_samples_is_at_floating_point_level(robot, make_twin, rn
 
 def test_explain_measures_the_deviation_of_a_wrong_model(rng):
     """Samples from a 'real' robot whose lengths differ: the table reports that difference."""
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     real = ps.p + np.array([0.002, -0.003, 0.004, -0.001])
     Q = rng.uniform(ps.lower, ps.upper, size=(10, 3))
     tcp = ps.family.fk(Q, real)
@@ -52,7 +52,7 @@ def test_policy_rollout_samples_feed_explain(make_twin):
     from armtwin.workflows.rollout import sample_policy_poses
     from armtwin.rl import grid as rl_grid, planners
 
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     grid = rl_grid.Grid.for_robot(ps, 5)
     next_state = grid.next_states()
     goal = int(grid.nearest(np.array([0.5, 0.5, -0.5])))
@@ -72,7 +72,7 @@ def test_plot_writes_png(tmp_path, rng):
     # matplotlib is in the test extra: when it is missing this test fails, it does not skip
     from armtwin.view.plots import plot_explain
 
-    ps = load_robot("makeblock-rrp")
+    ps = load_params("makeblock-rrp")
     Q = rng.uniform(ps.lower, ps.upper, size=(6, 3))
     res = explain(ps, Q, ps.family.fk(Q, ps.p + 0.001))
     out = tmp_path / "res.png"

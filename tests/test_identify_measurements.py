@@ -8,7 +8,7 @@ import pytest
 from armtwin.cli import main
 from armtwin.identify import read_measurements
 from armtwin.errors import ArmtwinError
-from armtwin.urdf import FAMILIES, load_robot
+from armtwin.urdf import FAMILIES, load_params
 
 GOOD_RRR = ("t,q1,q2,q3,x,y,z\n"
             "0.0,1.06,0.59,-0.88,0.229,0.324,0.109\n"
@@ -60,7 +60,7 @@ def test_bad_cells_name_file_row_column_via_cli(tmp_path, capsys, text, row, col
 
 
 def test_joint_outside_limits_is_an_error_naming_the_limits(tmp_path):
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     q2 = float(ps.upper[1]) + 0.1
     path = _write(tmp_path, f"q1,q2,q3,x,y,z\n0.1,{q2},0.0,0.3,0.0,0.1\n")
     with pytest.raises(ArmtwinError, match=r"row 2, column 'q2'.*outside the joint limits"):
@@ -117,7 +117,7 @@ def test_identify_cli_json_and_outputs(tmp_path, capsys):
                  "--write-params", str(params_out)]) == 0
     out = capsys.readouterr().out
     assert "Fitted" in out and "Nominal" in out and "l1: 0.086000 ->" in out
-    fitted = load_robot(str(params_out))
+    fitted = load_params(str(params_out))
     assert fitted.lengths["o1"] == pytest.approx(0.0418, abs=1e-4)
     # no overwrite without --force; with --force it works
     assert main(["identify", "hebi-rrr", str(path), "--write-params", str(params_out)]) == 2

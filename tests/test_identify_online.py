@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from armtwin.errors import ArmtwinError
 from armtwin.identify import (OnlineEstimator, RecursiveLeastSquares, chi2_threshold, equivalent_sigmas, identify,
                               regressor_for, suggest_poses, write_params)
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 ROBOTS = ["hebi-rrr", "makeblock-rrp"]
 
@@ -47,7 +47,7 @@ def test_equals_batch_identify_after_every_sample(robot, with_zero_x, seed):
     after every sample; batch refuses exactly where the estimator is not identifiable. Sigmas
     differ per pose and axis (so the zero-x row's weight, 1/mean(sigma_x), changes), and some
     poses repeat (rank deficient, then poses too alike)."""
-    ps = load_robot(robot)
+    ps = load_params(robot)
     rng = np.random.default_rng(seed)
     q, tcp, sig, zero_x = _data(ps, rng, 14, sigma=rng.uniform(2e-4, 3e-3, size=(14, 3)), repeat=(0, 2))
     est = OnlineEstimator(regressor_for(ps.family), zero_x=zero_x if with_zero_x else None)
@@ -74,7 +74,7 @@ def test_equals_batch_identify_after_every_sample(robot, with_zero_x, seed):
 def test_square_root_form_stays_exact_on_badly_scaled_long_runs():
     """3000 samples with standard errors from 1 um to 5 cm: still the batch answer to 1e-9, the
     covariance exactly symmetric and positive definite (a naive P update drifts here)."""
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     rng = np.random.default_rng(7)
     n = 3000
     sig = 10.0 ** rng.uniform(-6, np.log10(0.05), size=(n, 3))
@@ -92,7 +92,7 @@ def test_square_root_form_stays_exact_on_badly_scaled_long_runs():
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_converges_within_three_standard_errors_of_the_truth(robot):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     rng = np.random.default_rng(11)
     q, tcp, sig, zero_x = _data(ps, rng, 150)
     est = OnlineEstimator(regressor_for(ps.family), zero_x=zero_x)
@@ -110,7 +110,7 @@ def test_converges_within_three_standard_errors_of_the_truth(robot):
 def test_glitches_are_rejected_counted_and_never_absorbed(robot):
     """Glitches during the warm-up (screened together) and after it (gated one by one) are all
     rejected; the estimate is then the batch answer of the other observations."""
-    ps = load_robot(robot)
+    ps = load_params(robot)
     rng = np.random.default_rng(3)
     n = 120
     q, tcp, sig, zero_x = _data(ps, rng, n)
@@ -137,7 +137,7 @@ def test_prior_gates_from_the_first_sample(robot):
     """With the nominal lengths as a prior (std 3 cm) there is an estimate from the first sample
     and a first-sample glitch is rejected at once; without a prior the estimate waits for full
     rank."""
-    ps = load_robot(robot)
+    ps = load_params(robot)
     rng = np.random.default_rng(5)
     q, tcp, sig, _ = _data(ps, rng, 60)
     tcp[0] += [0.3, 0.0, 0.0]
@@ -159,7 +159,7 @@ def test_drift_is_followed_with_forgetting_within_the_stated_lag(robot):
     """l3 grows by 1 mm per 10 s, sampled at 10 Hz: with forget=0.98 the estimate follows with a lag
     of forget/(1 - forget) samples (4.9 s) and stays within 3 standard errors of the lagged truth;
     without forgetting it falls ever further behind."""
-    ps = load_robot(robot)
+    ps = load_params(robot)
     reg = regressor_for(ps.family)
     j = ps.family.param_names.index("l3")
     rng = np.random.default_rng(21)
@@ -192,7 +192,7 @@ def test_drift_is_followed_with_forgetting_within_the_stated_lag(robot):
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_next_pose_is_the_d_optimal_increment(robot):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     reg = regressor_for(ps.family)
     rng = np.random.default_rng(2)
     q, tcp, sig, zero_x = _data(ps, rng, 4, sigma=1.0)
@@ -217,7 +217,7 @@ def test_next_pose_is_the_d_optimal_increment(robot):
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_moved_enough_in_sigmas_and_millimetres(robot):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     rng = np.random.default_rng(9)
     q, tcp, sig, zero_x = _data(ps, rng, 100)
     est = OnlineEstimator(regressor_for(ps.family), zero_x=zero_x)
@@ -282,7 +282,7 @@ def test_gate_thresholds_are_normal_sigmas():
 ])
 def test_bad_options_are_one_clear_error(kwargs, match):
     with pytest.raises(ArmtwinError, match=match):
-        OnlineEstimator(regressor_for(load_robot("hebi-rrr").family), **kwargs)
+        OnlineEstimator(regressor_for(load_params("hebi-rrr").family), **kwargs)
 
 
 @pytest.mark.parametrize("args, match", [
@@ -294,7 +294,7 @@ def test_bad_options_are_one_clear_error(kwargs, match):
     (([0, 0, 0], [0.4, 0, 0.1], None), "needs its standard error"),
 ])
 def test_bad_observations_are_one_clear_error(args, match):
-    est = OnlineEstimator(regressor_for(load_robot("hebi-rrr").family))
+    est = OnlineEstimator(regressor_for(load_params("hebi-rrr").family))
     with pytest.raises(ArmtwinError, match=match):
         est.add(*args)
     assert est.rls.n_accepted == 0
@@ -302,7 +302,7 @@ def test_bad_observations_are_one_clear_error(args, match):
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_the_estimate_writes_a_parameter_set(robot, tmp_path):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     rng = np.random.default_rng(1)
     q, tcp, sig, zero_x = _data(ps, rng, 40)
     est = OnlineEstimator(regressor_for(ps.family), zero_x=zero_x)
@@ -314,7 +314,7 @@ def test_the_estimate_writes_a_parameter_set(robot, tmp_path):
     assert res.method == "online" and res.n_points == 40 and res.covariance is not None
     out = tmp_path / "online.toml"
     write_params(ps, res.parameters, out, covariance=res.covariance)
-    fitted = load_robot(str(out))
+    fitted = load_params(str(out))
     assert fitted.uncertainty is not None
     assert np.allclose(fitted.p, res.p, atol=1e-12)
     assert np.allclose(list(fitted.uncertainty.std.values()), list(res.std.values()), rtol=1e-6)

@@ -7,12 +7,12 @@ from armtwin.cli import main
 from armtwin.identify import identify, lattice, suggest_poses
 from armtwin.identify.poses import information_logdet
 from armtwin.errors import ArmtwinError
-from armtwin.urdf import FAMILIES, load_robot
+from armtwin.urdf import FAMILIES, load_params
 
 
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
 def test_greedy_pick_beats_random_subsets(robot):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     cand = lattice(ps.lower, ps.upper, 7)
     idx = suggest_poses(ps.family, ps.p, cand, 4)
     assert len(set(idx.tolist())) == 4
@@ -30,7 +30,7 @@ def test_greedy_pick_beats_random_subsets(robot):
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
 def test_greedy_close_to_exhaustive_optimum(robot):
     import itertools
-    ps = load_robot(robot)
+    ps = load_params(robot)
     cand = lattice(ps.lower, ps.upper, 4)
     idx = suggest_poses(ps.family, ps.p, cand, 2)
     got = information_logdet(ps.family, ps.p, cand[idx])
@@ -47,7 +47,7 @@ def test_greedy_close_to_exhaustive_optimum(robot):
 
 
 def test_given_poses_change_the_choice_and_one_pose_suffices_with_zero_row():
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     cand = lattice(ps.lower, ps.upper, 6)
     first = suggest_poses(ps.family, ps.p, cand, 1)
     # one pose plus the zero-pose row already determines all four lengths
@@ -79,7 +79,7 @@ def test_suggest_poses_cli_collision_free(tmp_path, capsys):
     rows = out.read_text().splitlines()
     assert rows[0] == "joint1,joint2,joint3" and len(rows) == 5         # the robot's joint names
     Q = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     assert np.all(ps.within_limits(Q))
     from armtwin.twin import Twin, load_scene
     with Twin(ps, load_scene("default", family="rrr")) as twin:

@@ -10,7 +10,7 @@ import pytest
 from armtwin.cli import main
 from armtwin.identify import identify, rewrite_urdf, write_params
 from armtwin.errors import ArmtwinError
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 CHECK_URDF = shutil.which("check_urdf")
 # a few float32 roundings of metre-scale transforms (float32 eps 6e-8 x 0.5 m, times a few)
@@ -29,7 +29,7 @@ def _recovered(ps, rng):
 
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
 def test_rewritten_urdf_matches_symbolic_fk_in_pybullet(robot, tmp_path, make_twin, rng):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     lengths = _recovered(ps, rng)
     out = tmp_path / "fit.urdf"
     changes = rewrite_urdf(ps.urdf(), ps.family, lengths, out)
@@ -62,7 +62,7 @@ def test_rewritten_urdf_matches_symbolic_fk_in_pybullet(robot, tmp_path, make_tw
 
 def test_everything_else_is_preserved(tmp_path):
     import yourdfpy
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     text = ps.urdf()
     # a user-added link (a camera on link3) and a joint with a rotation
     extra = ('<link name="camera"><visual><geometry><box size="0.01 0.02 0.03"/></geometry>'
@@ -89,7 +89,7 @@ def test_everything_else_is_preserved(tmp_path):
 
 
 def test_no_overwrite_without_force_and_bad_urdf(tmp_path):
-    ps = load_robot("makeblock-rrp")
+    ps = load_params("makeblock-rrp")
     src = tmp_path / "robot.urdf"
     src.write_text(ps.urdf())
     before = src.read_text()
@@ -110,7 +110,7 @@ def test_no_overwrite_without_force_and_bad_urdf(tmp_path):
     assert not (tmp_path / "x.urdf").exists()
     toml = tmp_path / "p.toml"
     write_params(ps, {**ps.lengths, "l4": -0.05}, toml)
-    assert load_robot(str(toml)).lengths["l4"] == -0.05
+    assert load_params(str(toml)).lengths["l4"] == -0.05
     with pytest.raises(ArmtwinError, match="exists"):
         write_params(ps, ps.lengths, toml)
 

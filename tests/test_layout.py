@@ -204,3 +204,68 @@ def test_every_python_file_is_type_checked_exactly_once():
              and not any(part.startswith(".") for part in p.relative_to(ROOT).parts)}
     missing = sorted(str(p.relative_to(ROOT)) for p in every - set(checked))
     assert not missing, f"never type-checked: {missing}"
+
+
+#: where "three joints" may be written down: the robot families, the fast bounds engines (three
+#: joints by design; rl.table.fast_fill_applies dispatches around them), the Makeblock board and
+#: its emulator (three servos), and the spatial kernels (x, y, z and 3 x 3 matrices)
+THREE_JOINT_MODULES = ("urdf/families/", "rl/fill_rotational.py", "rl/fill_generic.py", "rl/bounded.py",
+                       "rl/motion.py", "rl/pairs.py", "rl/field.py", "rl/prune.py", "twin/geometry.py",
+                       "twin/distance.py", "twin/clearance.py", "twin/rounding.py", "bridge/makeblock.py",
+                       "bridge/emulator.py", "urdf/fk_kernels.py", "twin/camera.py")
+_XYZ_METAVAR = ("X", "Y", "Z")
+
+
+def _joint_count_literals(path: Path) -> list[str]:
+    import re
+
+    text = path.read_text()
+    lines = text.splitlines()
+    out = []
+    for node in ast.walk(ast.parse(text, str(path))):
+        if isinstance(node, ast.Call):
+            fn = node.func
+            name = fn.id if isinstance(fn, ast.Name) else fn.attr if isinstance(fn, ast.Attribute) else ""
+            line = lines[node.lineno - 1]
+            if name == "range" and len(node.args) == 1 and isinstance(node.args[0], ast.Constant) \
+                    and node.args[0].value == 3 and "# xyz" not in line:
+                out.append(f"{node.lineno}: range(3)")
+            kw = {k.arg: k.value for k in node.keywords}
+            nargs = kw.get("nargs")
+            if isinstance(nargs, ast.Constant) and nargs.value == 3:
+                meta = kw.get("metavar")
+                names = tuple(e.value for e in meta.elts if isinstance(e, ast.Constant)) \
+                    if isinstance(meta, ast.Tuple) else ()
+                if names != _XYZ_METAVAR:
+                    out.append(f"{node.lineno}: nargs=3 for something other than X Y Z")
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            v = node.value
+            if v in ("q1", "q2", "q3") or re.search(r"\bq1[, ]+q2[, ]+q3\b", v):
+                out.append(f"{node.lineno}: the joint names q1..q3 ({v[:40]!r})")
+    for k, line in enumerate(lines, 1):
+        if re.search(r"\((S|N|n), 6\)", line):
+            out.append(f"{k}: a (S, 6) shape")
+    return out
+
+
+def test_no_joint_count_literals_outside_the_family_modules():
+    """Sizes follow from the robot model (issue 20): no ``range(3)`` over joints, ``(S, 6)``
+    moves, ``nargs=3`` joint states or ``q1..q3`` columns outside the modules that are about
+    three joints by design (``# xyz`` marks a loop over coordinates)."""
+    offenders = []
+    for _, path in _modules():
+        rel = path.relative_to(ROOT).as_posix()
+        if any(rel.startswith(m) for m in THREE_JOINT_MODULES):
+            continue
+        offenders += [f"{rel}:{hit}" for hit in _joint_count_literals(path)]
+    assert not offenders, offenders
+
+
+def test_the_joint_count_check_finds_what_it_bans(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text('import argparse\nfor j in range(3):\n    pass\nCOLS = ("q1", "q2", "q3")\n'
+                   'p = argparse.ArgumentParser()\np.add_argument("--start", nargs=3)\n'
+                   'p.add_argument("--goal", nargs=3, metavar=("X", "Y", "Z"))\n"""moves (S, 6)"""\n'
+                   'for k in range(3):  # xyz\n    pass\n')
+    hits = _joint_count_literals(bad)
+    assert sorted(int(h.split(":")[0]) for h in hits) == [2, 4, 4, 4, 6, 8], hits

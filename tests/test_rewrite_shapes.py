@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from armtwin.identify import rewrite_urdf
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 NEW = {"hebi-rrr": {"l2": 0.2, "l3": 0.24}, "makeblock-rrp": {"l2": 0.105, "l3": 0.063, "l4": -0.05}}
 
@@ -18,7 +18,7 @@ def test_the_rewritten_urdf_collides_like_the_generated_one(robot, tmp_path, mak
 
     from armtwin.twin import load_scene
 
-    ps = load_robot(robot)
+    ps = load_params(robot)
     # a user's addition to link2: a second collision shape that must survive untouched
     extra = '<collision><origin xyz="0.01 0 0.03"/><geometry><sphere radius="0.0123"/></geometry></collision>'
     text = ps.urdf().replace('<link name="link2">', '<link name="link2">' + extra, 1)

@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gymnasium.spaces import Discrete
+
 from armtwin.errors import ArmtwinError
 from armtwin.rl import Grid, PickPlaceEnv, ReachEnv
 from armtwin.urdf import load_robot
@@ -29,11 +31,13 @@ def test_reach_env_of_a_four_joint_arm(arm4):
     goal = _goal(arm4, 3, [0.0, 0.0, 0.05, 0.0])
     env = ReachEnv(robot=arm4, scene="none", bins=3, goal=goal, observation="joints", cache_dir=False)
     try:
-        assert env.action_space.n == 8 and env.observation_space.shape == (4 + 6,)
+        assert isinstance(env.action_space, Discrete) and env.action_space.n == 8
+        assert env.observation_space.shape == (4 + 6,)
         assert env.grid.n_joints == 4 and env.n_states == 81
         obs, info = env.reset(seed=3)
-        assert obs.shape == (10,) and info["q"].shape == (4,)
+        assert np.shape(obs) == (10,) and info["q"].shape == (4,)
         s = env.state
+        assert s is not None
         for a in range(8):
             env.reset(options={"start": s})
             _, r, term, _, _ = env.step(a)

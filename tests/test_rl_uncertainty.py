@@ -21,7 +21,7 @@ from armtwin.rl.uncertainty import (
     state_probabilities,
     uncertain_count,
 )
-from armtwin.urdf import LengthUncertainty, load_robot
+from armtwin.urdf import LengthUncertainty, load_params
 
 NAMES = ("l1", "l2", "l3", "o1")
 
@@ -42,7 +42,7 @@ SIGMA = 0.003
 
 
 def _uncertain(robot="hebi-rrr", **std):
-    return load_robot(robot, [f"uncertainty.std.{k}={v}" for k, v in std.items()])
+    return load_params(robot, [f"uncertainty.std.{k}={v}" for k, v in std.items()])
 
 
 # --------------------------------------------------------------------------- the draws (pure)
@@ -50,7 +50,7 @@ def test_draws_follow_the_covariance_and_the_seed():
     a = np.array([[2.0, 0.6, 0.0], [0.6, 1.0, -0.3], [0.0, -0.3, 1.5]]) * 1e-6
     cov = np.zeros((4, 4))
     cov[:3, :3] = a                                     # o1 exact
-    ps = load_robot("hebi-rrr").with_uncertainty(LengthUncertainty(NAMES, cov))
+    ps = load_params("hebi-rrr").with_uncertainty(LengthUncertainty(NAMES, cov))
     d = draw_lengths(ps, 10_000, seed=7)
     assert d.shape == (10_000, 4)
     np.testing.assert_array_equal(d[:, 3], ps.p[3])     # a length with std 0 keeps its value exactly
@@ -63,7 +63,7 @@ def test_draws_follow_the_covariance_and_the_seed():
 def test_perfectly_correlated_lengths_draw_together():
     cov = np.zeros((4, 4))
     cov[1:3, 1:3] = np.array([[4.0, 2.0], [2.0, 1.0]]) * 1e-6      # l2 = 2 l3 (+ const): rank 1
-    ps = load_robot("hebi-rrr").with_uncertainty(LengthUncertainty(NAMES, cov))
+    ps = load_params("hebi-rrr").with_uncertainty(LengthUncertainty(NAMES, cov))
     d = draw_lengths(ps, 200, seed=0) - ps.p
     np.testing.assert_allclose(d[:, 1], 2 * d[:, 2], atol=1e-12)
     assert np.std(d[:, 1]) == pytest.approx(2e-3, rel=0.2)
@@ -77,7 +77,7 @@ def test_bad_sample_counts_are_errors(samples):
 
 def test_a_set_without_uncertainty_is_an_error_saying_how_to_give_one():
     with pytest.raises(ArmtwinError, match=r"no \[uncertainty\].*uncertainty.std.l2"):
-        draw_lengths(load_robot("hebi-rrr"), 4)
+        draw_lengths(load_params("hebi-rrr"), 4)
 
 
 def test_uncertain_count():
@@ -181,7 +181,7 @@ def test_far_states_are_0_deep_ones_1_and_one_sigma_between(wall, wall_grid, mak
 
 
 def test_sigma_zero_gives_the_nominal_table_k_times(wall, wall_grid, make_twin):
-    ps = load_robot("hebi-rrr").with_uncertainty(LengthUncertainty.exact(NAMES))
+    ps = load_params("hebi-rrr").with_uncertainty(LengthUncertainty.exact(NAMES))
     probs = collision_probabilities(ps, wall, wall_grid, 3, seed=5)
     np.testing.assert_array_equal(probs.lengths, np.tile(ps.p, (3, 1)))
     nominal = build_table(make_twin(ps, wall), wall_grid, cache_dir=False)
@@ -245,7 +245,7 @@ def test_slab_rows_cover_the_grid():
 def test_a_fill_in_slabs_equals_the_whole_fill(robot, bins, chunks, make_twin):
     from armtwin.twin import load_scene
 
-    ps = load_robot(robot)
+    ps = load_params(robot)
     scene = load_scene("default", family=ps.family.name)
     grid = Grid.for_robot(ps, bins)
     twin = make_twin(ps, scene)
@@ -265,7 +265,7 @@ def test_a_fill_in_slabs_equals_the_whole_fill(robot, bins, chunks, make_twin):
 
 
 def test_a_fill_task_ships_bits(wall, wall_grid):
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     from armtwin.twin.pool import TwinSpec
 
     res = run_fill(FillTask(TwinSpec(ps.to_toml(), ps.urdf(), wall), wall_grid, 3))

@@ -8,10 +8,10 @@ import pytest
 from armtwin.twin import Scene, Twin, load_scene, parse_scene
 from armtwin.twin.selftest import self_test
 from armtwin.errors import ArmtwinError
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
-HEBI = load_robot("hebi-rrr")
-MAKEBLOCK = load_robot("makeblock-rrp")
+HEBI = load_params("hebi-rrr")
+MAKEBLOCK = load_params("makeblock-rrp")
 
 
 def box_scene(position, size=(0.05, 0.05, 0.05), ground=None):
@@ -182,7 +182,7 @@ def test_overlay_points_are_discs_in_sight_and_rings_when_hidden(make_twin, robo
     (its surface is nearer the camera) is a ring, so a target behind the arm or a post still shows."""
     from armtwin.twin.camera import fit_camera
 
-    ps = load_robot(robot)
+    ps = load_params(robot)
     scene = load_scene("default", ps.family.name)
     twin = make_twin(ps, scene)
     inside = np.asarray(max(scene.obstacles, key=lambda ob: ob.position[2]).position, dtype=float)
@@ -217,7 +217,7 @@ def test_mesh_verdicts_do_not_depend_on_the_order_of_checks(make_twin, tmp_path)
     trimesh.creation.box(extents=(0.04, 0.04, 0.04)).export(tmp_path / "cube.stl")
     (tmp_path / "s.toml").write_text('[[obstacle]]\nname = "cube"\nshape = "mesh"\nfile = "cube.stl"\n'
                                      'position = [0.25, -0.25, 0.1]\n')
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     twin = make_twin(ps, load_scene(str(tmp_path / "s.toml")))
     grid = Grid.for_robot(ps, (15, 13, 11))
     Q = grid.q(np.arange(grid.n_states))

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 from _strategies import lengths_strategy
 
@@ -31,7 +31,7 @@ def float32_bound(ps):
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_zero_pose_gives_spec_closed_form(name, make_twin):
-    ps = load_robot(name)
+    ps = load_params(name)
     twin = make_twin(ps)
     L = ps.lengths
     expected = [L["l2"] + L["l3"], -L["o1"], L["l1"]] if name == "hebi-rrr" else [L["l1"] + L["l2"] + L["l3"], 0, L["l4"]]
@@ -43,7 +43,7 @@ def test_zero_pose_gives_spec_closed_form(name, make_twin):
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_twin_tcp_equals_symbolic_fk(name, data, make_twin):
-    ps = load_robot(name)
+    ps = load_params(name)
     ps = ps.with_lengths(data.draw(lengths_strategy(ps.family)))
     seed = data.draw(st.integers(0, 2**31))
     Q = np.random.default_rng(seed).uniform(ps.lower, ps.upper, size=(60, 3))
@@ -55,7 +55,7 @@ def test_twin_tcp_equals_symbolic_fk(name, data, make_twin):
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_500_states_and_the_float32_handover(name, make_twin, rng):
-    ps = load_robot(name)
+    ps = load_params(name)
     Q = rng.uniform(ps.lower, ps.upper, size=(600, 3))
     twin = make_twin(ps)
     tcp = np.array([twin.tcp(q) for q in Q])

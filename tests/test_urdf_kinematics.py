@@ -11,7 +11,7 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from armtwin.urdf import FAMILIES, load_robot
+from armtwin.urdf import FAMILIES, load_params
 
 from _strategies import lengths_strategy
 
@@ -33,7 +33,7 @@ def test_sympy_expression_is_linear_in_the_lengths():
 
 
 def test_papers_table_2a_point_p1():
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     np.testing.assert_allclose(ps.tcp([1.06, 0.59, -0.88]), [0.229, 0.324, 0.109], atol=1.5e-3)
 
 
@@ -65,7 +65,7 @@ def _yourdfpy_tcp(urdf_text, qs):
 @settings(max_examples=12, deadline=None)
 @given(data=st.data())
 def test_yourdfpy_fk_equals_symbolic_fk(name, data):
-    ps = load_robot(name)
+    ps = load_params(name)
     ps = ps.with_lengths(data.draw(lengths_strategy(ps.family)))
     seed = data.draw(st.integers(0, 2**31))
     qs = np.random.default_rng(seed).uniform(ps.lower, ps.upper, size=(50, 3))

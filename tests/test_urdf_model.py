@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from armtwin.errors import ArmtwinError
-from armtwin.urdf import RobotModel, load_robot, load_urdf
+from armtwin.urdf import RobotModel, load_params, load_urdf
 
 from _arms import ARM4, EXTERNAL, arm4_urdf, external_urdf, random_q
 
@@ -33,7 +33,7 @@ def arm4_path(tmp_path_factory) -> Path:
 
 def _model(name: str, arm4_path: Path) -> RobotModel:
     if name in BUILTINS:
-        return load_robot(name).model()
+        return load_params(name).model()
     if name == "arm4":
         return load_urdf(arm4_path)
     return load_urdf(external_urdf(name), tip=EXTERNAL[name][1])
@@ -41,7 +41,7 @@ def _model(name: str, arm4_path: Path) -> RobotModel:
 
 @pytest.mark.parametrize("name", BUILTINS)
 def test_family_model_equals_the_symbolic_model(name):
-    ps = load_robot(name)
+    ps = load_params(name)
     model = ps.model()
     assert model.nq == ps.family.n_joints and model.joint_names == ps.family.joint_names
     assert model.joint_types == ps.family.joint_types and (model.base, model.tip) == ("base_link", "tcp")
@@ -84,7 +84,7 @@ def test_fk_of_every_link_equals_pinocchio(name, arm4_path, tmp_path):
     model = _model(name, arm4_path)
     if name in BUILTINS:
         path = tmp_path / f"{name}.urdf"
-        path.write_text(load_robot(name).urdf())
+        path.write_text(load_params(name).urdf())
     else:
         path = arm4_path if name == "arm4" else external_urdf(name)
     Q = random_q(model, 25, 2)

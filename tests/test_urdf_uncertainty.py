@@ -12,13 +12,13 @@ from armtwin.cli import main
 from armtwin.errors import ArmtwinError
 from armtwin.identify import identify
 from armtwin.identify.rewrite import identified_params
-from armtwin.urdf import LengthUncertainty, load_robot, parse_robot_toml
+from armtwin.urdf import LengthUncertainty, load_params, parse_robot_toml
 
 NAMES = ("l1", "l2", "l3", "o1")
 
 
 def _with_section(section: str, robot: str = "hebi-rrr") -> str:
-    return load_robot(robot).to_toml() + "\n" + section
+    return load_params(robot).to_toml() + "\n" + section
 
 
 def test_std_alone_is_uncorrelated_and_lengths_left_out_are_exact():
@@ -30,7 +30,7 @@ def test_std_alone_is_uncorrelated_and_lengths_left_out_are_exact():
 
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
 def test_round_trip_keeps_the_covariance_bit_for_bit(robot):
-    base = load_robot(robot)
+    base = load_params(robot)
     rng = np.random.default_rng(3)
     a = rng.normal(size=(4, 4)) * 1e-4
     cov = a @ a.T                                       # correlated, positive definite
@@ -40,13 +40,13 @@ def test_round_trip_keeps_the_covariance_bit_for_bit(robot):
     np.testing.assert_array_equal(again.uncertainty.covariance, cov)
     assert again.to_toml() == ps.to_toml()
     assert again.urdf() == base.urdf()                  # the URDF does not carry it
-    assert load_robot(robot).uncertainty is None        # the shipped sets claim nothing
+    assert load_params(robot).uncertainty is None        # the shipped sets claim nothing
 
 
 def test_set_std_by_hand_keeps_the_correlations():
     cov = np.array([[4e-8, 2e-8, 0, 0], [2e-8, 4e-8, 0, 0], [0, 0, 1e-8, 0], [0, 0, 0, 1e-8]])
-    ps = load_robot("hebi-rrr").with_uncertainty(LengthUncertainty(NAMES, cov))
-    ps2 = load_robot(ps, ["uncertainty.std.l2=0.002"])
+    ps = load_params("hebi-rrr").with_uncertainty(LengthUncertainty(NAMES, cov))
+    ps2 = load_params(ps, ["uncertainty.std.l2=0.002"])
     assert ps2.uncertainty is not None
     c2 = ps2.uncertainty.covariance
     assert ps2.uncertainty.std["l2"] == pytest.approx(0.002)
@@ -54,7 +54,7 @@ def test_set_std_by_hand_keeps_the_correlations():
     assert corr(c2) == pytest.approx(corr(cov))
     assert c2[0, 0] == cov[0, 0] and c2[2, 2] == cov[2, 2]
     # from nothing: one uncorrelated length
-    ps3 = load_robot("hebi-rrr", ["uncertainty.std.l3=0.001"])
+    ps3 = load_params("hebi-rrr", ["uncertainty.std.l3=0.001"])
     assert ps3.uncertainty is not None
     np.testing.assert_array_equal(ps3.uncertainty.covariance, np.diag([0, 0, 1e-6, 0]))
 
@@ -90,7 +90,7 @@ def test_bad_uncertainty_is_one_error_naming_it(section, message):
 ])
 def test_bad_set_is_an_error(override, message):
     with pytest.raises(ArmtwinError, match=message):
-        load_robot("hebi-rrr", [override])
+        load_params("hebi-rrr", [override])
 
 
 @settings(max_examples=60, deadline=None)
@@ -102,7 +102,7 @@ def test_any_valid_covariance_reads_back_and_stays_positive(std, rho):
     r = np.eye(4)
     r[1, 2] = r[2, 1] = rho
     cov = d @ r @ d
-    ps = load_robot("hebi-rrr").with_uncertainty(LengthUncertainty(NAMES, cov))
+    ps = load_params("hebi-rrr").with_uncertainty(LengthUncertainty(NAMES, cov))
     again = parse_robot_toml(ps.to_toml())
     assert again.uncertainty is not None
     np.testing.assert_array_equal(again.uncertainty.covariance, cov)
@@ -118,7 +118,7 @@ def _measurements(ps, n=30, noise=1e-4, seed=0):
 
 @pytest.mark.parametrize("method", ["lstsq", "nonlinear", "per-point"])
 def test_identification_exports_its_covariance(method):
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     q, tcp = _measurements(ps)
     zero_x = float(ps.tcp(np.zeros(3))[0])
     if method == "per-point":
@@ -138,7 +138,7 @@ def test_identification_exports_its_covariance(method):
 
 
 def test_identify_write_params_writes_the_uncertainty(tmp_path, capsys):
-    ps = load_robot("hebi-rrr")
+    ps = load_params("hebi-rrr")
     q, tcp = _measurements(ps, n=12, noise=2e-4, seed=1)
     csv = tmp_path / "m.csv"
     csv.write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(f"{v:.9g}" for v in (*a, *b)) + "\n"
@@ -146,7 +146,7 @@ def test_identify_write_params_writes_the_uncertainty(tmp_path, capsys):
     out = tmp_path / "fitted.toml"
     assert main(["identify", "hebi-rrr", str(csv), "--write-params", str(out)]) == 0
     assert "[uncertainty] std" in capsys.readouterr().out
-    fitted = load_robot(str(out))
+    fitted = load_params(str(out))
     fit = identify(ps.family, q, tcp)
     assert fitted.uncertainty is not None and fit.covariance is not None
     # the CSV holds 9 significant digits
@@ -154,7 +154,7 @@ def test_identify_write_params_writes_the_uncertainty(tmp_path, capsys):
                                atol=1e-4 * np.abs(fit.covariance).max())
     assert 0 < fitted.uncertainty.std["l2"] < 1e-3          # ~0.2 mm noise, 12 poses
     # an exact fit has no standard errors: the set claims no uncertainty rather than the old one
-    base = load_robot("hebi-rrr", ["uncertainty.std.l2=0.003"])
+    base = load_params("hebi-rrr", ["uncertainty.std.l2=0.003"])
     assert identified_params(base, fit.parameters).uncertainty is None
 
 

@@ -8,7 +8,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 ROBOTS = ["hebi-rrr", "makeblock-rrp"]
 
@@ -27,14 +27,14 @@ def _num(el: ET.Element, key: str) -> float:
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_same_input_gives_byte_identical_text(name):
-    assert load_robot(name).urdf() == load_robot(name).urdf()
-    assert load_robot(name).urdf_hash() == load_robot(name).urdf_hash()
-    assert load_robot(name, ["l2=0.15"]).urdf_hash() != load_robot(name).urdf_hash()
+    assert load_params(name).urdf() == load_params(name).urdf()
+    assert load_params(name).urdf_hash() == load_params(name).urdf_hash()
+    assert load_params(name, ["l2=0.15"]).urdf_hash() != load_params(name).urdf_hash()
 
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_structure(name):
-    ps = load_robot(name)
+    ps = load_params(name)
     root = ET.fromstring(ps.urdf())
     links = [l.get("name") for l in root.findall("link")]
     assert links == ["base_link", "link1", "link2", "link3", "tcp"]
@@ -56,7 +56,7 @@ def test_check_urdf_accepts_it(name, tmp_path):
     exe = shutil.which("check_urdf")
     assert exe, "check_urdf (Debian package liburdfdom-tools) must be installed"
     path = tmp_path / f"{name}.urdf"
-    path.write_text(load_robot(name).urdf())
+    path.write_text(load_params(name).urdf())
     out = subprocess.run([exe, str(path)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "Successfully Parsed XML" in out.stdout
@@ -119,7 +119,7 @@ def register(tmp_path):
         names.append(family.name)
         path = tmp_path / f"{family.name}.toml"
         path.write_text(FOUR_TOML.format(family=family.name))
-        return load_robot(str(path))
+        return load_params(str(path))
 
     yield factory
     for n in names:

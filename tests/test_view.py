@@ -205,7 +205,7 @@ def test_plan_player_with_a_real_grid_rollout(view_of):
 def test_bad_input_raises_armtwin_errors(view_of):
     view = view_of(RRR, None)
     for bad in ([0, 0], [0, 0, float("nan")], "abc", [[0, 0, 0]]):
-        with pytest.raises(ArmtwinError, match="three finite numbers"):
+        with pytest.raises(ArmtwinError, match="3 finite numbers"):
             view.set_q(bad)
     with pytest.raises(ArmtwinError, match="tolerance"):
         view.add_point("goal", [0, 0, 0], -0.01)

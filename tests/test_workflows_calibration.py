@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from armtwin.cli import main
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 #: a true arm 1 cm longer than the nominal set, and the all-zero pose's TCP_x it then has
 TRUE = {"hebi-rrr": ("l3=0.27", 0.445), "makeblock-rrp": ("l3=0.083", 0.223)}
@@ -32,7 +32,7 @@ def test_suggested_poses_are_reachable_and_measure_plans_around_the_obstacles(ca
     from armtwin.workflows.measure_campaign import read_poses
 
     robot, _, poses_csv, meas = campaign
-    ps = load_robot(robot)
+    ps = load_params(robot)
     poses = read_poses(str(poses_csv), ps)
     twin = make_twin(ps, load_scene("default", family=ps.family.name))
     assert not twin.check_batch(poses)[0].any()
@@ -51,7 +51,7 @@ def test_the_measurements_identify_the_true_arm(campaign, capsys):
     capsys.readouterr()
     assert main(["identify", robot, str(meas), "--zero-x", str(TRUE[robot][1]), "--json"]) == 0
     fit = json.loads(capsys.readouterr().out)["parameters"]
-    true = load_robot(robot, [TRUE[robot][0]]).lengths
+    true = load_params(robot, [TRUE[robot][0]]).lengths
     for k, v in true.items():
         assert abs(fit[k] - v) < 0.003, k
 

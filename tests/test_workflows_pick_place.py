@@ -54,10 +54,10 @@ def test_pick_place_in_the_twin_and_on_the_simulated_arm(robot, tmp_path, capsys
     events = r["gripper"]
     assert [e["action"] for e in events] == ["close", "open"] and events[0]["grasped"] is True
     assert 0 < events[0]["t"] < events[1]["t"] < r["seconds"]
-    from armtwin.urdf import load_robot
+    from armtwin.urdf import load_params
 
     with np.load(task) as saved:           # the family's held sphere (makeblock-rrp's is half hebi-rrr's)
-        assert float(saved["held_radius"]) == load_robot(robot).family.task_held_radius
+        assert float(saved["held_radius"]) == load_params(robot).family.task_held_radius
     place = [float(v) for v in TASKS[robot][5:8]]
     assert np.linalg.norm(np.array(r["object_final_m"]) - place) < 0.002       # the object was carried there
     # the task file: execute runs the same path with the gripper
@@ -124,11 +124,11 @@ def test_the_makeblock_board_drives_its_gripper_over_the_arm_link():
     link (the emulator built with the gripper), between the motions."""
     from armtwin.bridge import FirmwareEmulator, MakeblockBackend, SafeArm, open_gripper
     from armtwin.twin import Twin, load_scene
-    from armtwin.urdf import load_robot
+    from armtwin.urdf import load_params
     from armtwin.workflows.pick_place import run_task, split_at_events
     from armtwin.workflows.travel import settle_tolerance
 
-    ps = load_robot("makeblock-rrp")
+    ps = load_params("makeblock-rrp")
     emu = FirmwareEmulator(gripper=True, watchdog_ms=0).start()
     try:
         backend = MakeblockBackend(ps, emu.port, timeout_s=0.05, ready_timeout_s=0.5)

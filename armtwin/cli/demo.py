@@ -70,7 +70,7 @@ def _check_out_folder(out, force: bool) -> None:
 
 
 def cmd_demo(args) -> int:
-    from armtwin.twin import load_scene
+    from armtwin.twin import robot_scene
     from armtwin.workflows.correction import demo_setup, run_demo, text_report
     from armtwin.workflows.progress import Stages
 
@@ -79,9 +79,9 @@ def cmd_demo(args) -> int:
     _check_out_folder(args.out, args.force)
     true_ps, twin_ps, targets, bins = demo_setup(args.robot, true_set=args.true_set, twin_set=args.twin_set,
                                                  targets=args.target, n_targets=args.targets, bins=args.bins)
-    n_states = int(np.prod(np.broadcast_to(np.asarray(bins), (3,))))
+    n_states = int(np.prod(np.broadcast_to(np.asarray(bins), (true_ps.nq,))))
     check_grid_cost(n_states, f"--bins {' '.join(str(b) for b in bins)}")
-    scene = load_scene(args.scene, family=true_ps.family.name)
+    scene = robot_scene(args.scene, true_ps)
     views = []
 
     def make_view(loop):

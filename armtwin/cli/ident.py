@@ -118,8 +118,10 @@ def cmd_identify(args) -> int:
         require_file(args.urdf, "URDF file")
     check_output(args, args.write_urdf, args.urdf, args.measurements, what="URDF")
     check_output(args, args.write_params, args.urdf, args.measurements, what="parameter set")
+    from armtwin.urdf import UrdfRobot
+
     ps = robot_from_args(args)
-    if ps.kind == "urdf":
+    if isinstance(ps, UrdfRobot):
         from .ident_chain import cmd_identify_chain
 
         return cmd_identify_chain(args, ps)
@@ -170,8 +172,10 @@ def cmd_suggest_poses(args) -> int:
     if args.bins < 2:
         raise ArmtwinError(f"bins must be >= 2 per joint; got {args.bins}")
     check_output(args, args.output, args.given, what="poses CSV")
+    from armtwin.urdf import UrdfRobot
+
     ps = robot_from_args(args)
-    if ps.kind == "urdf":
+    if isinstance(ps, UrdfRobot):
         from .ident_chain import cmd_suggest_chain
 
         return cmd_suggest_chain(args, ps, scene_from_args(args, ps))

@@ -38,8 +38,9 @@ def register(sub) -> None:
             action.help = ("scene TOML file, a built-in scene name, 'default' or 'none' (default: the policy's "
                            "scene with --policy, else the robot family's default scene)")
     p.add_argument("--policy", metavar="P.npz", help="a policy file from 'armtwin train': draw and play its plan")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
-                   help="initial joint state (rad, or m for a prismatic joint; default: zeros within the limits)")
+    p.add_argument("--start", nargs="+", type=finite_float, metavar="Q",
+                   help="initial joint state, one value per joint (rad, or m for a prismatic joint; default: the home "
+                   "pose)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1; anything else is reachable from the network)")
     p.add_argument("--port", type=port_int, default=0,

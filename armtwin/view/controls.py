@@ -2,7 +2,7 @@
 
 ``JointControls(view)`` adds one viser slider per joint (within the joint limits) that moves the
 view's twin; the view's read-out then shows the TCP from the symbolic model and from the twin.
-With ``planner`` — a callable ``planner(q) -> (path_q (N, 3), path_tcp (N, 3))`` that plans
+With ``planner`` — a callable ``planner(q) -> (path_q (N, nq), path_tcp (N, 3))`` that plans
 from joint state ``q``, or ``(path_q, path_tcp, risk (N,))`` with each state's collision
 probability (a policy trained with ``--samples``) — it draws the planned TCP path (its states
 coloured by the risk) and adds a "Play plan" button that
@@ -45,8 +45,8 @@ class JointControls:
         gui = view.server.gui
         self.sliders = []
         with gui.add_folder("Joints"):
-            for j, name in enumerate(ps.family.joint_names):
-                unit = ps.family.joint_unit(j)
+            for j, name in enumerate(ps.joint_names):
+                unit = ps.joint_unit(j)
                 lo, hi = float(ps.lower[j]), float(ps.upper[j])
                 step = 0.0005 if unit == "m" else 0.005
                 slider = gui.add_slider(f"{name} ({unit})", min=lo, max=hi, step=step, initial_value=float(self._q[j]))
@@ -103,9 +103,10 @@ class JointControls:
         risk = None if len(planned) < 3 or planned[2] is None else np.asarray(planned[2], dtype=float)
         path_q = np.asarray(path_q, dtype=float)
         path_tcp = np.asarray(path_tcp, dtype=float)
-        if path_q.ndim != 2 or path_q.shape[1] != 3 or path_tcp.shape != path_q.shape:
+        n = self.view.ps.nq
+        if path_q.ndim != 2 or path_q.shape[1] != n or path_tcp.shape != (len(path_q), 3):
             raise ArmtwinError(f"planner returned paths of shapes {path_q.shape} and {path_tcp.shape}; "
-                               "expected two (N, 3) arrays")
+                               f"expected (N, {n}) joint states and (N, 3) TCP positions")
         if len(path_q) == 0:
             raise ArmtwinError("the planner returned an empty path; expected at least the start state")
         if risk is not None and risk.shape != (len(path_q),):

@@ -8,7 +8,7 @@
   target (``set_ghost``), goal / pick / place points with tolerance spheres (``add_point``)
   and a planned TCP path (``show_path``; given each state's collision probability, its states
   are drawn as dots from blue, free in every sampled twin, through yellow to red: :func:`risk_rgb`),
-- a read-out of the TCP from the symbolic model (``ps.family.fk``) and from the PyBullet twin,
+- a read-out of the TCP from the robot's model (a family's symbolic one) and from the PyBullet twin,
   and a status line (``set_status``).
 
 Callers hand joint states to ``set_q`` from any thread; it only stores the latest value (the
@@ -44,7 +44,7 @@ if TYPE_CHECKING:  # viser is an optional extra: imported for real only when a v
     import viser
 
     from armtwin.twin import Scene, Twin
-    from armtwin.urdf import ParameterSet
+    from armtwin.urdf import Robot
 
 #: colours (RGB 0..255)
 HIT_RGB = (230, 30, 30)
@@ -104,6 +104,25 @@ def _is_loopback_sockaddr(sockaddr: tuple) -> bool:
     return isinstance(addr, str) and ipaddress.ip_address(addr.split("%")[0]).is_loopback
 
 
+def _cfg_layout(ps, actuated: list[str]) -> tuple[np.ndarray, list[int]]:
+    """The configuration of a URDF's actuated joints (``actuated``, yourdfpy's order): the held
+    joints at the model's holds, and where the chain's joints go in it."""
+    model = ps.model()
+    missing = [j for j in model.joint_names if j not in actuated]
+    if missing:
+        raise ArmtwinError(f"{ps.name}: the URDF drawn has no joints {', '.join(missing)}; expected the chain's "
+                           f"{', '.join(model.joint_names)}")
+    base = np.array([model.held.get(n, 0.0) + (model.joint(n).offset if n in model.held else 0.0) for n in actuated])
+    return base, [actuated.index(j) for j in model.joint_names]
+
+
+def _reach(ps) -> float:
+    """About how far the arm reaches (m): a family's lengths, a URDF chain's origin translations."""
+    if getattr(ps, "family", None) is not None:
+        return float(np.sum(np.abs(ps.p))) or 0.3
+    return float(sum(np.linalg.norm(j.origin[:3, 3]) for j in ps.model().chain)) or 0.3
+
+
 def _import_viser():
     try:
         import viser
@@ -122,17 +141,17 @@ class TwinView:
     stderr. Use as a context manager or call ``close()``.
     """
 
-    def __init__(self, ps: ParameterSet, scene: Scene | str | Path | None = None, host: str = "127.0.0.1",
+    def __init__(self, ps: Robot, scene: Scene | str | Path | None = None, host: str = "127.0.0.1",
                  port: int = 0, *, twin: Twin | None = None, rate_hz: float = 60.0, announce: bool = True):
         viser, ViserUrdf = _import_viser()
-        from armtwin.twin import Twin, load_scene
+        from armtwin.twin import Twin, robot_scene
 
         if isinstance(port, bool) or not isinstance(port, (int, np.integer)) or not 0 <= int(port) <= 65535:
             raise ArmtwinError(f"view port must be an integer 0..65535 (0 = any free port); got {port!r}")
         if not (isinstance(rate_hz, (int, float)) and 30.0 <= rate_hz <= 240.0):
             raise ArmtwinError(f"view rate_hz must be within 30..240; got {rate_hz!r}")
         self.ps = ps
-        self.scene: Scene = load_scene(scene, ps.family.name)
+        self.scene: Scene = robot_scene(scene, ps)
         self._loopback = is_loopback(host)
         self._period = 1.0 / float(rate_hz)
         self._lock = threading.Lock()
@@ -198,16 +217,13 @@ class TwinView:
                                       build_collision_scene_graph=False, load_collision_meshes=False)
 
         first = load()
-        names = list(first.actuated_joint_names)
-        if sorted(names) != sorted(self.ps.family.joint_names):
-            raise ArmtwinError(f"{self.ps.name}: URDF joints {names} do not match {self.ps.family.joint_names}")
-        self._cfg_index = [names.index(j) for j in self.ps.family.joint_names]
+        self._cfg_base, self._cfg_index = _cfg_layout(self.ps, list(first.actuated_joint_names))
         self._robot = ViserUrdf(s, first, root_node_name="/robot/model")
         self._robot_hit = ViserUrdf(s, load(), root_node_name="/robot/hit", mesh_color_override=HIT_RGB)
         self._robot_hit.show_visual = False
         self._ghost = ViserUrdf(s, load(), root_node_name="/ghost", mesh_color_override=GHOST_RGBA)
         self._ghost.show_visual = False
-        reach = float(np.sum(np.abs(self.ps.p))) or 0.3
+        reach = _reach(self.ps)
         self._tcp_marker = s.scene.add_icosphere("/tcp", radius=max(0.012, 0.03 * reach), color=TCP_RGB)
         self._add_obstacles(s, reach)
         self._points: dict[str, tuple] = {}
@@ -245,9 +261,11 @@ class TwinView:
 
     def _frame_camera(self, s) -> None:
         """Aim the initial camera at the robot's workspace (sampled over its joint limits)."""
-        grid = np.stack(np.meshgrid(*[np.linspace(lo, hi, 4) for lo, hi in zip(self.ps.lower, self.ps.upper)],
-                                    indexing="ij"), axis=-1).reshape(-1, 3)
-        pts = np.vstack([self.ps.family.fk(grid, self.ps.p), np.zeros((1, 3))])
+        n = self.ps.nq
+        per = 4 if n <= 6 else 3
+        grid = np.stack(np.meshgrid(*[np.linspace(lo, hi, per) for lo, hi in zip(self.ps.lower, self.ps.upper)],
+                                    indexing="ij"), axis=-1).reshape(-1, n)
+        pts = np.vstack([self.ps.tcp(grid), np.zeros((1, 3))])
         centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         centre[2] = max(centre[2], 0.0) * 0.5
         radius = float(np.max(np.linalg.norm(pts - centre, axis=1))) or 0.3
@@ -272,7 +290,7 @@ class TwinView:
 
         ``collision`` None lets the view's twin decide (links red on contact); a bool overrides it.
         """
-        arr = vec3(q, "joint state", unit="joint")
+        arr = self._joints(q, "joint state")
         with self._lock:
             self._pending_q = arr
             self._pending_collision = None if collision is None else bool(collision)
@@ -289,7 +307,7 @@ class TwinView:
 
     def set_ghost(self, q) -> None:
         """Show a translucent ghost of the arm at ``q`` (e.g. the last commanded target); None hides it."""
-        arr = None if q is None else vec3(q, "ghost joint state", unit="joint")
+        arr = None if q is None else self._joints(q, "ghost joint state")
         with self._lock:
             self._pending_ghost = arr
             self._ghost_dirty = True
@@ -330,9 +348,9 @@ class TwinView:
         _, ViserUrdf = _import_viser()
         if not isinstance(name, str) or not name.strip() or "/" in name:
             raise ArmtwinError(f"overlay name must be a non-empty string without '/'; got {name!r}")
-        if ps.family.joint_names != self.ps.family.joint_names:
-            raise ArmtwinError(f"overlay {name!r}: joints {ps.family.joint_names} differ from the view's "
-                               f"{self.ps.family.joint_names}")
+        if tuple(ps.joint_names) != tuple(self.ps.joint_names):
+            raise ArmtwinError(f"overlay {name!r}: joints {list(ps.joint_names)} differ from the view's "
+                               f"{list(self.ps.joint_names)}")
         self._check_open()
         path = Path(self._tmp.name) / f"overlay-{_node_name(name)}.urdf"
         path.write_text(ps.urdf(), encoding="utf-8")
@@ -341,8 +359,7 @@ class TwinView:
         handle = ViserUrdf(self.server, urdf, root_node_name=f"/overlay/{_node_name(name)}",
                            mesh_color_override=tuple(rgba))
         handle.show_visual = False
-        names = list(urdf.actuated_joint_names)
-        self._overlays[name] = (handle, [names.index(j) for j in ps.family.joint_names], ps)
+        self._overlays[name] = (handle, _cfg_layout(ps, list(urdf.actuated_joint_names)), ps)
 
     @property
     def overlays(self) -> tuple[str, ...]:
@@ -353,13 +370,13 @@ class TwinView:
         """Pose the overlay ``name`` at ``q`` (model joints, base to tip); None hides it."""
         if name not in self._overlays:
             raise ArmtwinError(f"no overlay named {name!r}; expected one of {sorted(self._overlays)}")
-        handle, index, _ = self._overlays[name]
+        handle, (base, index), _ = self._overlays[name]
         self._check_open()
         if q is None:
             handle.show_visual = False
             return
-        arr = vec3(q, f"overlay {name!r} joint state", unit="joint")
-        cfg = np.empty(3)
+        arr = self._joints(q, f"overlay {name!r} joint state")
+        cfg = base.copy()
         cfg[index] = arr
         with self.server.atomic():
             handle.update_cfg(cfg)
@@ -401,10 +418,11 @@ class TwinView:
                                                            point_shape="circle")
 
     def play(self, path_q, dt: float = 0.05) -> None:
-        """Animate the joint path ``path_q`` (N, 3), one state every ``dt`` seconds (blocks until done)."""
+        """Animate the joint path ``path_q`` (N, nq), one state every ``dt`` seconds (blocks until done)."""
         Q = np.asarray(path_q, dtype=float) if not isinstance(path_q, str) else np.empty((0, 1))
-        if Q.ndim != 2 or Q.shape[1] != 3 or len(Q) == 0 or not np.all(np.isfinite(Q)):
-            raise ArmtwinError(f"path_q must be a non-empty (N, 3) array of finite joint states; got shape {Q.shape}")
+        n = self.ps.nq
+        if Q.ndim != 2 or Q.shape[1] != n or len(Q) == 0 or not np.all(np.isfinite(Q)):
+            raise ArmtwinError(f"path_q must be a non-empty (N, {n}) array of finite joint states; got shape {Q.shape}")
         if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (0.0 < dt <= 10.0):
             raise ArmtwinError(f"dt must be a number of seconds in (0, 10]; got {dt!r}")
         for j, q in enumerate(Q):
@@ -495,7 +513,7 @@ class TwinView:
                 frame = Frame(frame.q, frame.tcp_model, frame.tcp_twin, frame.collision, frame.contacts,
                               frame.error, seq)
             except Exception as exc:  # keep drawing: report the fault in the status line
-                frame = Frame(q, self.ps.family.fk(q, self.ps.p), None, False, (), f"view error: {exc}", seq)
+                frame = Frame(q, self.ps.tcp(q), None, False, (), f"view error: {exc}", seq)
                 try:
                     self._status_md.content = f"**view error:** {exc}"
                 except Exception:
@@ -509,12 +527,24 @@ class TwinView:
             self._stop.wait(max(0.0, self._period - (time.monotonic() - start)))
 
     def _cfg(self, q: np.ndarray) -> np.ndarray:
-        cfg = np.empty(3)
+        cfg = self._cfg_base.copy()
         cfg[self._cfg_index] = q
         return cfg
 
+    def _joints(self, q, what: str) -> np.ndarray:
+        """``q`` as the robot's ``nq`` finite joint values (ArmtwinError naming ``what`` otherwise)."""
+        n = self.ps.nq
+        try:
+            arr = np.array(q, dtype=float)                     # a copy: the caller may change its array later
+        except (TypeError, ValueError):
+            arr = np.empty(0)
+        if isinstance(q, (str, bytes)) or arr.shape != (n,) or not np.all(np.isfinite(arr)):
+            raise ArmtwinError(f"{what} must be {n} finite numbers (joint values {', '.join(self.ps.joint_names)}); "
+                               f"got {q!r}")
+        return arr
+
     def _draw_robot(self, q: np.ndarray, collision: bool | None, seq: int) -> Frame:
-        tcp_model = np.asarray(self.ps.family.fk(q, self.ps.p), dtype=float)
+        tcp_model = np.asarray(self.ps.tcp(q), dtype=float)
         twin = self._twin
         if twin is None:
             raise ArmtwinError("the view is closed; expected an open TwinView")

@@ -20,7 +20,7 @@ def plot_explain(res, ps, out_path) -> None:
         raise ArmtwinError("--plot needs matplotlib; install it with: pip install 'armtwin[plot]'"
                            ) from None
     dev = res.per_sample_deviation() * 1000.0
-    tcp_err = np.linalg.norm(res.samples_tcp - ps.family.fk(res.samples_q, ps.p), axis=1) * 1000
+    tcp_err = np.linalg.norm(res.samples_tcp - ps.tcp(res.samples_q), axis=1) * 1000
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     x = np.arange(1, len(dev) + 1)
     for j, k in enumerate(res.lengths):

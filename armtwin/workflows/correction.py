@@ -43,10 +43,10 @@ class CorrectionLoop:
 
     def __init__(self, true_ps, twin_ps, scene, *, bins, targets, tolerance, poses, noise, feedback_noise,
                  planner, seed, out, cache_dir, stages):
-        from armtwin.twin import load_scene
+        from armtwin.twin import robot_scene
 
         self.true_ps, self.twin_ps = true_ps, twin_ps
-        self.scene = load_scene(scene, family=true_ps.family.name)
+        self.scene = robot_scene(scene, true_ps)
         self.bins = bins[0] if len(bins) == 1 else tuple(bins)
         self.targets = [np.asarray(t, dtype=float) for t in targets]
         self.tolerance = tolerance
@@ -227,7 +227,7 @@ class CorrectionLoop:
                 check_target(tw, target, f"target {i + 1}")
 
     def _n_states(self) -> int:
-        b = np.broadcast_to(np.asarray(self.bins), (3,))
+        b = np.broadcast_to(np.asarray(self.bins), (self.true_ps.nq,))
         return int(np.prod(b))
 
     def _measure(self, arm, twin, table, sim):
@@ -245,7 +245,7 @@ class CorrectionLoop:
         cand_s = rng.choice(free, size=min(len(free), 4000), replace=False)
         picked = suggest_poses(fam, self.twin_ps.p, table.grid.q(cand_s), self.n_poses)
         # the all-zero pose exactly (its TCP_x is the identification's zero-x), then the picks
-        poses = np.vstack([np.zeros((1, 3)), table.grid.q(cand_s[picked])])
+        poses = np.vstack([np.zeros((1, self.twin_ps.nq)), table.grid.q(cand_s[picked])])
         path = self.out / "measurements.csv"
         if path.exists():
             path.unlink()
@@ -305,7 +305,10 @@ def demo_setup(robot, *, true_set=(), twin_set=(), targets=None, n_targets: int 
     ``twin_set``: overrides that make the initial twin wrong (default: the family's demo
     deviation); ``targets``: points (m) or None for the family's first ``n_targets``.
     """
-    true_ps = load_robot(robot, overrides=list(true_set))
+    from armtwin.urdf import require_family
+
+    true_ps = require_family(load_robot(robot, overrides=list(true_set)),
+                             "the demo (a family's demo defaults, its lengths and the paper's per-point method)")
     fam = true_ps.family.name
     demo = true_ps.family.demo
     if demo is None and not (twin_set and targets and bins):
@@ -317,9 +320,9 @@ def demo_setup(robot, *, true_set=(), twin_set=(), targets=None, n_targets: int 
                                        name=f"{true_ps.name}-twin")
     if np.allclose(twin_ps.p, true_ps.p):
         raise ArmtwinError("--twin-set leaves the twin equal to the true robot; expected at least one length to differ")
-    bins = tuple(bins) if bins else (demo.bins if demo is not None else (31, 31, 31))
-    if len(bins) not in (1, 3):
-        raise ArmtwinError(f"--bins takes one value or three; got {len(bins)}")
+    bins = tuple(bins) if bins else (demo.bins if demo is not None else (31,) * true_ps.nq)
+    if len(bins) not in (1, true_ps.nq):
+        raise ArmtwinError(f"--bins takes one value or one per joint ({true_ps.nq}); got {len(bins)}")
     for j, b in enumerate(bins):
         if int(b) < 2:
             raise ArmtwinError(f"bins must be >= 2 per joint; got {b} for joint {j + 1}")

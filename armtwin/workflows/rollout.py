@@ -18,7 +18,7 @@ from armtwin.rl.planners import FAILURE, NEUTRAL, SUCCESS, rollout
 
 if TYPE_CHECKING:
     from armtwin.twin.scene import Scene
-    from armtwin.urdf import ParameterSet
+    from armtwin.urdf import Robot
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,7 @@ class PathFile:
     "open")``, the held object's radius and the pick and place points."""
 
     path_q: np.ndarray
-    robot: "str | ParameterSet | None"
+    robot: "str | Robot | None"
     scene: "Scene | None"
     goal: np.ndarray | None
     gripper: tuple[tuple[int, str], ...] = ()
