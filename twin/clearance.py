@@ -36,6 +36,8 @@ class Clearance:
                 if a in twin.link_index and b in twin.link_index:
                     self.queries.append((twin.robot_id, twin.robot_id, twin.link_index[a], twin.link_index[b], set()))
                     self.names.append("self")
+        #: the scene's closed meshes are solids: PyBullet measures to their surfaces only
+        self.solid = bool(bodies) and bool(twin.solids)
         self.held = bool(bodies) and twin.held_radius is not None
         if self.held:   # the held object against the same bodies (it never touches the arm)
             for name, bid in bodies:
@@ -54,13 +56,15 @@ class Clearance:
         Q = np.asarray(Q, dtype=float)
         todo = np.arange(len(Q)) if bounds is None else np.flatnonzero(~np.all(bounds >= dmax, axis=1))
         rows = bounds[todo].tolist() if bounds is not None else None
+        # inside a solid mesh the clearance is negative (at most the depth the twin proves)
+        inside = twin.solid_depth(Q[todo]).tolist() if self.solid and len(todo) else None
         for n, i in enumerate(todo.tolist()):
             q = Q[i].tolist()
             if self.held:
                 twin.set_q_unchecked(q)
             else:
                 pb.resetJointStatesMultiDof(rid, mv, [[q[0]], [q[1]], [q[2]]], physicsClientId=c)
-            best = out[i]
+            best = out[i] if inside is None else min(out[i], inside[n])
             bound = rows[n] if rows is not None else None
             for k, (a, b, la, lb, skip) in enumerate(self.queries):
                 if bound is not None and bound[k] >= best:

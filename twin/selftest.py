@@ -42,6 +42,10 @@ def self_test(twin, samples: int = 2000, seed: int = 0) -> list[CheckResult]:
     bad = sorted({k for k in kinds if k not in PRIMITIVES})
     results.append(CheckResult("collision shapes are primitives", not bad,
                                f"{len(kinds)} shapes: {', '.join(sorted(set(kinds)))}" + (f"; not primitive: {bad}" if bad else "")))
+    obstacles = twin.obstacle_kinds()
+    if obstacles:   # which obstacles are solids (a link inside collides) and which only surfaces
+        results.append(CheckResult("obstacles are solids or surfaces", True,
+                                   "; ".join(f"{name}: {what}" for name, what in obstacles.items())))
     tcp_err = float(np.abs(twin.tcp(home) - ps.tcp(home)).max())
     results.append(CheckResult("twin TCP matches the symbolic model", tcp_err < 1e-6, f"max |difference| {tcp_err:.2e} m at home"))
     rng = np.random.default_rng(seed)

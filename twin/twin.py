@@ -26,10 +26,18 @@ from armtwin.io import read_text_file
 from armtwin.urdf import ParameterSet, load_robot
 from armtwin.urdf.families import LINK_NAMES
 
+from .interior import Interior
 from .scene import GROUND_NAME, Obstacle, Scene, load_scene
+from .solid import SolidMesh, Topology, mesh_topology
 
 #: a contact deeper than this (m) is a collision; shapes that merely touch are not
 CONTACT_TOLERANCE = 1e-6
+#: the ground is a box whose top face is the table plane, this wide (half width, m) and deep:
+#: everything below the plane within reach of any arm (scenes stay within 100 m) is solid
+GROUND_HALF_WIDTH_M = 100.0
+GROUND_DEPTH_M = 100.0
+#: how the ground is drawn: a slab of this half width and thickness (m) under the plane
+_GROUND_DRAWN_HALF_M, _GROUND_DRAWN_THICK_M = 1.5, 0.01
 
 
 def confirmed(pt, client: int) -> bool:
@@ -75,7 +83,12 @@ class Twin:
         self.robot_id = self._load_urdf(self.urdf_text)
         self._index_links()
         self.obstacle_ids: dict[str, int] = {}
+        #: mesh obstacles' topology; the closed ones are solids (see :mod:`armtwin.twin.solid`)
+        self.mesh_topology: dict[str, Topology] = {}
+        self.solids: dict[str, SolidMesh] = {}
         self._build_scene()
+        self.interior = Interior(self)
+        self.solid_names: tuple[str, ...] = self.interior.names
         self.allowed_pairs = self._allowed_pairs()
         self._apply_filters()
         self._held_id: int | None = None
@@ -120,10 +133,7 @@ class Twin:
 
     def _build_scene(self) -> None:
         if self.scene.ground_z is not None:
-            self.obstacle_ids[GROUND_NAME] = self._make_body(
-                pb.GEOM_BOX, {"halfExtents": [1.5, 1.5, 0.005]}, (0.0, 0.0, self.scene.ground_z - 0.005),
-                (0.0, 0.0, 0.0), _GROUND_RGBA,
-            )
+            self.obstacle_ids[GROUND_NAME] = self._make_ground(self.scene.ground_z)
         for ob in self.scene.obstacles:
             self.obstacle_ids[ob.name] = self._make_obstacle(ob)
         self.body_name = {bid: name for name, bid in self.obstacle_ids.items()}
@@ -141,7 +151,27 @@ class Twin:
             return self._make_body(pb.GEOM_CYLINDER, col, ob.position, ob.rpy, visual_kw=vis)
         verts, faces = ob.load_mesh()
         kw = {"vertices": verts.tolist(), "indices": faces.reshape(-1).tolist()}
-        return self._make_body(pb.GEOM_MESH, dict(kw, flags=pb.GEOM_FORCE_CONCAVE_TRIMESH), ob.position, ob.rpy, visual_kw=kw)
+        bid = self._make_body(pb.GEOM_MESH, dict(kw, flags=pb.GEOM_FORCE_CONCAVE_TRIMESH), ob.position, ob.rpy,
+                              visual_kw=kw)
+        topo = self.mesh_topology[ob.name] = mesh_topology(verts, faces)
+        if topo.closed:     # a solid: placed as PyBullet placed the body
+            pos, orn = pb.getBasePositionAndOrientation(bid, physicsClientId=self.client)
+            R = np.array(pb.getMatrixFromQuaternion(orn), dtype=float).reshape(3, 3)
+            self.solids[ob.name] = SolidMesh(verts @ R.T + np.asarray(pos), faces)
+        return bid
+
+    def _make_ground(self, z: float) -> int:
+        """The half-space below the table plane z: a box :data:`GROUND_HALF_WIDTH_M` wide and
+        :data:`GROUND_DEPTH_M` deep under it, drawn as a thin slab."""
+        c, half = self.client, GROUND_DEPTH_M / 2
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[GROUND_HALF_WIDTH_M, GROUND_HALF_WIDTH_M, half],
+                                      physicsClientId=c)
+        t = _GROUND_DRAWN_THICK_M / 2
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[_GROUND_DRAWN_HALF_M, _GROUND_DRAWN_HALF_M, t],
+                                   visualFramePosition=[0.0, 0.0, half - t], rgbaColor=_GROUND_RGBA, physicsClientId=c)
+        if col < 0:
+            raise ArmtwinError("PyBullet could not create the ground's collision shape")
+        return pb.createMultiBody(0.0, col, vis, basePosition=(0.0, 0.0, z - half), physicsClientId=c)
 
     def _make_body(self, geom, col_kw, pos, rpy, rgba=_OBSTACLE_RGBA, visual_kw=None) -> int:
         c = self.client
@@ -167,6 +197,36 @@ class Twin:
             else:
                 link, body = (a, b) if ia is not None else (b, a)
                 pb.setCollisionFilterPair(rid, self.obstacle_ids[body], self.link_index[link], -1, 0, physicsClientId=c)
+
+    # ------------------------------------------------------------------ solids
+    def solid_depth(self, Q) -> np.ndarray:
+        """(N,) for joint states ``Q`` (N, 3) the caller validated: where a shape of the arm (or
+        the held object) has its centre inside a solid mesh, minus the largest inscribed radius of
+        such a shape (the signed distance is at most that: the state is at least that deep in the
+        solid); +inf elsewhere. PyBullet's distances see only the meshes' surfaces."""
+        Q = np.asarray(Q, dtype=float).reshape(-1, 3)
+        out = np.full(len(Q), np.inf)
+        if not self.solids or len(Q) == 0:
+            return out
+        frames = []
+        for q in Q.tolist():
+            self.set_q_unchecked(q)
+            frames.append(self.interior.frames_now())
+        return self.interior.depth(frames)
+
+    def obstacle_kinds(self) -> dict[str, str]:
+        """What each obstacle (the ground too) is to the collision checks, in words."""
+        out = {}
+        if self.scene.ground_z is not None:
+            z = self.scene.ground_z
+            top = float(self.link_bounds()[0, 1, 2])
+            out[GROUND_NAME] = (f"half-space: everything below z = {z:g} m is solid (the fixed base may touch it)"
+                                + (f"; it lies above the base's top (z = {top:.3g} m): the base is mounted through "
+                                   "it and every moving link below it collides" if z > top else ""))
+        for ob in self.scene.obstacles:
+            topo = self.mesh_topology.get(ob.name)
+            out[ob.name] = topo.describe() if topo is not None else f"{ob.shape}: a solid"
+        return out
 
     @property
     def checked_pairs(self) -> list[tuple[str, str]]:
@@ -261,6 +321,8 @@ class Twin:
         if self._held_id is not None:
             for name in self._held_hits():
                 found.add(tuple(sorted(("held", name))))
+        if self.solids:
+            found.update(self.interior.pairs(self.interior.frames_now()))
         return sorted(found)
 
     def _mesh_hits(self) -> list[tuple[str, str]]:
@@ -315,6 +377,7 @@ class Twin:
             pb.resetJointStatesMultiDof, pb.performCollisionDetection, pb.getContactPoints, pb.getLinkState,
         )
         tol = -CONTACT_TOLERANCE
+        later, frames = [], []          # states the surfaces leave free: inside a solid mesh?
         for i, q in enumerate(Q):
             reset(rid, movable, [[q[0]], [q[1]], [q[2]]], physicsClientId=c)
             pos = link_state(rid, tcp_i, computeForwardKinematics=1, physicsClientId=c)[4]
@@ -327,7 +390,12 @@ class Twin:
                 hit = bool(self._mesh_hits())
             if not hit and held is not None:
                 hit = bool(self._held_hits())
+            if not hit and self.solids:
+                later.append(i)
+                frames.append(self.interior.frames_now())
             collides[i] = hit
+        if later:
+            collides[later] = self.interior.hits(frames)
         if len(Q):
             self._q = Q[-1].copy()
         return collides, tcp
@@ -344,6 +412,7 @@ class Twin:
         reset, detect, contacts = pb.resetJointStatesMultiDof, pb.performCollisionDetection, pb.getContactPoints
         tol = -CONTACT_TOLERANCE
         out = np.zeros(len(Q), dtype=bool)
+        later, frames = [], []
         for i, q in enumerate(Q.tolist()):
             reset(rid, mv, [[q[0]], [q[1]], [q[2]]], physicsClientId=c)
             detect(physicsClientId=c)
@@ -354,6 +423,11 @@ class Twin:
             else:
                 if self.mesh_ids and self._mesh_hits():
                     out[i] = True
+                elif self.solids:
+                    later.append(i)
+                    frames.append(self.interior.frames_now())
+        if later:
+            out[later] = self.interior.hits(frames)
         if len(Q):
             self._q = Q[-1].copy()
         return out
@@ -383,6 +457,8 @@ class Twin:
             for bid in self.obstacle_ids.values():
                 for pt in pb.getClosestPoints(self._held_id, bid, max_distance, physicsClientId=c):
                     best = min(best, pt[8])
+        if self.solids:     # PyBullet measures to a mesh's surface; inside a solid it is negative
+            best = min(best, float(self.solid_depth(self._q[None])[0]))
         return float(best)
 
     # ------------------------------------------------------------------ pictures

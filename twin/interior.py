@@ -1,0 +1,118 @@
+"""Which of the arm's collision shapes lie inside a scene's solid meshes.
+
+PyBullet's queries see a mesh obstacle as its surface. For a closed mesh
+(:mod:`armtwin.twin.solid`) the twin also asks whether the centre of any collision shape of the
+arm (or of a held object) lies inside the solid: a shape with its centre inside overlaps the
+solid by at least the largest ball about that centre inside the shape (its *inscribed radius*),
+and a shape partly inside with its centre outside crosses the surface, which PyBullet reports.
+So surface contacts and this test together decide "does the arm overlap the solid".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._bullet import pb
+from .geometry import quat_to_R
+
+
+def inscribed_radius(geom: int, dims) -> float:
+    """The radius of the largest ball about a collision shape's centre inside it (0 where the
+    shape is neither a box, a sphere, a cylinder nor a capsule: a point, then)."""
+    if geom == pb.GEOM_BOX:
+        return 0.5 * float(min(dims[:3]))
+    if geom == pb.GEOM_SPHERE:
+        return float(dims[0])
+    if geom == pb.GEOM_CYLINDER:
+        return float(min(dims[1], 0.5 * dims[0]))
+    if geom == pb.GEOM_CAPSULE:
+        return float(dims[1])
+    return 0.0
+
+
+class Interior:
+    """The points of ``twin``'s arm tested against the solid meshes of its scene
+    (``twin.solids``, name -> :class:`~armtwin.twin.solid.SolidMesh`): the centre of every
+    collision shape (a link's shapes sit in its inertial frame) and, while one is held, the held
+    object's. The fixed base's points are tested once, here."""
+
+    def __init__(self, twin):
+        self.twin = twin
+        self.solids = dict(twin.solids)
+        self.names: tuple[str, ...] = tuple(self.solids)
+        c, rid = twin.client, twin.robot_id
+        local, radius, link = [], [], []
+        for li in sorted(twin.link_name):
+            for e in pb.getCollisionShapeData(rid, li, physicsClientId=c):
+                local.append(e[5])
+                radius.append(inscribed_radius(e[2], e[3]))
+                link.append(li)
+        link_arr = np.array(link, dtype=int)
+        local_arr = np.array(local, dtype=float).reshape(-1, 3)
+        radius_arr = np.array(radius, dtype=float)
+        moving = link_arr >= 0
+        #: links whose frames a state needs (the TCP last: a held object sits there)
+        self.frame_links = sorted({li for li in link if li >= 0}) + [twin.tcp_index]
+        self.local, self.radius = local_arr[moving], radius_arr[moving]
+        self.frame = np.array([self.frame_links.index(li) for li in link_arr[moving]], dtype=int)
+        self.link_names = [twin.link_name[int(li)] for li in link_arr[moving]]
+        pos, orn = pb.getBasePositionAndOrientation(rid, physicsClientId=c)
+        base = local_arr[~moving] @ quat_to_R(np.asarray(orn, dtype=float)).T + np.asarray(pos, dtype=float)
+        #: (inscribed radius, solid name) of every base shape whose centre is inside a solid
+        self.base_in = [(float(radius_arr[~moving][k]), name) for name, m in self.solids.items()
+                        for k in np.flatnonzero(m.contains(base))]
+
+    def frames_now(self) -> tuple:
+        """The state the twin is at, as this test needs it: the links' inertial frames (positions,
+        xyzw quaternions) and the TCP position (one PyBullet call)."""
+        twin = self.twin
+        st = pb.getLinkStates(twin.robot_id, self.frame_links, computeForwardKinematics=1,
+                              physicsClientId=twin.client)
+        return [s[0] for s in st[:-1]], [s[1] for s in st[:-1]], st[-1][4]
+
+    def inside(self, frames: list) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """For states given by their :meth:`frames_now`: (inside (N, P, S) bool: the moving
+        shapes' centres (and a held object's, last) inside each solid, their inscribed radii
+        (P,), their link names (P,))."""
+        n_links = len(self.frame_links) - 1
+        pos = np.array([f[0] for f in frames], dtype=float).reshape(-1, n_links, 3)
+        R = quat_to_R(np.array([f[1] for f in frames], dtype=float).reshape(-1, n_links, 4))
+        k = self.frame
+        pts = pos[:, k] + np.einsum("npij,pj->npi", R[:, k], self.local)
+        radius, names = self.radius, list(self.link_names)
+        held = self.twin.held_radius
+        if held is not None:
+            tcp = np.array([f[2] for f in frames], dtype=float).reshape(-1, 1, 3)
+            pts = np.concatenate([pts, tcp], axis=1)
+            radius, names = np.append(radius, held), names + ["held"]
+        flat = pts.reshape(-1, 3)
+        inside = np.zeros(pts.shape[:2] + (len(self.solids),), dtype=bool)
+        for s, m in enumerate(self.solids.values()):
+            inside[:, :, s] = m.contains(flat).reshape(pts.shape[:2])
+        return inside, radius, names
+
+    def hits(self, frames: list) -> np.ndarray:
+        """(N,) bool: the arm (or the held object) overlaps a solid by a shape's centre inside it."""
+        if self.base_in:
+            return np.ones(len(frames), dtype=bool)
+        return self.inside(frames)[0].any(axis=(1, 2))
+
+    def depth(self, frames: list) -> np.ndarray:
+        """(N,) minus the largest inscribed radius of a shape with its centre inside a solid (the
+        arm's signed distance to the solid is at most that), +inf where there is none."""
+        inside, radius, _ = self.inside(frames)
+        out = np.where(inside.any(axis=2), -radius[None, :], np.inf).min(axis=1)
+        if self.base_in:
+            out = np.minimum(out, -max(r for r, _ in self.base_in))
+        return out
+
+    def pairs(self, frame) -> set[tuple[str, str]]:
+        """The (link or "held", solid) pairs, sorted by name, that overlap at one state."""
+        inside, _, names = self.inside([frame])
+        found = {_pair(names[p], self.names[k]) for p, k in zip(*np.nonzero(inside[0]))}
+        found |= {_pair(self.twin.link_name[-1], name) for _, name in self.base_in}
+        return found
+
+
+def _pair(a: str, b: str) -> tuple[str, str]:
+    return (a, b) if a <= b else (b, a)
