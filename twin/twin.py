@@ -72,12 +72,12 @@ class Twin:
         self.scene: Scene = load_scene(scene, family=self.params.family.name)
         self._owns_client = client is None
         if client is None:
-            client = pb.connect(pb.DIRECT)
+            client = int(pb.connect(pb.DIRECT))
             if client < 0:
                 raise ArmtwinError("cannot start a PyBullet DIRECT client")
         else:
             pb.resetSimulation(physicsClientId=client)
-        self.client = client
+        self.client: int = client
         self._closed = False
         self.urdf_text = read_text_file(urdf_path, "URDF file") if urdf_path else self.params.urdf()
         self.robot_id = self._load_urdf(self.urdf_text)
@@ -141,7 +141,7 @@ class Twin:
         self.mesh_ids = {ob.name: self.obstacle_ids[ob.name] for ob in self.scene.obstacles if ob.shape == "mesh"}
 
     def _make_obstacle(self, ob: Obstacle) -> int:
-        if ob.shape == "box":
+        if ob.shape == "box" and ob.size is not None:
             return self._make_body(pb.GEOM_BOX, {"halfExtents": [s / 2 for s in ob.size]}, ob.position, ob.rpy)
         if ob.shape == "sphere":
             return self._make_body(pb.GEOM_SPHERE, {"radius": ob.radius}, ob.position, ob.rpy)
@@ -162,8 +162,12 @@ class Twin:
 
     def _make_ground(self, z: float) -> int:
         """The half-space below the table plane z: a box :data:`GROUND_HALF_WIDTH_M` wide and
-        :data:`GROUND_DEPTH_M` deep under it, drawn as a thin slab."""
-        c, half = self.client, GROUND_DEPTH_M / 2
+        about :data:`GROUND_DEPTH_M` deep under it, drawn as a thin slab. Its centre is a float32
+        number (``pb.multiplyTransforms``, which the bounds engine reads poses with, rounds to
+        float32), so its top face is the plane z exactly."""
+        c = self.client
+        centre = float(np.float32(z - GROUND_DEPTH_M / 2))
+        half = z - centre
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[GROUND_HALF_WIDTH_M, GROUND_HALF_WIDTH_M, half],
                                       physicsClientId=c)
         t = _GROUND_DRAWN_THICK_M / 2
@@ -171,7 +175,7 @@ class Twin:
                                    visualFramePosition=[0.0, 0.0, half - t], rgbaColor=_GROUND_RGBA, physicsClientId=c)
         if col < 0:
             raise ArmtwinError("PyBullet could not create the ground's collision shape")
-        return pb.createMultiBody(0.0, col, vis, basePosition=(0.0, 0.0, z - half), physicsClientId=c)
+        return pb.createMultiBody(0.0, col, vis, basePosition=(0.0, 0.0, centre), physicsClientId=c)
 
     def _make_body(self, geom, col_kw, pos, rpy, rgba=_OBSTACLE_RGBA, visual_kw=None) -> int:
         c = self.client
@@ -231,9 +235,9 @@ class Twin:
     @property
     def checked_pairs(self) -> list[tuple[str, str]]:
         """Every (link, link) and (link, obstacle) pair the twin checks."""
-        links = sorted(self.link_index, key=self.link_index.get)
-        pairs = [tuple(sorted(p)) for p in itertools.combinations(links, 2)]
-        pairs += [tuple(sorted((l, o))) for l in links for o in self.obstacle_ids]
+        links = sorted(self.link_index, key=lambda name: self.link_index[name])
+        pairs = [(min(a, b), max(a, b)) for a, b in itertools.combinations(links, 2)]
+        pairs += [(min(l, o), max(l, o)) for l in links for o in self.obstacle_ids]
         return [p for p in pairs if p not in self.allowed_pairs]
 
     # ------------------------------------------------------------------ state
