@@ -40,6 +40,9 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 from armtwin.values import fmt_vec, vec3
 
+from .guard import start_viser
+from .text import md_text, plain_text
+
 if TYPE_CHECKING:  # viser is an optional extra: imported for real only when a view starts
     import viser
 
@@ -156,7 +159,9 @@ class TwinView:
         self._server: viser.ViserServer | None = None
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner we replace
-                server = self._server = viser.ViserServer(host=host, port=int(port), verbose=False)
+                # only the view's own page may connect (armtwin.view.guard)
+                server, self.guard = start_viser(viser, host, int(port))
+                self._server = server
             if int(port) != 0 and int(server.get_port()) != int(port):
                 # viser moves on to the next free port; a port asked for by number is that port or an error
                 raise ArmtwinError(f"cannot serve the view on {host}:{port}: the port is in use; expected a free "
@@ -315,7 +320,8 @@ class TwinView:
         marker = s.scene.add_icosphere(f"{base}/marker", radius=0.008, color=rgb, position=p)
         tol = s.scene.add_icosphere(f"{base}/tolerance", radius=max(float(tolerance), 1e-4), color=rgb,
                                     opacity=0.25, position=p, visible=tolerance > 0)
-        label = s.scene.add_label(f"{base}/label", f"{name} ±{tolerance * 1000:.0f} mm", position=p + [0, 0, 0.02])
+        label = s.scene.add_label(f"{base}/label", plain_text(f"{name} ±{tolerance * 1000:.0f} mm"),
+                                  position=p + [0, 0, 0.02])
         self._points[name] = (marker, tol, label)
 
     def add_overlay(self, name: str, ps, rgba=(0.9, 0.2, 0.2, 0.45)) -> None:
@@ -491,13 +497,13 @@ class TwinView:
                 if ghost is not False:
                     self._draw_ghost(ghost)
                 if status is not None:
-                    self._status_md.content = f"**status:** {status}" if status else ""
+                    self._status_md.content = f"**status:** {md_text(status)}" if status else ""
                 frame = Frame(frame.q, frame.tcp_model, frame.tcp_twin, frame.collision, frame.contacts,
                               frame.error, seq)
             except Exception as exc:  # keep drawing: report the fault in the status line
                 frame = Frame(q, self.ps.family.fk(q, self.ps.p), None, False, (), f"view error: {exc}", seq)
                 try:
-                    self._status_md.content = f"**view error:** {exc}"
+                    self._status_md.content = f"**view error:** {md_text(exc)}"
                 except Exception:
                     pass
             with self._cond:
@@ -541,10 +547,10 @@ class TwinView:
         if tcp_twin is not None:
             lines.append(f"**model − twin:** {np.linalg.norm(tcp_model - tcp_twin) * 1000:.2f} mm")
         if collision:
-            names = ", ".join(f"{a}–{b}" for a, b in contacts) or "reported by the caller"
+            names = ", ".join(f"{md_text(a)}–{md_text(b)}" for a, b in contacts) or "reported by the caller"
             lines.append(f"**COLLISION:** {names}")
         if error:
-            lines.append(f"**outside limits:** {error}")
+            lines.append(f"**outside limits:** {md_text(error)}")
         self._readout_md.content = "  \n".join(lines)
         return Frame(q, tcp_model, tcp_twin, bool(collision), contacts, error, seq)
 
