@@ -113,8 +113,8 @@ def test_the_origin_rule(headers, refused):
 
 
 def test_only_the_guard_starts_a_viser_server():
-    """Every command that serves the view (view, run/train --view, mirror/measure/execute
-    --view, demo --view) goes through TwinView, and TwinView through the guard."""
+    """Every command that serves the view (view, run/pick-place --view, mirror/execute --view,
+    demo --view) goes through TwinView, and TwinView through the guard."""
     starts = []
     for path in sorted((ROOT / "armtwin").rglob("*.py")) + sorted((ROOT / "bridge").rglob("*.py")):
         text = path.read_text()

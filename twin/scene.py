@@ -4,7 +4,7 @@ A scene file (``twin/scenes/*.toml``)::
 
     name = "default-rrr"
 
-    [ground]            # optional: a table plane at height z (m), facing +z
+    [ground]            # optional: a table at height z (m); everything below it is solid
     z = 0.0
 
     [[obstacle]]
@@ -21,6 +21,10 @@ A scene file (``twin/scenes/*.toml``)::
     position = [0.30, -0.15, 0.25]
 
     # cylinder: radius, length (along its local z); mesh: file (relative to the TOML), scale
+
+Every obstacle is a solid, and so is everything below the ground plane (the twin makes it a box
+100 m deep). A mesh is a solid when it is closed (every edge shared by exactly two faces), else a
+surface (:mod:`armtwin.twin.solid`); the twin tells which (``Twin.obstacle_kinds``).
 
 The built-in name ``default`` resolves to the robot family's default scene (``default-rrr``,
 ``default-rrp``; ``family.default_scene``).
