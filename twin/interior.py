@@ -62,28 +62,30 @@ class Interior:
         self.base_in = [(float(radius_arr[~moving][k]), name) for name, m in self.solids.items()
                         for k in np.flatnonzero(m.contains(base))]
 
-    def frames_now(self) -> tuple:
-        """The state the twin is at, as this test needs it: the links' inertial frames (positions,
-        xyzw quaternions) and the TCP position (one PyBullet call)."""
+    def frames_now(self) -> list[float]:
+        """The state the twin is at, as this test needs it: the links' inertial frames (position,
+        xyzw quaternion: 7 numbers each) and the TCP position, flat (one PyBullet call)."""
         twin = self.twin
         st = pb.getLinkStates(twin.robot_id, self.frame_links, computeForwardKinematics=1,
                               physicsClientId=twin.client)
-        return [s[0] for s in st[:-1]], [s[1] for s in st[:-1]], st[-1][4]
+        out = [v for s in st[:-1] for part in (s[0], s[1]) for v in part]
+        out.extend(st[-1][4])
+        return out
 
     def inside(self, frames: list) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """For states given by their :meth:`frames_now`: (inside (N, P, S) bool: the moving
         shapes' centres (and a held object's, last) inside each solid, their inscribed radii
         (P,), their link names (P,))."""
         n_links = len(self.frame_links) - 1
-        pos = np.array([f[0] for f in frames], dtype=float).reshape(-1, n_links, 3)
-        R = quat_to_R(np.array([f[1] for f in frames], dtype=float).reshape(-1, n_links, 4))
+        F = np.array(frames, dtype=float).reshape(-1, 7 * n_links + 3)
+        links = F[:, :7 * n_links].reshape(-1, n_links, 7)
+        pos, R = links[:, :, :3], quat_to_R(links[:, :, 3:])
         k = self.frame
         pts = pos[:, k] + np.einsum("npij,pj->npi", R[:, k], self.local)
         radius, names = self.radius, list(self.link_names)
         held = self.twin.held_radius
         if held is not None:
-            tcp = np.array([f[2] for f in frames], dtype=float).reshape(-1, 1, 3)
-            pts = np.concatenate([pts, tcp], axis=1)
+            pts = np.concatenate([pts, F[:, None, 7 * n_links:]], axis=1)
             radius, names = np.append(radius, held), names + ["held"]
         flat = pts.reshape(-1, 3)
         inside = np.zeros(pts.shape[:2] + (len(self.solids),), dtype=bool)
