@@ -18,17 +18,20 @@ from _independent import IndependentArm, dense_moves
 ROBOTS = ("hebi-rrr", "makeblock-rrp")
 #: per robot: a solid block and a torus-shaped housing the links pass deep through, a fixture
 #: (centre, extents) whose faces pass through the gaps between the arm's links so that whole
-#: links lie inside it without crossing a face, and a table plane some states reach below
+#: links lie inside it without crossing a face, a pedestal holding the fixed base (for
+#: makeblock-rrp without touching a moving link), and a table plane some states reach below
 PLACES = {
     "hebi-rrr": {"block": ([0.28, 0.0, 0.10], 0.22), "housing": ([0.0, 0.0, 0.09], 0.30, 0.06),
-                 "fixture": ([0.0, 0.0, 0.37], [0.9, 0.9, 0.6]), "ground-low": -0.05},
+                 "fixture": ([0.0, 0.0, 0.37], [0.9, 0.9, 0.6]), "pedestal": ([0.0, 0.0, 0.0], [0.2, 0.2, 0.0899]),
+                 "ground-low": -0.05},
     "makeblock-rrp": {"block": ([0.17, 0.0, 0.0], 0.10), "housing": ([0.0, 0.0, 0.0], 0.16, 0.04),
-                      "fixture": ([0.24, 0.0, -0.06], [0.4, 0.3, 0.28]), "ground-low": -0.06},
+                      "fixture": ([0.24, 0.0, -0.06], [0.4, 0.3, 0.28]),
+                      "pedestal": ([0.0, 0.0, -0.06], [0.066, 0.066, 0.13]), "ground-low": -0.06},
 }
 BLOCK_RPY = [0.3, -0.2, 0.5]
-SCENES = ("enclosure", "block", "housing", "fixture", "ground-0.30", "ground-1.0", "ground-low")
+SCENES = ("enclosure", "block", "housing", "fixture", "pedestal", "ground-0.30", "ground-1.0", "ground-low")
 #: scenes where every state of both arms overlaps the solid
-EVERYWHERE = ("enclosure", "fixture", "ground-0.30", "ground-1.0")
+EVERYWHERE = ("enclosure", "fixture", "pedestal", "ground-0.30", "ground-1.0")
 
 
 def _rpy_matrix(rpy) -> np.ndarray:
@@ -58,8 +61,8 @@ def make_scene(robot: str, kind: str, folder):
         elif kind == "block":
             pos, size = place["block"]
             local, rpy = trimesh.creation.box(extents=(size, size, size)), BLOCK_RPY
-        elif kind == "fixture":
-            pos, extents = place["fixture"]
+        elif kind in ("fixture", "pedestal"):
+            pos, extents = place[kind]
             local, rpy = trimesh.creation.box(extents=extents), [0.0, 0.0, 0.0]
         else:
             pos, major, minor = place["housing"]

@@ -396,6 +396,8 @@ def scene_bodies(twin, ground: bool = False, reach: float = 1.0) -> list[Body]:
         else:
             pts = pb.getClosestPoints(rid, bid, reach, -1, -1, physicsClientId=c)
             base = min((pt[8] for pt in pts), default=reach)
+            # PyBullet measures to a solid mesh's surface only: a base inside it is that deep at least
+            base = min([base] + [-r for r, solid in twin.interior.base_in if solid == name])
         out.append(Body(name, bid, solid, (np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)), float(base)))
     return out
 
