@@ -5,8 +5,9 @@
   the baseline of this run) on closed meshes of growing size; their verdicts must agree except
   within 1e-6 m of the surface.
 - ``twin``: microseconds per state of ``Twin.check_batch`` for each robot in a scene with a
-  closed mesh block, against the same block as a PyBullet box primitive (the baseline), and a
-  14-bin table fill of the mesh scene against the box scene.
+  closed mesh block, against the same block as a PyBullet box primitive (the baseline) and
+  against the mesh seen as a surface only (PyBullet's queries alone, what the twin did before
+  closed meshes were solids), and a 14-bin table fill of the mesh scene against the box scene.
 
     python benchmarks/bench_solids.py --quick
     python benchmarks/bench_solids.py
@@ -60,7 +61,7 @@ def bench_twin(quick: bool) -> None:
     n = 2000 if quick else 20000
     bins = 10 if quick else 14
     print(f"\ntwin checks: check_batch of {n} random states, a table of {bins}^3 states")
-    print(f"{'robot':>14s} {'mesh us/state':>14s} {'box us/state':>13s} {'ratio':>6s} "
+    print(f"{'robot':>14s} {'mesh us/state':>14s} {'surface only':>13s} {'box us/state':>13s} {'ratio':>6s} "
           f"{'mesh fill s':>12s} {'box fill s':>11s} {'ratio':>6s}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -80,9 +81,16 @@ def bench_twin(quick: bool) -> None:
                     t1 = time.perf_counter()
                     build_table(twin, Grid.for_robot(ps, (bins,) * 3), cache_dir=False, workers=1)
                     t2 = time.perf_counter()
-                row.append(((t1 - t0) / n * 1e6, t2 - t1))
-            (cm, fm), (cb, fb) = row
-            print(f"{robot:>14s} {cm:14.1f} {cb:13.1f} {cm / cb:6.2f} {fm:12.2f} {fb:11.2f} {fm / fb:6.2f}")
+                    surface = np.nan
+                    if twin.solids:             # the same checks with the mesh as a surface
+                        solids, twin.solids = twin.solids, {}
+                        t3 = time.perf_counter()
+                        twin.check_batch(Q)
+                        surface = (time.perf_counter() - t3) / n * 1e6
+                        twin.solids = solids
+                row.append(((t1 - t0) / n * 1e6, surface, t2 - t1))
+            (cm, sm, fm), (cb, _, fb) = row
+            print(f"{robot:>14s} {cm:14.1f} {sm:13.1f} {cb:13.1f} {cm / cb:6.2f} {fm:12.2f} {fb:11.2f} {fm / fb:6.2f}")
 
 
 def main() -> None:
