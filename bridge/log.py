@@ -13,6 +13,10 @@ log must have the same one. Text cells are quoted by the csv module, JSON lines 
 When the disk fills up (or any write fails) the writer stops and the next :meth:`put` raises
 :class:`LogWriteError`, one line saying how many samples reached the file: the loop that logs
 stops the arm on its way out.
+
+The thread and its queue are :class:`QueuedWorker`, shared by every sink of the sample stream
+(:mod:`armtwin.bridge.sinks`: CSV and JSON-lines logs of :class:`~armtwin.bridge.stream.Sample`
+objects, MCAP files, the live Foxglove server).
 """
 from __future__ import annotations
 
@@ -31,8 +35,26 @@ from armtwin.values import json_safe
 class LogWriteError(ArmtwinError):
     """Writing the sample log failed (a full disk, an I/O error); the message counts what was written."""
 
-#: CSV columns of a mirror sample (q1..q3, x, y, z, t come first, as in the measurement files of docs/kinematics.md)
-SAMPLE_COLUMNS = ("q1", "q2", "q3", "x", "y", "z", "t", "seq", "valid", "age", "collision", "flags")
+#: the columns after the joints in a sample log (the row of :class:`~armtwin.bridge.stream.Sample`)
+SAMPLE_FIELDS = ("x", "y", "z", "t", "seq", "valid", "age", "collision", "flags")
+
+
+def sample_columns(joint_names) -> tuple[str, ...]:
+    """The CSV columns of a sample log for a robot with ``joint_names``: each joint by name (the
+    measured value), ``x, y, z, t, seq, valid, age, collision, flags``, each command as
+    ``<name>_cmd`` and ``contacts`` (``a-b`` pairs, ``|``-separated). A joint named like another
+    column is refused."""
+    names = tuple(str(n) for n in joint_names)
+    fixed = SAMPLE_FIELDS + tuple(f"{n}_cmd" for n in names) + ("contacts",)
+    clash = [n for n in names if n in fixed] or [n for n in names if names.count(n) > 1]
+    if clash:
+        raise ArmtwinError(f"joint name {clash[0]!r} is used twice or names another log column; expected joint "
+                           f"names other than {', '.join(SAMPLE_FIELDS)}")
+    return names + fixed
+
+
+#: CSV columns of a log of dict samples keyed q1, q2, q3 (the rows older code wrote)
+SAMPLE_COLUMNS = ("q1", "q2", "q3") + SAMPLE_FIELDS
 
 #: how often the writer looks for queued samples (s)
 POLL_S = 0.01
@@ -51,6 +73,8 @@ def log_format(path: str, fmt: str | None = None) -> str:
 
 
 def _csv_cell(v) -> str:
+    if v is None:
+        return ""
     if isinstance(v, bool):
         return "1" if v else "0"
     if isinstance(v, float):
@@ -60,9 +84,71 @@ def _csv_cell(v) -> str:
     return str(v)
 
 
-class SampleLog:
-    """Log dict samples to ``path`` from a background thread (``maxsize`` queued at most).
-    ``truncate``: start the file afresh instead of appending to it."""
+class QueuedWorker:
+    """A worker thread behind a bounded queue: :meth:`put` never blocks (an item that finds
+    ``maxsize`` queued is dropped and counted in ``dropped``); the thread hands batches of up to
+    ``batch`` items to :meth:`handle`; the first exception there is kept in ``error`` and stops
+    the thread (the next :meth:`put` raises :meth:`failure`); :meth:`stop_worker` drains what
+    was queued and joins the thread."""
+
+    batch = 64
+    dropped = 0
+    error: BaseException | None = None
+
+    def start_worker(self, maxsize: int, name: str) -> None:
+        self.maxsize = int(maxsize)
+        self.dropped = 0
+        self.error = None
+        self._pending: collections.deque = collections.deque()    # append / popleft are atomic
+        self._closing = False
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def handle(self, items: list) -> None:
+        raise NotImplementedError
+
+    def failure(self) -> BaseException:
+        return self.error or RuntimeError("worker failed")
+
+    def put(self, item) -> bool:
+        """Queue one item; False (and counted in ``dropped``) if the queue is full. Raises
+        :meth:`failure` once the worker has failed."""
+        if self.error is not None:
+            self.dropped += 1
+            raise self.failure()
+        if len(self._pending) >= self.maxsize:
+            self.dropped += 1
+            return False
+        self._pending.append(item)
+        return True
+
+    def _run(self) -> None:
+        while True:
+            closing = self._closing              # read first: whatever was queued before is drained below
+            items = []
+            while self._pending and len(items) < self.batch:
+                items.append(self._pending.popleft())
+            if not items:
+                if closing:
+                    return
+                time.sleep(POLL_S)
+                continue
+            try:
+                self.handle(items)
+            except BaseException as exc:         # disk full etc.: the next put() reports it
+                self.error = exc
+                return
+
+    def stop_worker(self) -> None:
+        """Drain the queue and join the thread."""
+        self._closing = True
+        self._thread.join()
+
+
+class SampleLog(QueuedWorker):
+    """Log samples to ``path`` from a background thread (``maxsize`` queued at most): dicts, or
+    objects with a ``row()`` dict (a :class:`~armtwin.bridge.stream.Sample`, turned into its row on
+    the writer thread). ``truncate``: start the file afresh instead of appending to it."""
 
     def __init__(self, path, fmt: str | None = None, *, columns=SAMPLE_COLUMNS, maxsize: int = 4096,
                  truncate: bool = False):
@@ -96,33 +182,19 @@ class SampleLog:
         except OSError as exc:
             self._f.close()
             raise ArmtwinError(f"cannot write log {self.path}: {exc.strerror or exc}") from None
-        self.maxsize = int(maxsize)
-        self._pending: collections.deque = collections.deque()    # append / popleft are atomic
-        self._closing = False
-        self._thread = threading.Thread(target=self._run, name="sample-log", daemon=True)
-        self._thread.start()
         self.closed = False
+        self.start_worker(maxsize, "sample-log")
 
-    def _failure(self) -> LogWriteError:
+    def failure(self) -> LogWriteError:
         self._reported = True
         why = getattr(self.error, "strerror", None) or self.error
         return LogWriteError(f"writing log {self.path} failed ({why}); {self.flushed} samples were written "
                              f"before it, {self.written - self.flushed + self.dropped} were lost; the arm was "
                              "stopped (expected room on the device for the log)")
 
-    def put(self, sample: dict) -> bool:
-        """Queue one sample; False (and counted in ``dropped``) if the queue is full. Raises
-        :class:`LogWriteError` once the writer has failed."""
-        if self.error is not None:
-            self.dropped += 1
-            raise self._failure()
-        if len(self._pending) >= self.maxsize:
-            self.dropped += 1
-            return False
-        self._pending.append(sample)
-        return True
-
-    def _line(self, sample: dict) -> str:
+    def _line(self, sample) -> str:
+        if not isinstance(sample, dict):
+            sample = sample.row()
         if self.fmt == "jsonl":
             return json.dumps(json_safe(sample), separators=(",", ":"), allow_nan=False) + "\n"
         buf = io.StringIO()
@@ -154,24 +226,11 @@ class SampleLog:
             raise
         self._good += len(data)
 
-    def _run(self) -> None:
-        while True:
-            closing = self._closing              # read first: whatever was queued before is drained below
-            lines = []
-            while self._pending and len(lines) < 64:     # a few KB per write: what fits is kept
-                lines.append(self._line(self._pending.popleft()))
-            if not lines:
-                if closing:
-                    return
-                time.sleep(POLL_S)
-                continue
-            self.written += len(lines)
-            try:
-                self._write("".join(lines).encode("utf-8"))
-            except BaseException as exc:         # disk full etc.: the next put() reports it
-                self.error = exc
-                return
-            self.flushed += len(lines)
+    def handle(self, items: list) -> None:
+        lines = [self._line(item) for item in items]     # a few KB per write: what fits is kept
+        self.written += len(lines)
+        self._write("".join(lines).encode("utf-8"))
+        self.flushed += len(lines)
 
     def close(self) -> None:
         """Drain the queue, flush, fsync and close (idempotent). Raises :class:`LogWriteError`
@@ -179,8 +238,7 @@ class SampleLog:
         if self.closed:
             return
         self.closed = True
-        self._closing = True
-        self._thread.join()
+        self.stop_worker()
         try:
             os.fsync(self._f.fileno())
         except OSError as exc:
@@ -192,7 +250,7 @@ class SampleLog:
             except OSError as exc:
                 self.error = self.error or exc
         if self.error is not None and not self._reported:
-            raise self._failure()
+            raise self.failure()
 
     def __enter__(self):
         return self

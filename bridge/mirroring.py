@@ -1,5 +1,7 @@
 """Mirroring: read the arm's feedback at a fixed rate, set the twin, compute the twin's TCP and
-collision state, log every sample and hand it to subscribers (a live view, a status line).
+collision state, and publish every :class:`~armtwin.bridge.stream.Sample` on a
+:class:`~armtwin.bridge.stream.SampleBus` (logs, MCAP files, the live view and server, a status
+line: :mod:`armtwin.bridge.stream`).
 
 A sample whose feedback is missing, older than ``stale_after_s`` or frozen (its measurement
 time no longer advances) carries the flag ``stale``; non-finite joints carry ``non-finite``.
@@ -14,7 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import BridgeFault
-from .log import SampleLog
+from .sinks import TableSink
+from .stream import CollisionWatch, RunInfo, Sample, SampleBus, clock_epoch
 
 #: feedback older than this (s) is flagged ``stale`` (the safety layer's default limit)
 STALE_AFTER_S = 0.25
@@ -23,46 +26,61 @@ GIVE_UP_AFTER_S = 2.0
 
 
 class Sampler:
-    """Turns a joint state into a sample: sets the twin (clipped to its limits, flagged when
-    the feedback lies outside), twin TCP and collision, then logs it and calls ``on_sample``."""
+    """Turns a joint state into a :class:`Sample`: sets the twin (clipped to its limits, flagged
+    when the feedback lies outside), twin TCP, collision verdict and colliding pairs (and every
+    link's pose when ``links``, by default when a subscriber of ``bus`` wants them), then
+    publishes it on ``bus`` and calls ``on_sample``. ``epoch``: the Unix time at which the
+    backend's clock read 0 (:func:`~armtwin.bridge.stream.clock_epoch`); None anchors the first
+    sample's time to the wall clock."""
 
-    def __init__(self, twin, *, log: SampleLog | None = None, on_sample=None, check_collision: bool = True,
-                 stale_after_s: float = STALE_AFTER_S):
+    def __init__(self, twin, *, bus: SampleBus | None = None, on_sample=None, check_collision: bool = True,
+                 stale_after_s: float = STALE_AFTER_S, epoch: float | None = None, links: bool | None = None):
         self.twin = twin
         self.stale_after_s = float(stale_after_s)
         self.ps = twin.params
-        self.log = log
+        self.joint_names = tuple(self.ps.family.joint_names)
+        self.bus = bus
         self.on_sample = on_sample
         self.check_collision = check_collision
+        self.epoch = epoch
+        self.links = bool(bus.wants_links if links is None and bus is not None else links)
         self.twin_time = 0.0          # seconds spent updating the twin
         self.count = 0
 
-    def __call__(self, state, *, age: float, q_cmd=None) -> dict:
+    def __call__(self, state, *, age: float, q_cmd=None) -> Sample:
         t0 = time.perf_counter()
         q = np.asarray(state.q, dtype=float)
         flags = list(state.flags)
         if not state.valid or not age <= self.stale_after_s:
             flags.append("stale")
+        links, contacts = None, ()
         if np.all(np.isfinite(q)):
             q_twin = np.clip(q, self.ps.lower, self.ps.upper)
             if np.any(q_twin != q):
                 flags.append("outside-limits")
             self.twin.set_q(q_twin)
-            tcp = self.twin.tcp()
+            if self.links:
+                links = self.twin.link_poses()
+                tcp = links["tcp"][0].copy()
+            else:
+                tcp = self.twin.tcp()
             collision = self.twin.in_collision() if self.check_collision else False
+            if collision:
+                contacts = tuple(tuple(p) for p in self.twin.contacts())
         else:
             tcp, collision = np.full(3, np.nan), False
             flags.append("non-finite")
         self.twin_time += time.perf_counter() - t0
-        sample = {"t": float(state.t), "seq": int(state.seq), "valid": bool(state.valid), "age": float(age),
-                  "q1": float(q[0]), "q2": float(q[1]), "q3": float(q[2]),
-                  "x": float(tcp[0]), "y": float(tcp[1]), "z": float(tcp[2]),
-                  "collision": bool(collision), "flags": flags}
-        if q_cmd is not None:
-            sample["q_cmd"] = [float(v) for v in q_cmd]
+        if self.epoch is None:
+            self.epoch = time.time() - float(state.t) - max(float(age), 0.0)
+        sample = Sample(t=self.epoch + float(state.t), seq=int(state.seq), joint_names=self.joint_names, q=q.copy(),
+                        tcp=np.asarray(tcp, dtype=float), collision=bool(collision), valid=bool(state.valid),
+                        age=float(age), flags=tuple(flags),
+                        q_cmd=None if q_cmd is None else np.asarray(q_cmd, dtype=float).copy(), contacts=contacts,
+                        links=links, dq=None if state.dq is None else np.asarray(state.dq, dtype=float).copy())
         self.count += 1
-        if self.log is not None:
-            self.log.put(sample)
+        if self.bus is not None:
+            self.bus.publish(sample)
         if self.on_sample is not None:
             self.on_sample(sample)
         return sample
@@ -70,7 +88,10 @@ class Sampler:
 
 @dataclass
 class MirrorStats:
-    """What a mirror run did. ``cycle_s`` per-cycle work time (read + twin + log), wall seconds."""
+    """What a mirror run did. ``cycle_s`` per-cycle work time (read + twin + log), wall seconds;
+    ``dropped`` samples the sinks (logs, MCAP files) lost, ``drops`` every subscriber's by name;
+    ``collisions`` samples the twin found in collision and ``collision_onsets`` the samples where
+    a collision began."""
 
     samples: int = 0
     invalid: int = 0
@@ -79,7 +100,10 @@ class MirrorStats:
     duration_s: float = 0.0
     twin_s: float = 0.0
     cycle_s: list = field(default_factory=list)
-    last: dict | None = None
+    last: Sample | None = None
+    drops: dict = field(default_factory=dict)
+    collisions: int = 0
+    collision_onsets: list = field(default_factory=list)
 
     def summary(self) -> dict:
         c = np.asarray(self.cycle_s) if self.cycle_s else np.zeros(1)
@@ -87,31 +111,39 @@ class MirrorStats:
                 "overruns": self.overruns, "duration_s": self.duration_s,
                 "rate_hz": self.samples / self.duration_s if self.duration_s > 0 else 0.0,
                 "cycle_p50_ms": float(np.percentile(c, 50) * 1e3), "cycle_p99_ms": float(np.percentile(c, 99) * 1e3),
-                "twin_share": float(self.twin_s / max(float(np.sum(c)), 1e-12))}
+                "twin_share": float(self.twin_s / max(float(np.sum(c)), 1e-12)), "drops": dict(self.drops),
+                "collisions": self.collisions,
+                "collision_onsets": [{"t": s.t, "seq": s.seq, "q": s.q.tolist(), "contacts": [list(p) for p in s.contacts]}
+                                     for s in self.collision_onsets]}
 
 
-def status_text(sample: dict) -> str:
+def status_text(sample: Sample) -> str:
     """The one-line live status of a sample."""
-    flags = ",".join(sample["flags"]) or "-"
-    return (f"seq {sample['seq']:>7}  q=({sample['q1']:+.3f},{sample['q2']:+.3f},{sample['q3']:+.3f})  "
-            f"tcp=({sample['x']:+.3f},{sample['y']:+.3f},{sample['z']:+.3f}) m  age {max(sample['age'], 0.0) * 1e3:5.1f} ms  "
-            f"{'COLLISION' if sample['collision'] else 'clear'}  {'ok' if sample['valid'] else 'NO FEEDBACK'}  {flags}")
+    flags = ",".join(sample.flags) or "-"
+    q = ",".join(f"{v:+.3f}" for v in sample.q)
+    x, y, z = sample.tcp
+    return (f"seq {sample.seq:>7}  q=({q})  tcp=({x:+.3f},{y:+.3f},{z:+.3f}) m  age {max(sample.age, 0.0) * 1e3:5.1f} ms  "
+            f"{'COLLISION' if sample.collision else 'clear'}  {'ok' if sample.valid else 'NO FEEDBACK'}  {flags}")
 
 
 def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | None = None,
            log_path=None, on_sample=None, log_format: str | None = None, max_samples: int | None = None,
            check_collision: bool = True, status=None, status_every_s: float = 0.1,
            stale_after_s: float = STALE_AFTER_S, give_up_after_s: float | None = GIVE_UP_AFTER_S,
-           log_truncate: bool = False) -> MirrorStats:
+           log_truncate: bool = False, bus: SampleBus | None = None, command: str = "mirror") -> MirrorStats:
     """Mirror ``backend`` onto ``twin`` at ``rate_hz`` (None: as fast as possible) for
-    ``duration_s`` of the backend's clock (None: until Ctrl-C or a fault).
+    ``duration_s`` of the backend's clock (None: until Ctrl-C, a fault, or the end of a replayed
+    recording).
 
-    ``on_sample(sample)`` is called from the loop and must not block. ``status(text)`` gets
-    a status line at most every ``status_every_s``. Samples older than ``stale_after_s`` are
-    flagged ``stale``; ``give_up_after_s`` without a fresh one raises ``BridgeFault('timeout')``
-    (None: never). A fault from the backend (disconnect, firmware reboot) or the log (a full
-    disk) ends the loop and is re-raised; on any exit (Ctrl-C and SIGTERM included) the arm is
-    stopped first, then the log is drained and closed.
+    Every sample goes to ``bus`` (its sinks and subscribers; opened here with the run's
+    :class:`~armtwin.bridge.stream.RunInfo` and closed on the way out) and to a log at
+    ``log_path`` (a shorthand for a CSV or JSON-lines sink). ``on_sample(sample)`` is called
+    from the loop and must not block. ``status(text)`` gets a status line at most every
+    ``status_every_s``, from its own thread. Samples older than ``stale_after_s`` are flagged
+    ``stale``; ``give_up_after_s`` without a fresh one raises ``BridgeFault('timeout')`` (None:
+    never). A fault from the backend (disconnect, firmware reboot) or a sink (a full disk) ends
+    the loop and is re-raised; on any exit (Ctrl-C and SIGTERM included) the arm is stopped
+    first, then every sink is drained and closed.
     """
     if rate_hz is not None and not rate_hz > 0:
         raise BridgeFault("command", f"rate_hz must be > 0; got {rate_hz}")
@@ -120,15 +152,32 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
                                      f"{give_up_after_s}")
     if not getattr(backend, "connected", True):
         backend.connect()
-    log = SampleLog(log_path, log_format, truncate=log_truncate) if log_path else None
-    sampler = Sampler(twin, log=log, on_sample=on_sample, check_collision=check_collision,
-                      stale_after_s=stale_after_s)
-    stats = MirrorStats()
-    period = 1.0 / rate_hz if rate_hz else 0.0
+    bus = bus if bus is not None else SampleBus()
+    if log_path:
+        bus.subscribe(TableSink(log_path, truncate=log_truncate, fmt=log_format))
+    watch = bus.subscribe(CollisionWatch())
+    if status is not None:
+        last = [-1e18]
+
+        def show(s: Sample) -> None:
+            if s.t - last[0] >= status_every_s:
+                last[0] = s.t
+                status(status_text(s))
+
+        bus.subscribe(show, name="status", latest=True)
+    epoch = clock_epoch(backend)
     clock, sleep = backend.clock, backend.sleep
     t_start = clock()
+    try:
+        bus.open(RunInfo.from_twin(twin, command, start_unix=epoch + t_start))
+    except BaseException:
+        backend.stop()
+        raise
+    sampler = Sampler(twin, bus=bus, on_sample=on_sample, check_collision=check_collision,
+                      stale_after_s=stale_after_s, epoch=epoch)
+    stats = MirrorStats()
+    period = 1.0 / rate_hz if rate_hz else 0.0
     next_t = t_start
-    last_status = -1e9
     last_fresh = t_start
     try:
         while True:
@@ -136,7 +185,7 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
             state = backend.read()
             now = clock()
             sample = sampler(state, age=state.age(now))
-            if "stale" not in sample["flags"] and "non-finite" not in sample["flags"]:
+            if "stale" not in sample.flags and "non-finite" not in sample.flags:
                 last_fresh = now
             elif give_up_after_s is not None and now - last_fresh > give_up_after_s:
                 stats.samples += 1
@@ -148,12 +197,11 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
             stats.samples += 1
             stats.invalid += 0 if state.valid else 1
             stats.last = sample
-            if status is not None and now - last_status >= status_every_s:
-                status(status_text(sample))
-                last_status = now
             if max_samples is not None and stats.samples >= max_samples:
                 break
             if duration_s is not None and clock() - t_start >= duration_s - 1e-9:
+                break
+            if getattr(backend, "finished", False):      # a replayed recording has no more samples
                 break
             if period:
                 next_t += period
@@ -171,7 +219,10 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
             pass
         stats.duration_s = clock() - t_start
         stats.twin_s = sampler.twin_time
-        if log is not None:
-            log.close()
-            stats.dropped = log.dropped
+        try:
+            bus.close()
+        finally:
+            stats.drops = bus.drops()
+            stats.dropped = sum(int(getattr(s, "dropped", 0)) for s in bus.subscribers if hasattr(s, "path"))
+            stats.collisions, stats.collision_onsets = watch.samples, list(watch.onsets)
     return stats

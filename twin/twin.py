@@ -216,6 +216,20 @@ class Twin:
         c, rid = self.client, self.robot_id
         return np.array([pb.getAABB(rid, i, physicsClientId=c) for i in sorted(self.link_name)], dtype=float)
 
+    def link_poses(self, q=None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """World (= base frame) pose of every link's URDF frame, base first: name -> (xyz (3,),
+        quaternion x, y, z, w (4,)). The root link is the world frame; ``parent_of`` gives the tree
+        (what a ROS ``/tf`` of the arm publishes)."""
+        self._maybe_set(q)
+        c, rid = self.client, self.robot_id
+        order = sorted(self.link_name)
+        joints = [i for i in order if i >= 0]
+        states = pb.getLinkStates(rid, joints, computeForwardKinematics=1, physicsClientId=c) if joints else []
+        out = {self.link_name[-1]: (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))}
+        for i, st in zip(joints, states):
+            out[self.link_name[i]] = (np.array(st[4], dtype=float), np.array(st[5], dtype=float))
+        return out
+
     def obstacle_bounds(self) -> np.ndarray:
         """(K, 2, 3): the axis-aligned box (min, max) of every obstacle of the scene (not the table)."""
         boxes = [pb.getAABB(bid, -1, physicsClientId=self.client) for name, bid in self.obstacle_ids.items()
