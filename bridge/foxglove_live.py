@@ -37,16 +37,17 @@ def import_foxglove():
 
 class LiveSink(QueuedWorker):
     """A Foxglove WebSocket server on ``127.0.0.1:port`` (0: any free port; :attr:`port` tells
-    which) serving the stream."""
+    which) serving the stream; ``announce(url)`` is called once it listens."""
 
     wants_links = True
 
-    def __init__(self, port: int = DEFAULT_PORT, *, maxsize: int = 1024, name: str = "armtwin"):
+    def __init__(self, port: int = DEFAULT_PORT, *, maxsize: int = 1024, name: str = "armtwin", announce=None):
         if not 0 <= int(port) <= 65535:
             raise ArmtwinError(f"the Foxglove port must be 0..65535 (0 = any free port); got {port}")
         self.requested_port = int(port)
         self.port: int | None = None
         self.server_name = name
+        self.announce = announce
         self.name = f"foxglove:{port}"
         self.maxsize = int(maxsize)
         self.dropped = 0
@@ -89,6 +90,8 @@ class LiveSink(QueuedWorker):
         self._resender = threading.Thread(target=self._resend_loop, name="foxglove-resend", daemon=True)
         self._resender.start()
         self.start_worker(self.maxsize, "foxglove-live")
+        if self.announce is not None:
+            self.announce(self.url)
 
     def _log(self, messages) -> None:
         for topic, data, ns in messages:

@@ -291,22 +291,28 @@ class ManualArm:
 
 
 def measure(arm, poses_q, out_csv, *, tcp_source, settle_tol: "float | np.ndarray" = 0.005, timeout_s: float = 20.0,
-            average: int = 5, on_row=None) -> dict:
+            average: int = 5, on_row=None, on_observation=None, unix_time=None) -> dict:
     """Measure ``poses_q`` (N, 3) with ``arm`` (a :class:`SafeArm` or :class:`ManualArm`),
     appending rows to ``out_csv`` (a path, or a :class:`MeasurementFile` the caller holds). An
     existing file is continued: its rows must be the first poses done (see
     :meth:`MeasurementFile.check_poses`). ``average`` valid joint reads after settling are
-    averaged. Returns ``{"done": rows already there, "new": rows written, "total": ...}``."""
+    averaged. Returns ``{"done": rows already there, "new": rows written, "total": ...}``.
+    ``on_observation(obs)`` gets each row as an :class:`~armtwin.bridge.stream.Observation` (in
+    memory, for the stream and identification); ``unix_time()`` gives the row's ``t`` (default the
+    wall clock; a stream's :meth:`~armtwin.bridge.feed.StreamFeed.unix_time` keeps one time base)."""
     poses = np.asarray(poses_q, dtype=float)
     if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) == 0:
         raise ArmtwinError(f"poses must have shape (N, 3) with N >= 1; got {poses.shape}")
     if isinstance(out_csv, MeasurementFile):
-        return _measure_into(arm, poses, out_csv, tcp_source, settle_tol, timeout_s, average, on_row)
+        return _measure_into(arm, poses, out_csv, tcp_source, settle_tol, timeout_s, average, on_row, on_observation,
+                             unix_time)
     with MeasurementFile(out_csv) as mf:
-        return _measure_into(arm, poses, mf, tcp_source, settle_tol, timeout_s, average, on_row)
+        return _measure_into(arm, poses, mf, tcp_source, settle_tol, timeout_s, average, on_row, on_observation,
+                             unix_time)
 
 
-def _measure_into(arm, poses, mf: MeasurementFile, tcp_source, settle_tol, timeout_s, average, on_row) -> dict:
+def _measure_into(arm, poses, mf: MeasurementFile, tcp_source, settle_tol, timeout_s, average, on_row,
+                  on_observation=None, unix_time=None) -> dict:
     ps = getattr(arm, "ps", None)
     tol = resume_tolerance(ps, settle_tol) if ps is not None else np.full(3, max(0.05, 5.0 * settle_tol))
     done = mf.check_poses(poses, tol)
@@ -321,8 +327,14 @@ def _measure_into(arm, poses, mf: MeasurementFile, tcp_source, settle_tol, timeo
                 qs.append(s.q)
         q = np.mean(qs, axis=0)
         xyz = _xyz(tcp_source(q), f"TCP source at pose {i + 1}")
-        mf.append([*q, *xyz, time.time()])
+        t = float(unix_time() if unix_time is not None else time.time())
+        mf.append([*q, *xyz, t])
         new += 1
         if on_row is not None:
             on_row(i, q, xyz)
+        if on_observation is not None:
+            from .stream import Observation
+
+            names = tuple(ps.family.joint_names) if ps is not None else tuple(f"q{j + 1}" for j in range(len(q)))
+            on_observation(Observation(t=t, joint_names=names, q=np.asarray(q, dtype=float), tcp=xyz, index=i))
     return {"done": done, "new": new, "total": done + new}

@@ -30,8 +30,14 @@ def _makeblock(ps, *, true_ps=None, scene=None, port=None, **options):
     return MakeblockBackend(ps, port, **options)
 
 
+def _replay(ps, *, true_ps=None, scene=None, port=None, log=None, **options):
+    from .replay import ReplayBackend
+
+    return ReplayBackend(ps, log, **options)
+
+
 #: backend name -> factory ``f(ps, *, true_ps, scene, port, **options) -> Backend`` (not connected)
-BACKENDS: dict[str, Callable[..., Any]] = {"sim": _sim, "hebi": _hebi, "makeblock": _makeblock}
+BACKENDS: dict[str, Callable[..., Any]] = {"sim": _sim, "hebi": _hebi, "makeblock": _makeblock, "replay": _replay}
 
 
 def register_backend(name: str, factory: Callable[..., Any] | str) -> None:
@@ -54,7 +60,8 @@ def open_backend(name: str, ps, *, true_ps=None, scene=None, port=None, **option
     (default ``ps``) in ``scene``; ``options`` go to ``SimBackend``.
     ``hebi``: :class:`~armtwin.bridge.hebi_backend.HebiBackend` (options ``family``, ``names``,
     ``group``, ...). ``makeblock``: :class:`~armtwin.bridge.makeblock.MakeblockBackend` on
-    ``port`` (required).
+    ``port`` (required). ``replay``: :class:`~armtwin.bridge.replay.ReplayBackend` of the recording
+    ``log`` (options ``topic``, ``realtime``, ``speed``).
     """
     factory = BACKENDS.get(name)
     if factory is None:

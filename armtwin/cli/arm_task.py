@@ -14,28 +14,30 @@ def add_gripper_arg(p) -> None:
                    "backend simulates its gripper, a Makeblock board without this option is asked itself")
 
 
-def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, sampler=None) -> dict:
+def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, view=None,
+               command: str = "pick-place") -> dict:
     """Open the backend of ``args`` and its gripper, drive ``path_q`` with the gripper ``events``
-    through the safety layer (every cycle handed to ``sampler``, a mirror
-    :class:`~armtwin.bridge.mirroring.Sampler`, when given); the report of
-    :func:`~armtwin.workflows.pick_place.run_task` plus the backend's name (and, on the simulated
-    arm, where the object ended up)."""
+    through the safety layer (every cycle on the stream of ``args``' outputs, live server and
+    ``view``, when any); the report of :func:`~armtwin.workflows.pick_place.run_task` plus the
+    backend's name (and, on the simulated arm, where the object ended up)."""
     from armtwin.bridge import SafeArm, SimGripper, open_gripper
     from armtwin.twin import Twin
     from armtwin.workflows.pick_place import run_task, split_at_events
     from armtwin.workflows.travel import settle_tolerance
 
-    from .hil import backend_from_args
+    from .hil import backend_from_args, stream_feed, stream_outputs
 
     backend = backend_from_args(args, ps, scene)
     sim = args.backend == "sim"
+    streaming = bool(stream_outputs(args)) or getattr(args, "foxglove", None) is not None or view is not None
+    feed = None
     with Twin(ps, scene) as twin, backend:
         gripper = open_gripper(backend, port=getattr(args, "gripper_port", None),
                                objects=[pick] if sim and pick is not None else None)
         gripper.connect()
-        on_sample = None if sampler is None else \
-            (lambda s, q: sampler(s, age=s.age(backend.clock()), q_cmd=q))
         try:
+            feed = stream_feed(args, ps, scene, backend, command, view) if streaming else None
+            on_sample = None if feed is None else feed.on_state
             arm = SafeArm(backend, twin)
             report = run_task(arm, gripper, split_at_events(path_q, events), held_radius=held_radius, pick=pick,
                               place=place, measure_tcp=backend.true_tcp if sim else None,
@@ -44,5 +46,8 @@ def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place
                 report["object_final_m"] = [float(v) for v in np.asarray(gripper.object_positions()[0])]
         finally:
             gripper.close()
+            if feed is not None:
+                feed.close()
+                feed.sampler.twin.close()
     report["backend"] = args.backend
     return report

@@ -6,8 +6,8 @@ import sys
 import numpy as np
 
 from armtwin.cli.common import (add_force_arg, add_robot_args, add_scene_arg, check_output, finite_float,
-                                interrupted_status, nonnegative_float, positive_float, positive_int, require_file,
-                                robot_from_args, scene_from_args, seed_int)
+                                interrupted_status, nonnegative_float, port_int, positive_float, positive_int,
+                                require_file, robot_from_args, scene_from_args, seed_int)
 from armtwin.values import fmt_vec
 from armtwin.errors import ArmtwinError
 from armtwin.urdf import apply_overrides, load_robot
@@ -17,8 +17,9 @@ PLAN_BINS = 24
 
 
 def _add_backend_args(p) -> None:
-    p.add_argument("--backend", choices=("sim", "hebi", "makeblock"), default="sim",
-                   help="the arm: sim (a simulated true robot), hebi (hebi-py) or makeblock (serial)")
+    p.add_argument("--backend", choices=("sim", "hebi", "makeblock", "replay"), default="sim",
+                   help="the arm: sim (a simulated true robot), hebi (hebi-py), makeblock (serial) or replay (a "
+                   "recorded run, --log FILE)")
     p.add_argument("--port", metavar="DEV", help="serial port of the makeblock board (e.g. /dev/ttyUSB0)")
     p.add_argument("--true-set", dest="true_set", action="append", default=[], metavar="NAME=VALUE",
                    help="sim: make the true robot differ from ROBOT, e.g. l3=0.27 (repeatable)")
@@ -28,7 +29,10 @@ def _add_backend_args(p) -> None:
                    help="sim: TCP measurement noise (std)")
     p.add_argument("--latency", type=nonnegative_float, default=0.0, metavar="S", help="sim: feedback latency")
     p.add_argument("--seed", type=seed_int, default=None, help="sim: random seed (>= 0)")
-    p.add_argument("--fast", action="store_true", help="sim: virtual clock (faster than real time)")
+    p.add_argument("--fast", action="store_true",
+                   help="sim: virtual clock (faster than real time); replay: every recorded sample once, at once")
+    p.add_argument("--joint-topic", default="/joint_states", metavar="TOPIC",
+                   help="replay: the sensor_msgs/msg/JointState topic of an MCAP file or bag (default /joint_states)")
     p.add_argument("--family", default="Arm", help="hebi: module family (default Arm)")
     p.add_argument("--names", default="J1_base,J2_shoulder,J3_elbow",
                    help="hebi: module names base to tip, comma separated")
@@ -37,13 +41,71 @@ def _add_backend_args(p) -> None:
                    "follow the commands at once; try the HEBI path without an arm)")
 
 
+def add_stream_args(p, *, output: bool = True, live: bool = True) -> None:
+    """Where the samples go: ``-o/--output FILE`` (repeatable; .csv, .jsonl or .mcap by the
+    extension), ``--log FILE`` (the same, or with ``--backend replay`` the recording to replay) and
+    ``--foxglove [PORT]`` (a live Foxglove WebSocket server on 127.0.0.1)."""
+    if output:
+        p.add_argument("-o", "--output", dest="outputs", action="append", default=[], metavar="FILE",
+                       help="write every sample to FILE: .csv, .jsonl (line-delimited JSON) or .mcap (Foxglove, ROS 2 "
+                       "tools; armtwin[ros]); repeatable (-o run.csv -o run.mcap)")
+    p.add_argument("--log", action="append", default=[], metavar="FILE",
+                   help="with --backend replay: the recorded run to replay (an armtwin .csv/.jsonl/.mcap log or a ROS 2 "
+                   "bag); otherwise a sample log like -o (repeatable)")
+    if live:
+        p.add_argument("--foxglove", nargs="?", const=8765, default=None, type=port_int, metavar="PORT",
+                       help="serve the stream live to Foxglove on ws://127.0.0.1:PORT (default 8765; 0 = any free "
+                       "port; armtwin[ros])")
+
+
+def stream_outputs(args) -> list[str]:
+    """The sample outputs of a command: ``-o`` and, unless the backend replays it, ``--log``."""
+    logs = [] if getattr(args, "backend", None) == "replay" else list(getattr(args, "log", None) or [])
+    return list(getattr(args, "outputs", None) or []) + logs
+
+
+def check_stream_outputs(args, *inputs) -> list[str]:
+    """Check every output before any work (an existing file only with --force; never an input)."""
+    from armtwin.bridge.sinks import sink_format
+
+    outs = stream_outputs(args)
+    recording = _recording(args) if getattr(args, "backend", None) == "replay" else None
+    for path in outs:
+        fmt = sink_format(path)
+        check_output(args, path, *inputs, recording, what="MCAP file" if fmt == "mcap" else "log",
+                     stream=fmt != "mcap")
+    return outs
+
+
+def _recording(args) -> str:
+    logs = list(getattr(args, "log", None) or [])
+    if len(logs) != 1:
+        raise ArmtwinError(f"--backend replay needs one recording: --log FILE (an armtwin .csv/.jsonl/.mcap log or a "
+                           f"ROS 2 bag); got {len(logs)}")
+    return logs[0]
+
+
+def stream_bus(args, view=None):
+    """The bus of a command's outputs (checked by :func:`check_stream_outputs`), its live server
+    and its view."""
+    from armtwin.bridge.feed import stream_bus as make
+
+    bus = make(stream_outputs(args), truncate=bool(getattr(args, "force", False)),
+               foxglove_port=getattr(args, "foxglove", None),
+               announce=lambda url: sys.stderr.write(f"foxglove: {url} (in Foxglove: Open connection -> Foxglove "
+                                                     "WebSocket)\n"))
+    if view is not None:
+        bus.subscribe(_view_feed(view), inline=True, name="view")
+    return bus
+
+
 def register(sub) -> None:
     p = sub.add_parser("mirror", help="mirror a real (or simulated) arm onto the twin, logging every sample")
     add_robot_args(p)
     add_scene_arg(p)
     _add_backend_args(p)
     p.add_argument("--rate", type=positive_float, default=100.0, metavar="HZ", help="loop rate (default 100)")
-    p.add_argument("--log", metavar="FILE", help="log file: .csv or .jsonl (line-delimited JSON)")
+    add_stream_args(p)
     add_force_arg(p, "an existing log (it is started afresh)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     p.add_argument("--view", action="store_true", help="open a live 3D view (needs armtwin[view])")
@@ -57,7 +119,11 @@ def register(sub) -> None:
     add_robot_args(p)
     add_scene_arg(p)
     _add_backend_args(p)
-    p.add_argument("-o", "--output", required=True, metavar="CSV", help="measurement file (appended, never truncated)")
+    p.add_argument("-o", "--output", dest="outputs", action="append", required=True, metavar="FILE",
+                   help="the measurement file (.csv: appended, never truncated); more -o (.mcap, .jsonl) record "
+                   "the motions and the measurements as a stream")
+    add_stream_args(p, output=False)
+    add_force_arg(p, "an existing stream output (.mcap, .jsonl; the measurement CSV is always continued)")
     p.add_argument("--poses", metavar="CSV", help="poses q1,q2,q3 per line (e.g. from suggest-poses); default: typed")
     p.add_argument("--tcp", default=None, metavar="SOURCE",
                    help="where TCP positions come from: 'sim' (default with --backend sim), 'prompt' (typed), "
@@ -83,7 +149,7 @@ def register(sub) -> None:
     from .arm_task import add_gripper_arg
 
     add_gripper_arg(p)
-    p.add_argument("--log", metavar="FILE", help="log every cycle (.csv or .jsonl)")
+    add_stream_args(p)
     add_force_arg(p, "an existing log (it is started afresh)")
     p.add_argument("--settle-tol", type=positive_float, default=0.01, metavar="RAD", help="settling tolerance")
     p.add_argument("--view", action="store_true",
@@ -111,6 +177,10 @@ def _backend(args, ps, scene):
 
     if args.imitation and args.backend != "hebi":
         raise ArmtwinError(f"--imitation only applies to --backend hebi; got --backend {args.backend}")
+    if args.backend == "replay":
+        if args.true_set:
+            raise ArmtwinError("--true-set only applies to --backend sim")
+        return open_backend("replay", ps, log=_recording(args), topic=args.joint_topic, realtime=not args.fast)
     if args.backend == "sim":
         true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
         return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
@@ -137,10 +207,12 @@ def _view_feed(view):
     collision state, the bridge's status and a ghost of the last commanded target."""
 
     def on_sample(s):
-        view.set_q([s["q1"], s["q2"], s["q3"]], s["collision"])
-        view.set_status(f"seq {s['seq']}  age {max(s['age'], 0.0) * 1e3:.1f} ms  {','.join(s['flags']) or 'ok'}")
-        if "q_cmd" in s:
-            view.set_ghost(s["q_cmd"])
+        if not hasattr(s, "q"):              # an observation
+            return
+        view.set_q(s.q, s.collision)
+        view.set_status(f"seq {s.seq}  age {max(s.age, 0.0) * 1e3:.1f} ms  {','.join(s.flags) or 'ok'}")
+        if s.q_cmd is not None:
+            view.set_ghost(s.q_cmd)
 
     return on_sample
 
@@ -160,19 +232,18 @@ def cmd_mirror(args) -> int:
     from armtwin.bridge import mirror
     from armtwin.twin import Twin
 
-    check_output(args, args.log, what="log", stream=True)
+    check_stream_outputs(args)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     view = _view(ps, scene) if args.view else None
     backend = _backend(args, ps, scene)
     status = None if args.quiet else _status_printer()
-    on_sample = _view_feed(view) if view is not None else None
     stats = None
     try:
+        bus = stream_bus(args, view)
         with Twin(ps, scene) as twin, backend:
             try:
-                stats = mirror(backend, twin, rate_hz=args.rate, duration_s=args.duration, log_path=args.log,
-                               on_sample=on_sample, status=status, log_truncate=args.force)
+                stats = mirror(backend, twin, rate_hz=args.rate, duration_s=args.duration, bus=bus, status=status)
             except KeyboardInterrupt as exc:
                 # Ctrl-C, SIGTERM or SIGHUP: mirror() already stopped the arm and closed the log
                 sys.stderr.write(f"\narmtwin: {'interrupted' if interrupted_status(exc) == 130 else 'terminated'}; "
@@ -187,7 +258,23 @@ def cmd_mirror(args) -> int:
     print(f"mirrored {s['samples']} samples in {s['duration_s']:.2f} s ({s['rate_hz']:.1f} Hz); "
           f"invalid {s['invalid']}, overruns {s['overruns']}, log drops {s['dropped']}; "
           f"cycle p50 {s['cycle_p50_ms']:.3f} ms, p99 {s['cycle_p99_ms']:.3f} ms")
+    _print_collisions(stats)
     return 0
+
+
+def _print_collisions(stats) -> None:
+    """The twin's verdict over the run: where each collision began (recorded stamps on a replay)."""
+    from armtwin.bridge.stream import utc_text
+
+    if not stats.collisions:
+        print("twin verdict: no collision")
+        return
+    print(f"twin verdict: {stats.collisions} samples in collision, {len(stats.collision_onsets)} collisions")
+    for s in stats.collision_onsets[:20]:
+        pairs = ", ".join(f"{a}-{b}" for a, b in s.contacts) or "?"
+        print(f"  collision at {utc_text(s.t)} (t={s.t:.6f}, seq {s.seq}): {pairs} at q={fmt_vec(s.q)}")
+    if len(stats.collision_onsets) > 20:
+        print(f"  ... and {len(stats.collision_onsets) - 20} more")
 
 
 def cmd_measure(args) -> int:
@@ -195,10 +282,20 @@ def cmd_measure(args) -> int:
     from armtwin.twin import Twin
     from armtwin.workflows.measure_campaign import read_poses, run_campaign, tcp_source_for, typed_poses
 
+    if args.backend == "replay":
+        raise ArmtwinError("measure moves the arm; a replayed recording cannot be commanded (use identify ROBOT "
+                           "FILE --tcp-topic TOPIC to take the poses of a recording)")
+    tables = [o for o in args.outputs if o.lower().endswith(".csv")]
+    if len(tables) != 1:
+        raise ArmtwinError(f"measure writes one measurement CSV (-o FILE.csv); got {len(tables)} .csv outputs "
+                           "(record the stream with -o FILE.mcap or -o FILE.jsonl)")
+    output = tables[0]
+    args.outputs = [o for o in args.outputs if o is not output]
     tcp_file = args.tcp if args.tcp not in (None, "sim", "prompt", "-") else None
     # an existing file is continued (resumed), but never one of the inputs
-    check_output_path(args.output, force=True, inputs=(args.robot, args.scene, args.poses, tcp_file),
+    check_output_path(output, force=True, inputs=(args.robot, args.scene, args.poses, tcp_file),
                       what="measurement file")
+    streams = check_stream_outputs(args, args.poses, tcp_file, output)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     poses = read_poses(args.poses) if args.poses else typed_poses()
@@ -209,27 +306,48 @@ def cmd_measure(args) -> int:
 
     with Twin(ps, scene) as twin:
         table = None if args.manual else _plan_table(args, twin)
-        result = run_campaign(backend, twin, poses, args.output, manual=args.manual, settle_tol=args.settle_tol,
-                              table=table,
-                              tcp_source=lambda done: tcp_source_for(args.tcp, args.backend, backend, done),
-                              on_row=on_row, log=lambda text: sys.stderr.write(text + "\n"))
+        feed = _feed(args, ps, scene, backend, "measure") if streams or args.foxglove is not None else None
+        try:
+            result = run_campaign(backend, twin, poses, output, manual=args.manual, settle_tol=args.settle_tol,
+                                  table=table,
+                                  tcp_source=lambda done: tcp_source_for(args.tcp, args.backend, backend, done),
+                                  on_row=on_row, log=lambda text: sys.stderr.write(text + "\n"), feed=feed)
+        finally:
+            if feed is not None:
+                feed.close()
+                feed.sampler.twin.close()
     if result["new"] == 0 and result["done"] >= len(poses):
-        print(f"{args.output} already holds {result['done']} rows for {len(poses)} poses; nothing to do")
+        print(f"{output} already holds {result['done']} rows for {len(poses)} poses; nothing to do")
     else:
-        print(f"wrote {result['new']} rows to {args.output} ({result['total']} in total)")
+        print(f"wrote {result['new']} rows to {output} ({result['total']} in total)")
+    for path in streams:
+        print(f"wrote {path}")
     return 0
+
+
+def _feed(args, ps, scene, backend, command: str, view=None):
+    """A :class:`~armtwin.bridge.feed.StreamFeed` of the command's outputs on a twin of its own."""
+    from armtwin.bridge.feed import StreamFeed
+    from armtwin.twin import Twin
+
+    twin = Twin(ps, scene)           # mirroring must not disturb the safety twin
+    try:
+        return StreamFeed(stream_bus(args, view), twin, backend, command)
+    except BaseException:
+        twin.close()
+        raise
 
 
 def cmd_execute(args) -> int:
     from armtwin.bridge import SafeArm, execute_path
-    from armtwin.bridge.log import SampleLog
-    from armtwin.bridge.mirroring import Sampler
     from armtwin.twin import Twin
 
     from armtwin.workflows.rollout import load_path
 
     require_file(args.policy, "policy file")
-    check_output(args, args.log, args.policy, what="log", stream=True)
+    if args.backend == "replay":
+        raise ArmtwinError("execute commands the arm; a replayed recording cannot be commanded (mirror replays it)")
+    check_stream_outputs(args, args.policy)
     loaded = load_path(args.policy, args.start)
     path_q, stored_robot, stored_scene, goal = loaded.path_q, loaded.robot, loaded.scene, loaded.goal
     robot = args.robot or stored_robot
@@ -246,24 +364,23 @@ def cmd_execute(args) -> int:
     if loaded.gripper:
         return _execute_task(args, ps, scene, loaded, goal)
     backend = _backend(args, ps, scene)
-    log = SampleLog(args.log, truncate=args.force) if args.log else None
     view = _view(ps, scene) if args.view else None
     if view is not None and goal is not None:
         view.add_point("goal", goal, 0.0)
+    feed = None
     try:
         with Twin(ps, scene) as twin, backend:
-            view_twin = Twin(ps, scene)          # mirroring must not disturb the safety twin
-            try:
-                sampler = Sampler(view_twin, log=log, on_sample=_view_feed(view) if view is not None else None)
-                arm = SafeArm(backend, twin)
-                measure_tcp = backend.measure_tcp if args.backend == "sim" else None
-                report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
-                                      on_sample=lambda s, q: sampler(s, age=s.age(backend.clock()), q_cmd=q))
-            finally:
-                view_twin.close()
+            feed = _feed(args, ps, scene, backend, "execute", view)
+            arm = SafeArm(backend, twin)
+            measure_tcp = backend.measure_tcp if args.backend == "sim" else None
+            report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
+                                  on_sample=feed.on_state)
+            if report.measured_tcp is not None:
+                feed.observe(report.final_q, report.measured_tcp)
     finally:
-        if log is not None:
-            log.close()
+        if feed is not None:
+            feed.close()
+            feed.sampler.twin.close()
         if view is not None:
             view.close()
     print(f"executed {len(path_q)} path points in {report.duration_s:.2f} s ({report.cycles} cycles)")
@@ -281,30 +398,17 @@ def cmd_execute(args) -> int:
 
 def _execute_task(args, ps, scene, loaded, goal) -> int:
     """A task file from ``pick-place -o``: the path with its gripper actions, on the arm."""
-    from armtwin.bridge.log import SampleLog
-    from armtwin.bridge.mirroring import Sampler
-    from armtwin.twin import Twin
-
     from .arm_task import run_on_arm
 
-    log = SampleLog(args.log) if args.log else None
     view = _view(ps, scene) if args.view else None
     if view is not None:
         for name, xyz in (("pick", loaded.pick), ("place", loaded.place)):
             if xyz is not None:
                 view.add_point(name, xyz, 0.0)
-    feeding = log is not None or view is not None
-    log_twin = Twin(ps, scene) if feeding else None     # mirroring must not disturb the safety twin
     try:
-        sampler = None if log_twin is None else \
-            Sampler(log_twin, log=log, on_sample=_view_feed(view) if view is not None else None)
         r = run_on_arm(args, ps, scene, loaded.path_q, loaded.gripper, held_radius=loaded.held_radius,
-                       pick=loaded.pick, place=loaded.place, sampler=sampler)
+                       pick=loaded.pick, place=loaded.place, view=view, command="execute")
     finally:
-        if log is not None:
-            log.close()
-        if log_twin is not None:
-            log_twin.close()
         if view is not None:
             view.close()
     print(f"executed {len(loaded.path_q)} path points and {len(r['gripper'])} gripper actions in {r['seconds']:.2f} s")
@@ -319,4 +423,4 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
 
 
 #: for the other command groups (pick-place on an arm)
-add_backend_args, backend_from_args = _add_backend_args, _backend
+add_backend_args, backend_from_args, stream_feed = _add_backend_args, _backend, _feed

@@ -12,7 +12,8 @@ from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
 
 from .common import (add_command, add_force_arg, check_grid_cost, check_output, finite_float, int_range,
-                     positive_int, print_json, require_file, robot_from_args, scene_from_args, seed_int)
+                     nonnegative_float, positive_int, print_json, require_file, robot_from_args, scene_from_args,
+                     seed_int)
 
 
 def register(sub) -> None:
@@ -23,7 +24,16 @@ def register(sub) -> None:
         "needs --zero-x), lstsq (default; weighted linear least squares with standard errors), "
         "nonlinear (lengths plus joint zero offsets). A joint value outside the robot's limits is "
         "an error. Nothing is written when the fit fails.")
-    p.add_argument("measurements", metavar="MEASUREMENTS.csv", help="measurement CSV file")
+    p.add_argument("measurements", metavar="MEASUREMENTS",
+                   help="measurement CSV file, or a recording (.mcap, a ROS 2 bag folder or .db3) with --tcp-topic")
+    p.add_argument("--tcp-topic", metavar="TOPIC",
+                   help="recording: the topic of TCP measurements (geometry_msgs PointStamped, PoseStamped, "
+                   "PoseWithCovarianceStamped or TransformStamped), e.g. /tracker/pose or /armtwin/tcp_measured")
+    p.add_argument("--joint-topic", default="/joint_states", metavar="TOPIC",
+                   help="recording: the sensor_msgs/msg/JointState topic (default /joint_states)")
+    p.add_argument("--time-tolerance", type=nonnegative_float, default=None, metavar="S",
+                   help="recording: how far apart in time a TCP measurement and its joint state may be (default "
+                   "0.02 s)")
     p.add_argument("--zero-x", type=finite_float, metavar="METRES",
                    help="TCP_x measured at the all-zero joint state (m)")
     p.add_argument("--method", choices=("per-point", "lstsq", "nonlinear"), default="lstsq",
@@ -95,8 +105,33 @@ def _table(res, names) -> str:
     return out.getvalue()
 
 
+def _measurements(args, ps):
+    """The poses to identify from: a measurement CSV, or a recording's TCP topic matched with its
+    joint states (the match reported on stderr)."""
+    from armtwin.identify import read_measurements
+
+    is_csv = str(args.measurements).lower().endswith(".csv")
+    if is_csv:
+        if args.tcp_topic or args.time_tolerance is not None:
+            raise ArmtwinError("--tcp-topic and --time-tolerance read a recording (.mcap or a ROS 2 bag); "
+                               f"{args.measurements} is a measurement CSV")
+        return read_measurements(args.measurements, ps.family, limits=ps)
+    if not args.tcp_topic:
+        raise ArmtwinError(f"{args.measurements} is a recording; expected --tcp-topic TOPIC naming its TCP "
+                           "measurements (e.g. /armtwin/tcp_measured, /tracker/pose)")
+    from armtwin.identify.recording import DEFAULT_TOLERANCE_S, recording_measurements
+
+    tol = DEFAULT_TOLERANCE_S if args.time_tolerance is None else args.time_tolerance
+    match = recording_measurements(args.measurements, ps, tcp_topic=args.tcp_topic, joint_topic=args.joint_topic,
+                                   tolerance_s=tol)
+    sys.stderr.write(f"matched {len(match.measurements)} of {match.total} TCP measurements on {args.tcp_topic} to "
+                     f"joint states on {args.joint_topic} within {tol * 1000:g} ms (largest gap "
+                     f"{match.max_dt_s * 1000:.2f} ms); {match.unmatched} unmatched\n")
+    return match.measurements
+
+
 def cmd_identify(args) -> int:
-    from armtwin.identify import identify, read_measurements
+    from armtwin.identify import identify
     from armtwin.identify.rewrite import (
         format_changes,
         identified_params,
@@ -113,7 +148,7 @@ def cmd_identify(args) -> int:
     check_output(args, args.write_params, args.urdf, args.measurements, what="parameter set")
     ps = robot_from_args(args)
     fam = ps.family
-    meas = read_measurements(args.measurements, fam, limits=ps)
+    meas = _measurements(args, ps)
     res = identify(fam, meas.q, meas.tcp, zero_x=args.zero_x, sigma=meas.sigma,
                    method=args.method, nominal=ps.lengths, limits=(ps.lower, ps.upper))
     res.robot = ps.name

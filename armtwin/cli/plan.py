@@ -56,9 +56,10 @@ def register(sub) -> None:
     _out_args(p)
     p.add_argument("-o", "--output", metavar="TASK.npz", help="write the planned path and gripper events (execute runs it)")
     from .arm_task import add_gripper_arg
-    from .hil import add_backend_args
+    from .hil import add_backend_args, add_stream_args
 
     add_backend_args(p)
+    add_stream_args(p, output=False)
     add_gripper_arg(p)
     p.set_defaults(func=cmd_pick_place, backend=None)
 
@@ -297,6 +298,14 @@ def cmd_pick_place(args) -> int:
     from armtwin.twin import Twin
 
     check_output(args, args.render, what="animation")
+    if args.backend is not None:
+        from .hil import check_stream_outputs
+
+        if args.backend == "replay":
+            raise ArmtwinError("pick-place commands the arm; a replayed recording cannot be commanded")
+        check_stream_outputs(args, args.output)
+    elif args.log or args.foxglove is not None:
+        raise ArmtwinError("--log and --foxglove record the arm's motion; expected them with --backend")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     grid = _grid(ps, args.bins)

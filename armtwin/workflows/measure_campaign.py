@@ -84,7 +84,8 @@ def tcp_source_for(spec: str | None, backend_name: str, backend, done: int = 0):
 
 
 def run_campaign(backend, twin, poses, out_csv, *, tcp_source, manual: bool = False, settle_tol=0.005,
-                 on_row=None, log=None, table=None, planner: str = "shortest", dwell_s: float = 0.2) -> dict:
+                 on_row=None, log=None, table=None, planner: str = "shortest", dwell_s: float = 0.2,
+                 feed=None) -> dict:
     """Measure ``poses`` (N, 3) on the arm behind ``backend``, appending to ``out_csv``.
 
     Every pose is checked against the joint limits first. With a transition ``table`` of
@@ -93,7 +94,9 @@ def run_campaign(backend, twin, poses, out_csv, *, tcp_source, manual: bool = Fa
     is an error before anything happens) and rests ``dwell_s`` before each measurement; without
     one it moves in a straight joint line. ``tcp_source(done) -> source`` makes the TCP source
     once the rows already in the file are known. Returns ``{"done", "new", "total"}`` as
-    :func:`~armtwin.bridge.measuring.measure` does.
+    :func:`~armtwin.bridge.measuring.measure` does. ``feed`` (a
+    :class:`~armtwin.bridge.feed.StreamFeed`) gets every cycle of the motions and every row as an
+    observation, on the stream's time base.
     """
     from armtwin.bridge import SafeArm, execute_path
     from armtwin.bridge.measuring import ManualArm, MeasurementFile, measure, resume_tolerance
@@ -111,11 +114,13 @@ def run_campaign(backend, twin, poses, out_csv, *, tcp_source, manual: bool = Fa
         if done and log is not None:
             log(f"continuing {out_csv}: {done} of {len(poses)} poses done")
         source = tcp_source(done)
+        hooks = {} if feed is None else {"on_observation": feed.add, "unix_time": feed.unix_time}
+        on_state = None if feed is None else feed.on_state
         with backend:
             if manual or table is None:
-                arm = ManualArm(backend) if manual else SafeArm(backend, twin)
-                return measure(arm, poses, out, tcp_source=source, settle_tol=settle_tol, on_row=on_row)
-            arm = SafeArm(backend, twin)
+                arm = ManualArm(backend) if manual else SafeArm(backend, twin, on_state=on_state)
+                return measure(arm, poses, out, tcp_source=source, settle_tol=settle_tol, on_row=on_row, **hooks)
+            arm = SafeArm(backend, twin, on_state=on_state)
             legs, q = [], arm.read().q
             for i in range(done, len(poses)):
                 try:
@@ -128,5 +133,5 @@ def run_campaign(backend, twin, poses, out_csv, *, tcp_source, manual: bool = Fa
                 execute_path(arm, leg, settle_tol=settle_tol)
                 backend.sleep(dwell_s)
                 new += measure(arm, poses[: i + 1], out, tcp_source=source, settle_tol=settle_tol,
-                               on_row=on_row)["new"]
+                               on_row=on_row, **hooks)["new"]
             return {"done": done, "new": new, "total": done + new}
