@@ -155,7 +155,8 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
     bus = bus if bus is not None else SampleBus()
     if log_path:
         bus.subscribe(TableSink(log_path, truncate=log_truncate, fmt=log_format))
-    watch = bus.subscribe(CollisionWatch())
+    watch = CollisionWatch()
+    bus.subscribe(watch)
     if status is not None:
         last = [-1e18]
 

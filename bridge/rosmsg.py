@@ -20,6 +20,7 @@ every schema in a file is ``ros2msg`` text and every message CDR: ``rosbags``, `
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -242,7 +243,7 @@ class RosEncoder:
         level = 2 if s.collision else (1 if bad_feedback or s.flags else 0)
         text = ("COLLISION " + ", ".join(f"{a}-{b}" for a, b in s.contacts)).strip() if s.collision else \
             ("clear" if not s.flags else "clear; " + ",".join(s.flags))
-        values = [KV(key="seq", value=str(int(s.seq))), KV(key="valid", value=str(bool(s.valid)).lower()),
+        values: list[Any] = [KV(key="seq", value=str(int(s.seq))), KV(key="valid", value=str(bool(s.valid)).lower()),
                   KV(key="age_s", value=f"{s.age:.6f}"), KV(key="collision", value=str(bool(s.collision)).lower()),
                   KV(key="flags", value=",".join(s.flags)),
                   KV(key="contacts", value=",".join(f"{a}-{b}" for a, b in s.contacts))]
@@ -285,7 +286,7 @@ class RosEncoder:
                     pose=pose, size=vec(d, d, ob.length), bottom_scale=1.0, top_scale=1.0, color=color)]))
             elif ob.shape == "mesh":
                 vertices, faces = ob.load_mesh()
-                points = [T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in vertices]
+                points: list[Any] = [T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in vertices]
                 entities.append(entity(ob.name, triangles=[T[F + "TriangleListPrimitive"](
                     pose=pose, points=points, color=color, colors=[],
                     indices=np.asarray(faces, dtype=np.uint32).reshape(-1))]))

@@ -27,7 +27,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, Sequence
+from typing import NoReturn, Protocol, Sequence
 
 import numpy as np
 
@@ -111,7 +111,7 @@ def _kind(path: Path) -> str:
                        ".db3 or .bag) or an armtwin .csv / .jsonl log")
 
 
-def _need_ros(what: str):
+def _need_ros(what: str) -> NoReturn:
     raise ArmtwinError(f"reading {what} needs mcap, mcap-ros2-support and rosbags; install them with: "
                        "pip install 'armtwin[ros]'")
 
@@ -239,7 +239,7 @@ def _log_records(path: Path) -> list[dict]:
             continue
         try:
             rec = json.loads(line)
-        except ValueError as exc:
+        except json.JSONDecodeError as exc:
             raise ArmtwinError(f"{path}, line {i + 1}: not a JSON object ({exc.msg}); expected one sample per line") \
                 from None
         if not isinstance(rec, dict):

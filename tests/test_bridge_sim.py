@@ -185,11 +185,11 @@ def test_mirror_counts_and_logs(sim, twin, tmp_path):
     stats = mirror(sim, twin, rate_hz=100, duration_s=1.0, log_path=tmp_path / "m.csv", on_sample=got.append)
     assert stats.samples == 101 and stats.dropped == 0 and len(got) == 101
     rows = (tmp_path / "m.csv").read_text().splitlines()
-    assert len(rows) == 102 and rows[0].startswith("q1,q2,q3,x,y,z,t")
+    assert len(rows) == 102 and rows[0].startswith(",".join(twin.params.family.joint_names) + ",x,y,z,t")
     last = rows[-1].split(",")
     assert np.allclose([float(v) for v in last[:3]], 0.5, atol=1e-9)
     assert np.allclose([float(v) for v in last[3:6]], twin.tcp([0.5, 0.5, 0.5]), atol=1e-6)
-    assert got[-1]["seq"] == 101
+    assert got[-1].seq == 101
 
 
 def test_reading_twice_within_a_cycle_is_not_frozen(sim, twin):

@@ -134,5 +134,8 @@ def test_ctrl_c_during_mirroring_leaves_a_parseable_log(tmp_path):
     rows = list(csv.DictReader(io.StringIO(text)))
     assert len(rows) > 10
     seqs = [int(r["seq"]) for r in rows]
-    assert all(len(r) == 12 and None not in r.values() for r in rows)
+    from armtwin.bridge.log import sample_columns
+
+    width = len(sample_columns(load_robot("hebi-rrr").family.joint_names))
+    assert all(len(r) == width and None not in r.values() for r in rows)
     assert seqs == sorted(seqs) and all(np.isfinite(float(r["x"])) for r in rows)

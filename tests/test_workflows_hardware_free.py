@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from armtwin.cli import main
+from armtwin.urdf import load_robot
 
 
 def _start_emulator(*args):
@@ -81,7 +82,8 @@ def test_mirroring_the_simulated_arm_shows_a_collision_free_sweep(robot, tmp_pat
     assert main(["mirror", robot, "--backend", "sim", "--fast", "--duration", "8", "--log", str(log), "--quiet"]) == 0
     with open(log, newline="") as f:
         rows = list(csv.DictReader(f))
-    q = np.array([[float(r["q1"]), float(r["q2"]), float(r["q3"])] for r in rows])
+    names = load_robot(robot).family.joint_names
+    q = np.array([[float(r[n]) for n in names] for r in rows])
     assert len(rows) > 700
     assert np.ptp(q[:, 0]) > 0.3                       # joint 1 swings
     assert not any(r["collision"] in ("1", "True", "true") for r in rows)
@@ -89,7 +91,7 @@ def test_mirroring_the_simulated_arm_shows_a_collision_free_sweep(robot, tmp_pat
     assert main(["mirror", robot, "--backend", "sim", "--fast", "--duration", "1", "--log", str(log), "--quiet",
                  "--motion", "none"]) == 0
     with open(log, newline="") as f:
-        still = np.array([[float(r["q1"]), float(r["q2"]), float(r["q3"])] for r in csv.DictReader(f)])
+        still = np.array([[float(r[n]) for n in names] for r in csv.DictReader(f)])
     assert np.ptp(still, axis=0).max() < 1e-9
 
 

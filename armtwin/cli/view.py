@@ -47,6 +47,9 @@ def register(sub) -> None:
     p.add_argument("--duration", type=positive_float, metavar="S",
                    help="close the view after S seconds (for scripts and tests; default: run until Ctrl-C)")
     p.add_argument("--max-steps", type=positive_int, default=500, help="longest plan to draw (default 500 steps)")
+    p.add_argument("--foxglove", nargs="?", const=8765, default=None, type=port_int, metavar="PORT",
+                   help="also serve the twin to Foxglove on ws://127.0.0.1:PORT (default 8765; 0 = any free port; "
+                   "armtwin[ros]): the sliders' joint state, TF, TCP, verdict, URDF and scene")
     p.add_argument("--dt", type=positive_float, default=0.05, help="seconds per plan step when playing (default 0.05)")
     p.set_defaults(func=cmd_view)
 
@@ -80,6 +83,50 @@ def policy_planner(path: str, ps, scene, max_steps: int = 500):
     return planner, np.asarray(pol.goal, dtype=float), float(pol.tolerance), scene
 
 
+def _foxglove_feed(args, ps, scene):
+    """With ``--foxglove``: a callable ``feed(q)`` that publishes the twin at ``q`` to the live
+    Foxglove server (every call: the sliders' state ten times a second), and ``feed.close()``."""
+    if args.foxglove is None:
+        return None
+    import sys
+
+    from armtwin.bridge.feed import stream_bus
+    from armtwin.bridge.mirroring import Sampler
+    from armtwin.bridge.stream import RunInfo
+    from armtwin.twin import Twin
+
+    twin = Twin(ps, scene)
+    bus = stream_bus(foxglove_port=args.foxglove,
+                     announce=lambda url: sys.stderr.write(f"foxglove: {url} (in Foxglove: Open connection -> "
+                                                           "Foxglove WebSocket)\n"))
+    try:
+        bus.open(RunInfo.from_twin(twin, "view"))
+    except BaseException:
+        twin.close()
+        raise
+    return _FoxgloveFeed(twin, bus, Sampler(twin, bus=bus, epoch=time.time() - time.monotonic()))
+
+
+class _FoxgloveFeed:
+    """The twin at the sliders' joint state, published as samples (``feed(q)``)."""
+
+    def __init__(self, twin, bus, sampler):
+        self.twin, self.bus, self.sampler = twin, bus, sampler
+        self.seq = 0
+
+    def __call__(self, q) -> None:
+        from armtwin.bridge.backend import JointState
+
+        self.seq += 1
+        self.sampler(JointState(time.monotonic(), np.asarray(q, dtype=float), None, self.seq, True), age=0.0)
+
+    def close(self) -> None:
+        try:
+            self.bus.close()
+        finally:
+            self.twin.close()
+
+
 def cmd_view(args) -> int:
     from armtwin.view import TwinView
     from armtwin.view.controls import JointControls
@@ -102,12 +149,18 @@ def cmd_view(args) -> int:
         controls = JointControls(view, q0=start, planner=planner, dt=args.dt)
         view.set_status("sliders move the twin" + (" · 'Play plan' animates the policy" if planner else ""))
         deadline = None if args.duration is None else time.monotonic() + args.duration
+        live = _foxglove_feed(args, ps, scene)
         try:
             while deadline is None or time.monotonic() < deadline:
+                if live is not None:
+                    live(controls.q)
                 time.sleep(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))
         except KeyboardInterrupt as exc:
             if getattr(exc, "signum", None) is not None:
                 raise                      # SIGTERM / SIGHUP: the view closes, exit 128 + N
+        finally:
+            if live is not None:
+                live.close()
         frame = view.flush()
     q = controls.q
     twin = "outside limits" if frame.tcp_twin is None else fmt_vec(frame.tcp_twin)

@@ -16,6 +16,11 @@ import time
 import numpy as np
 
 from armtwin.bridge import FirmwareEmulator
+from armtwin.bridge.log import sample_columns
+from armtwin.urdf import load_robot
+
+#: columns of a makeblock-rrp sample log (its joint names, the sample fields, the commands)
+LOG_COLUMNS = len(sample_columns(load_robot("makeblock-rrp").family.joint_names))
 
 
 def _complete_csv(path, columns: int) -> int:
@@ -34,13 +39,13 @@ def test_sigterm_and_sighup_stop_the_arm_and_close_the_files(tmp_path, child_env
     mb = ["makeblock-rrp", "--backend", "makeblock", "--scene", "none"]
     runs = {
         "mirror-TERM": (signal.SIGTERM, ["mirror", *mb, "--quiet", "--duration", "60", "--log", "mirror1.csv"],
-                        "mirror1.csv", 12),
+                        "mirror1.csv", LOG_COLUMNS),
         "mirror-HUP": (signal.SIGHUP, ["mirror", *mb, "--quiet", "--duration", "60", "--log", "mirror2.csv"],
-                       "mirror2.csv", 12),
+                       "mirror2.csv", LOG_COLUMNS),
         "measure-TERM": (signal.SIGTERM, ["measure", *mb, "--poses", "poses.csv", "--tcp", "tcp.csv",
                                           "-o", "meas.csv"], "meas.csv", 7),
         "execute-TERM": (signal.SIGTERM, ["execute", str(path), "--backend", "makeblock", "--scene", "none",
-                                          "--log", "exec.csv"], "exec.csv", 12),
+                                          "--log", "exec.csv"], "exec.csv", LOG_COLUMNS),
     }
     emus, procs, at_signal = {}, {}, {}
     try:
