@@ -13,6 +13,7 @@ backlog per client and drops a slow client's oldest messages, never the loop's.
 from __future__ import annotations
 
 import threading
+import time
 
 from armtwin.errors import ArmtwinError
 
@@ -115,6 +116,7 @@ class LiveSink(QueuedWorker):
             self._log(messages)
             for m in messages:
                 self._last[m[0]] = m
+            time.sleep(0)            # hand the interpreter back to the control loop between samples
 
     def close(self) -> None:
         """Send what is queued, then stop the server (idempotent)."""

@@ -11,6 +11,7 @@ appended to: an existing one is an error unless ``truncate`` (``--force``) start
 from __future__ import annotations
 
 import os
+import time
 
 from armtwin.errors import ArmtwinError
 
@@ -100,6 +101,7 @@ class McapSink(QueuedWorker):
             elif isinstance(item, Observation):
                 self._add(enc.observation(item))
             self.written += 1
+            time.sleep(0)            # hand the interpreter back to the control loop between samples
         assert self._f is not None
         self._f.flush()
 

@@ -168,12 +168,12 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
         bus.subscribe(show, name="status", latest=True)
     epoch = clock_epoch(backend)
     clock, sleep = backend.clock, backend.sleep
-    t_start = clock()
     try:
-        bus.open(RunInfo.from_twin(twin, command, start_unix=epoch + t_start))
+        bus.open(RunInfo.from_twin(twin, command, start_unix=epoch + clock()))
     except BaseException:
         backend.stop()
         raise
+    t_start = clock()              # after the sinks opened (an MCAP file, a server take a moment)
     sampler = Sampler(twin, bus=bus, on_sample=on_sample, check_collision=check_collision,
                       stale_after_s=stale_after_s, epoch=epoch)
     stats = MirrorStats()

@@ -131,26 +131,27 @@ def to_ns(t: float) -> int:
 
 def quat_mul(a, b) -> np.ndarray:
     """The product of quaternions ``a * b`` (x, y, z, w)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
+    ax, ay, az, aw = (float(v) for v in a)
+    bx, by, bz, bw = (float(v) for v in b)
     return np.array([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
                      aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])
 
 
 def quat_rotate(q, v) -> np.ndarray:
-    """Vector ``v`` rotated by the unit quaternion ``q`` (x, y, z, w)."""
-    qv = np.asarray(q[:3], dtype=float)
-    v = np.asarray(v, dtype=float)
-    t = 2.0 * np.cross(qv, v)
-    return v + q[3] * t + np.cross(qv, t)
+    """Vector ``v`` rotated by the unit quaternion ``q`` (x, y, z, w): v + 2w (u x v) + 2 u x (u x v)."""
+    ux, uy, uz, w = (float(c) for c in q)
+    vx, vy, vz = (float(c) for c in v)
+    tx, ty, tz = 2.0 * (uy * vz - uz * vy), 2.0 * (uz * vx - ux * vz), 2.0 * (ux * vy - uy * vx)
+    return np.array([vx + w * tx + uy * tz - uz * ty, vy + w * ty + uz * tx - ux * tz, vz + w * tz + ux * ty - uy * tx])
 
 
 def relative_pose(parent, child) -> tuple[np.ndarray, np.ndarray]:
     """``parent2child`` from the world poses ``world2parent`` and ``world2child`` ((xyz, xyzw) each)."""
-    pp, pq = np.asarray(parent[0], float), np.asarray(parent[1], float)
-    cp, cq = np.asarray(child[0], float), np.asarray(child[1], float)
-    inv = np.array([-pq[0], -pq[1], -pq[2], pq[3]])
-    return quat_rotate(inv, cp - pp), quat_mul(inv, cq)
+    pp, pq = parent
+    cp, cq = child
+    inv = (-float(pq[0]), -float(pq[1]), -float(pq[2]), float(pq[3]))
+    d = (float(cp[0]) - float(pp[0]), float(cp[1]) - float(pp[1]), float(cp[2]) - float(pp[2]))
+    return quat_rotate(inv, d), quat_mul(inv, cq)
 
 
 class RosEncoder:
