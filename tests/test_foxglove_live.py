@@ -45,8 +45,9 @@ def _decoder(channel):
 
 async def _listen(url: str, topics, seconds: float):
     import websockets
+    from websockets.typing import Subprotocol
 
-    async with websockets.connect(url, subprotocols=SUBPROTOCOLS, max_size=None) as ws:
+    async with websockets.connect(url, subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS], max_size=None) as ws:
         assert ws.subprotocol in SUBPROTOCOLS
         channels, got, info = {}, [], None
         subs: dict[int, dict] = {}

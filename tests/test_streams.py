@@ -13,6 +13,7 @@ import sys
 import time
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -72,7 +73,8 @@ def test_a_failing_subscriber_stops_alone():
 
     got = []
     bus = SampleBus()
-    bad = bus.subscribe(boom, name="bad")
+    bad = CallbackSubscriber(boom, "bad")
+    bus.subscribe(bad)
     bus.subscribe(got.append, inline=True)
     bus.open(_info())
     for i in range(50):
@@ -83,7 +85,12 @@ def test_a_failing_subscriber_stops_alone():
 
 def test_latest_only_subscriber_supersedes_instead_of_dropping():
     got = []
-    sub = CallbackSubscriber(lambda s: (time.sleep(0.005), got.append(s.seq)), latest=True)
+
+    def show(s):
+        time.sleep(0.005)
+        got.append(s.seq)
+
+    sub = CallbackSubscriber(show, latest=True)
     bus = SampleBus([sub])
     bus.open(_info())
     for i in range(100):
@@ -274,9 +281,11 @@ def test_mcap_round_trip_equals_the_csv_sample_for_sample(robot, tmp_path, make_
     with AnyReader([outs[1]]) as bag:
         conns = [c for c in bag.connections if c.topic == "/joint_states"]
         assert conns[0].msgtype == "sensor_msgs/msg/JointState"
-        pos = [bag.deserialize(raw, c.msgtype).position for c, _, raw in bag.messages(connections=conns)]
+        decoded: list[Any] = [bag.deserialize(raw, c.msgtype) for c, _, raw in bag.messages(connections=conns)]
+        pos = [m.position for m in decoded]
         scene_conn = [c for c in bag.connections if c.topic == "/armtwin/scene"]
-        scene_msg = [bag.deserialize(raw, c.msgtype) for c, _, raw in bag.messages(connections=scene_conn)][0]
+        scenes: list[Any] = [bag.deserialize(raw, c.msgtype) for c, _, raw in bag.messages(connections=scene_conn)]
+        scene_msg = scenes[0]
     assert np.array_equal(np.vstack(pos), [[float(r[n]) for n in names] for r in rows])
     assert len(scene_msg.entities) == len(entities)
     jsonl = [json.loads(x) for x in outs[2].read_text().splitlines()]

@@ -285,10 +285,10 @@ def cmd_measure(args) -> int:
     if args.backend == "replay":
         raise ArmtwinError("measure moves the arm; a replayed recording cannot be commanded (use identify ROBOT "
                            "FILE --tcp-topic TOPIC to take the poses of a recording)")
-    tables = [o for o in args.outputs if o.lower().endswith(".csv")]
+    tables = [o for o in args.outputs if not o.lower().endswith((".mcap", ".jsonl", ".json", ".ndjson"))]
     if len(tables) != 1:
-        raise ArmtwinError(f"measure writes one measurement CSV (-o FILE.csv); got {len(tables)} .csv outputs "
-                           "(record the stream with -o FILE.mcap or -o FILE.jsonl)")
+        raise ArmtwinError(f"measure writes one measurement CSV (-o FILE.csv); got {len(tables)} of them "
+                           "(record the stream besides it with -o FILE.mcap or -o FILE.jsonl)")
     output = tables[0]
     args.outputs = [o for o in args.outputs if o is not output]
     tcp_file = args.tcp if args.tcp not in (None, "sim", "prompt", "-") else None

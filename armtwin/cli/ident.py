@@ -110,8 +110,10 @@ def _measurements(args, ps):
     joint states (the match reported on stderr)."""
     from armtwin.identify import read_measurements
 
-    is_csv = str(args.measurements).lower().endswith(".csv")
-    if is_csv:
+    path = str(args.measurements)
+    recording = path.lower().endswith((".mcap", ".db3", ".bag")) or \
+        (os.path.isdir(path) and not path.lower().endswith(".csv"))
+    if not recording:
         if args.tcp_topic or args.time_tolerance is not None:
             raise ArmtwinError("--tcp-topic and --time-tolerance read a recording (.mcap or a ROS 2 bag); "
                                f"{args.measurements} is a measurement CSV")
