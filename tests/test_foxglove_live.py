@@ -108,3 +108,28 @@ def test_mirror_serves_foxglove_joint_states_equal_to_the_log(robot, tmp_path):
         assert np.array_equal(np.asarray(m.position), [float(row[n]) for n in names])
     urdf = [m.data for topic, _, m in got if topic == "/robot_description"]
     assert urdf and urdf[0] == ps.urdf()            # latched: resent to a client that came later
+
+
+def test_view_serves_the_twin_at_the_sliders_state(tmp_path):
+    ps = load_robot("makeblock-rrp")
+    start = ps.home + 0.2 * (ps.upper - ps.home)
+    proc = subprocess.Popen([sys.executable, "-m", "armtwin", "view", "makeblock-rrp", "--duration", "4",
+                             "--foxglove", "0", "--start", *map(str, start)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        assert proc.stderr is not None
+        url = None
+        for _ in range(5):
+            url = re.search(r"ws://127\.0\.0\.1:\d+", proc.stderr.readline())
+            if url:
+                break
+        assert url
+        _, channels, got = asyncio.run(_listen(url.group(0), ("/joint_states", "/armtwin/scene"), 2.0))
+        proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0 and set(channels) == set(TOPICS)
+    joints = [m for topic, _, m in got if topic == "/joint_states"]
+    assert joints and all(np.allclose(m.position, start) for m in joints)
+    scene = [m for topic, _, m in got if topic == "/armtwin/scene"]
+    assert scene and scene[0].entities

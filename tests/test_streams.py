@@ -361,3 +361,26 @@ def test_a_missing_ros_extra_names_it(monkeypatch, tmp_path, make_twin):
     with pytest.raises(ArmtwinError, match=r"pip install 'armtwin\[ros\]'"):
         McapSink(tmp_path / "a.mcap").open(RunInfo.from_twin(make_twin(load_robot("hebi-rrr"))))
     assert not Path(tmp_path / "a.mcap").exists()
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_execute_records_commands_and_the_final_measurement(robot, tmp_path, capsys):
+    from armtwin.cli import main
+
+    ps = load_robot(robot)
+    path = tmp_path / "path.npz"
+    np.savez(path, path_q=np.linspace(ps.home, ps.home + 0.1 * (ps.upper - ps.home), 15), robot=robot)
+    out = [tmp_path / "exec.csv", tmp_path / "exec.mcap"]
+    assert main(["execute", str(path), "--backend", "sim", "--fast", "--scene", "none", "-o", str(out[0]),
+                 "-o", str(out[1])]) == 0
+    capsys.readouterr()
+    rows = list(csv.DictReader(io.StringIO(out[0].read_text())))
+    names = list(ps.family.joint_names)
+    topics, meta, _ = read_mcap(out[1])
+    assert meta["armtwin"]["command"] == "execute" and len(rows) == len(topics["/joint_states"]) - 1 > 10
+    cmds = [np.asarray(m.position) for _, m in topics["/joint_commands"]]
+    assert np.array_equal(np.vstack(cmds), [[float(r[f"{n}_cmd"]) for n in names] for r in rows])
+    (_, measured), = topics["/armtwin/tcp_measured"]            # the sim arm's TCP measurement at the end
+    p = measured.pose.pose.position
+    assert np.linalg.norm(np.array([p.x, p.y, p.z]) - [float(rows[-1][c]) for c in "xyz"]) < 0.01
+    assert abs(measured.header.stamp.sec + measured.header.stamp.nanosec * 1e-9 - float(rows[-1]["t"])) < 1.0
