@@ -163,9 +163,10 @@ def test_bad_recordings_are_one_clear_error_each(tmp_path, capsys):
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_identify_from_measures_mcap_equals_identify_from_its_csv(robot, tmp_path, capsys):
     (tmp_path / "poses.csv").write_text("")
-    _run(capsys, "suggest-poses", robot, "-n", "6", "--bins", "5", "-o", tmp_path / "poses.csv", "--force")
+    small = ["--plan-bins", "10", "--no-cache"]          # a coarse table: the arm's paths, cheaply
+    _run(capsys, "suggest-poses", robot, "-n", "6", "--bins", "5", "-o", tmp_path / "poses.csv", "--force", *small)
     _run(capsys, "measure", robot, "--backend", "sim", "--fast", "--seed", "2", "--poses", tmp_path / "poses.csv",
-         "-o", tmp_path / "m.csv", "-o", tmp_path / "m.mcap")
+         "-o", tmp_path / "m.csv", "-o", tmp_path / "m.mcap", *small)
     a, _ = _run(capsys, "identify", robot, tmp_path / "m.csv", "--json")
     b, err = _run(capsys, "identify", robot, tmp_path / "m.mcap", "--tcp-topic", "/armtwin/tcp_measured", "--json")
     assert "matched 6 of 6 TCP measurements" in err and "0 unmatched" in err
