@@ -125,8 +125,7 @@ def test_csv_rows_name_every_joint_and_carry_the_command(tmp_path):
     assert [rows[1][f"{n}_cmd"] for n in names] == ["0.0", "1.0", "2.0", "3.0"] and rows[0]["slide_cmd"] == ""
     assert rows[1]["contacts"] == "link2-post" and rows[1]["collision"] == "1"
     jl = [json.loads(x) for x in (tmp_path / "a.jsonl").read_text().splitlines()]
-    assert jl[1]["slide_cmd"] == 3.0 and jl[0]["slide_cmd"] is None and jl[1]["t"] == rows[1]["t"] == repr(s.t) or \
-        float(rows[1]["t"]) == jl[1]["t"] == s.t
+    assert jl[1]["slide_cmd"] == 3.0 and jl[0]["slide_cmd"] is None and float(rows[1]["t"]) == jl[1]["t"] == s.t
 
 
 # --- link frames, the Foxglove scene schema ----------------------------------------------------------
@@ -384,3 +383,15 @@ def test_execute_records_commands_and_the_final_measurement(robot, tmp_path, cap
     p = measured.pose.pose.position
     assert np.linalg.norm(np.array([p.x, p.y, p.z]) - [float(rows[-1][c]) for c in "xyz"]) < 0.01
     assert abs(measured.header.stamp.sec + measured.header.stamp.nanosec * 1e-9 - float(rows[-1]["t"])) < 1.0
+
+
+def test_a_busy_foxglove_port_is_one_error():
+    from armtwin.bridge.foxglove_live import LiveSink
+
+    first = LiveSink(0)
+    first.open(_info())
+    try:
+        with pytest.raises(ArmtwinError, match="cannot start the Foxglove server on 127.0.0.1"):
+            LiveSink(first.port or 0).open(_info())
+    finally:
+        first.close()
