@@ -43,6 +43,9 @@ def table_key(twin, grid: Grid, motion_resolution: float = MOTION_RESOLUTION) ->
     desc = {"version": CACHE_VERSION, "urdf": hashlib.sha256(twin.urdf_text.encode()).hexdigest(),
             "params": twin.params.to_toml(), "scene": twin.scene.hash(), "grid": grid.key(),
             "held": twin.held_radius, "motion_resolution": motion_resolution}
+    unchecked = sorted(getattr(twin, "unchecked_pairs", ()))
+    if unchecked:                    # pairs the twin does not check change every verdict about them
+        desc["unchecked"] = unchecked
     return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()
 
 

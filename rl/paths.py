@@ -1,17 +1,24 @@
 """From a continuous joint state into a goal region, on a table (arrays and callables only).
 
 A real arm (or an IK-refined pose) sits between grid states. :func:`entry_state` picks the
-grid state to join: the nearest free corner or neighbour of the arm's cell that a straight
-joint-space segment reaches without collision (``segment_collides(q_a, q_b) -> bool``, e.g.
-built from a twin by :func:`armtwin.rl.pickplace.segment_checker`) and — given ``reachable``,
-the states from which the goal can be reached — from which the goal can be reached. Joining a
-free neighbour that leads nowhere would strand the arm next to an obstacle.
+grid state to join: among the free grid states within :data:`ENTRY_RADIUS` steps per joint of
+the arm, nearest first, the first that a straight joint-space segment reaches without collision
+(``segment_collides(q_a, q_b) -> bool``; from a twin, :func:`armtwin.rl.pickplace.segment_checker`
+proves every segment free, :mod:`armtwin.rl.segment`) and — given ``reachable``, the states from
+which the goal can be reached — from which the goal can be reached. Joining a free neighbour
+that leads nowhere would strand the arm next to an obstacle; trying only the nearest grid
+states would strand it in a pocket it reached on a refined path. When no state can be joined
+the error says why: the start itself collides (and with what), no free state is near, none of
+them leads to the goal, or every segment to the :data:`ENTRY_TRIES` nearest is blocked (and by
+which pairs). Without a segment check, only the 3 x 3 x 3 block around the arm's cell is joined.
 :func:`plan_path` plans from there into the goal region with any planner and checks that the
 path ends in a success; :func:`pose_goal` is the goal region of one exact joint state and
 :func:`path_to_pose` the joint path that ends on it.
 """
 
 from __future__ import annotations
+
+from collections import Counter
 
 import numpy as np
 
@@ -20,12 +27,19 @@ from armtwin.errors import ArmtwinError
 from .planners import SUCCESS, plan, rollout
 from .transitions import outcomes
 
+#: grid steps per joint around a joint state within which the grid states to join are sought
+ENTRY_RADIUS = 3
+#: how many of the nearest candidates a straight segment is tried to before giving up
+ENTRY_TRIES = 12
 
-def neighbour_states(grid, q) -> np.ndarray:
-    """The grid states of the 3 x 3 x 3 block around the grid point nearest ``q``, nearest first."""
+
+def neighbour_states(grid, q, radius: int = 1) -> np.ndarray:
+    """The grid states within ``radius`` steps per joint of the grid point nearest ``q`` (the
+    3 x 3 x 3 block for ``radius`` 1), nearest ``q`` first (distance in grid steps)."""
     q = np.asarray(q, dtype=float)
     base = np.rint((q - grid.lower) / grid.step_size).astype(np.int64)
-    offsets = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    span = np.arange(-int(radius), int(radius) + 1)
+    offsets = np.stack(np.meshgrid(*[span] * 3, indexing="ij"), -1).reshape(-1, 3)
     idx = base + offsets
     idx = idx[np.all((idx >= 0) & (idx < grid.bins), axis=1)]
     states = grid.encode(idx)
@@ -33,42 +47,108 @@ def neighbour_states(grid, q) -> np.ndarray:
     return states[np.argsort(dist, kind="stable")]
 
 
-def entry_state(table, q, segment_collides=None, reachable=None) -> int:
+def _where(q) -> list:
+    return np.round(np.asarray(q, dtype=float), 4).tolist()
+
+
+def _blocked_by(segment_collides, pairs, lead: str = "blocked by") -> str:
+    """``" (blocked by link3-post: 8, ...)"``: what blocks the segments ``pairs`` [(q_a, q_b)],
+    when the checker can say (``segment_collides.blocking(q_a, q_b) -> (what, q) | None``, as
+    :class:`armtwin.rl.segment.SegmentChecker` does)."""
+    blocking = getattr(segment_collides, "blocking", None)
+    if blocking is None or not pairs:
+        return ""
+    found = [blocking(a, b) for a, b in pairs]
+    seen = Counter(f[0] for f in found if f is not None)
+    if not seen:
+        return ""
+    first = next(f for f in found if f is not None)
+    if len(pairs) == 1:
+        return f" ({lead} {first[0]} at {_where(first[1])})"
+    return (f" ({lead} " + ", ".join(f"{what}: {k}" for what, k in seen.most_common()) +
+            f"; the nearest at {_where(first[1])})")
+
+
+def _check_start(q, segment_collides, what: str = "start") -> None:
+    """The start itself must be free: a segment that does not move is proven free iff it is."""
+    if segment_collides is not None and segment_collides(q, q):
+        why = _blocked_by(segment_collides, [(q, q)], lead="")
+        raise ArmtwinError(f"joint state {_where(q)} collides in the twin{why.replace('( ', '(')}; "
+                           f"expected a free {what}")
+
+
+def _free_near(table, q, radius: int, segment_collides) -> np.ndarray:
+    """The free grid states within ``radius`` steps of ``q``, nearest first (within one step
+    without a segment check: a longer straight segment is joined only when proven free)."""
+    radius = radius if segment_collides is not None else min(radius, 1)
+    states = neighbour_states(table.grid, q, radius)
+    states = states[~np.asarray(table.collides)[states]]
+    if len(states) == 0 and radius == 1:
+        raise ArmtwinError(f"joint state {_where(q)} has no free grid state next to it; "
+                           "expected a start away from the obstacles (try more bins)")
+    if len(states) == 0:
+        raise ArmtwinError(f"joint state {_where(q)} has no free grid state within {radius} steps per joint; "
+                           "expected a start away from the obstacles (try more bins)")
+    return states
+
+
+def entry_state(table, q, segment_collides=None, reachable=None, *, radius: int = ENTRY_RADIUS,
+                tries: int = ENTRY_TRIES) -> int:
     """The free grid state to join from joint state ``q`` (see the module docstring);
     ``reachable`` (S,) bool, when given, admits only states from which the goal can be reached."""
     grid = table.grid
     q = np.asarray(q, dtype=float)
-    states = neighbour_states(grid, q)
-    states = states[~np.asarray(table.collides)[states]]
-    where = np.round(q, 4).tolist()
-    if len(states) == 0:
-        raise ArmtwinError(f"joint state {where} has no free grid state next to it; "
-                           "expected a free start (try more bins)")
+    _check_start(q, segment_collides)
+    states = _free_near(table, q, radius, segment_collides)
+    lead = ""
     if reachable is not None:
+        n_free = len(states)
         states = states[np.asarray(reachable, dtype=bool)[states]]
+        lead = " that leads to the goal"
         if len(states) == 0:
-            raise ArmtwinError(f"the goal cannot be reached from joint state {where}: none of the free grid states "
-                               "next to it leads there without a collision in this scene")
-    for s in states:
+            raise ArmtwinError(f"the goal cannot be reached from joint state {_where(q)}: none of the {n_free} free "
+                               f"grid states within {radius} steps of it leads there without a collision in this scene")
+    tried = states[:tries]
+    for s in tried:
         if segment_collides is None or not segment_collides(q, grid.q(s)):
             return int(s)
-    lead = " that leads to the goal" if reachable is not None else ""
-    raise ArmtwinError(f"no free grid state{lead} is reachable on a straight line from joint state {where}; "
-                       "expected a free start")
+    why = _blocked_by(segment_collides, [(q, grid.q(s)) for s in tried])
+    raise ArmtwinError(f"no free grid state{lead} within {radius} steps of joint state {_where(q)} is reachable on a "
+                       f"straight segment proven free: the segments to the {len(tried)} nearest are blocked{why}; "
+                       "expected a start with room to move")
 
 
-def pose_goal(table, q, segment_collides=None) -> np.ndarray:
-    """(S,) bool: the free grid states next to joint state ``q`` from which a straight segment
-    reaches ``q`` without collision — the goal region for visiting ``q`` exactly."""
+def entry_states(table, q, segment_collides=None, *, radius: int = ENTRY_RADIUS, tries: int = ENTRY_TRIES) -> np.ndarray:
+    """Every free grid state among the ``tries`` nearest within ``radius`` steps of ``q`` that a
+    straight segment from ``q`` reaches without collision (nearest first); the errors of
+    :func:`entry_state` when there is none."""
+    grid = table.grid
+    q = np.asarray(q, dtype=float)
+    _check_start(q, segment_collides)
+    tried = _free_near(table, q, radius, segment_collides)[:tries]
+    ok = [int(s) for s in tried if segment_collides is None or not segment_collides(q, grid.q(s))]
+    if not ok:
+        return np.array([entry_state(table, q, segment_collides, radius=radius, tries=tries)])   # raises, naming why
+    return np.asarray(ok, dtype=np.int64)
+
+
+def pose_goal(table, q, segment_collides=None, *, radius: int = ENTRY_RADIUS, tries: int = ENTRY_TRIES) -> np.ndarray:
+    """(S,) bool: the free grid states near joint state ``q`` (the ``tries`` nearest within
+    ``radius`` steps) from which a straight segment reaches ``q`` without collision — the goal
+    region for visiting ``q`` exactly."""
     mask = np.zeros(table.n_states, dtype=bool)
     q = np.asarray(q, dtype=float)
-    for s in neighbour_states(table.grid, q):
-        if table.collides[s] or (segment_collides is not None and segment_collides(table.grid.q(s), q)):
-            continue
-        mask[s] = True
+    grid = table.grid
+    _check_start(q, segment_collides, "pose")
+    tried = _free_near(table, q, radius, segment_collides)[:tries]
+    for s in tried:
+        if segment_collides is None or not segment_collides(grid.q(s), q):
+            mask[s] = True
     if not mask.any():
-        raise ArmtwinError(f"joint state {np.round(q, 4).tolist()} cannot be joined from any free grid state next to "
-                           "it on a straight line; expected a free pose away from the obstacles (try more bins)")
+        why = _blocked_by(segment_collides, [(grid.q(s), q) for s in tried])
+        raise ArmtwinError(f"joint state {_where(q)} cannot be joined on a straight segment proven free from any of "
+                           f"the {len(tried)} nearest free grid states within {radius} steps{why}; expected a pose "
+                           "away from the obstacles (try more bins)")
     return mask
 
 
@@ -80,12 +160,7 @@ def plan_path(table, goal_mask, start_q, *, planner: str = "shortest", segment_c
     out = outcomes(table, goal_mask)
     res = plan(planner, table.next_state, out)
     reachable = goal_mask | (res.value > 0)
-    where = np.round(np.asarray(start_q, dtype=float), 4).tolist()
-    near = neighbour_states(table.grid, start_q)
-    near = near[~np.asarray(table.collides)[near]]
-    if len(near) and not reachable[near].any():
-        raise ArmtwinError(f"the target cannot be reached from {where} without a collision in this scene "
-                           "(no free grid state next to the start leads to it)")
+    where = _where(start_q)
     s0 = entry_state(table, start_q, segment_collides, reachable=reachable)
     if goal_mask[s0]:
         return np.array([s0])

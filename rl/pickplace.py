@@ -57,15 +57,45 @@ def _ik(ps, q0, target):
     return np.clip(res.x, lo, hi)
 
 
-def segment_checker(twin, samples: int = 12):
-    """``segment_collides(q_a, q_b)``: whether the straight joint-space segment collides in ``twin``."""
-    t = np.linspace(0.0, 1.0, samples)[:, None]
+def segment_checker(twin) -> "TwinSegments":
+    """``segment_collides(q_a, q_b)``: whether the straight joint-space segment is NOT proven free
+    in ``twin`` (:mod:`armtwin.rl.segment`: the twin's clearance at samples, refined by
+    bisection, against a bound on how fast any arm point moves); its ``explain(q_a, q_b)`` names
+    what blocks a segment."""
+    return TwinSegments(twin)
 
-    def segment_collides(q_a, q_b) -> bool:
-        q_a = np.asarray(q_a, dtype=float)
-        return bool(twin.check_batch(q_a + t * (np.asarray(q_b, dtype=float) - q_a))[0].any())
 
-    return segment_collides
+class TwinSegments:
+    """:class:`~armtwin.rl.segment.SegmentChecker` on a twin: its clearance (PyBullet, every pair
+    the twin checks, the held object included) and the rates of its arm model; rebuilt when the
+    twin takes or drops a held object."""
+
+    def __init__(self, twin):
+        self.twin = twin
+        self._key: tuple | None = None
+        self._checker = None
+
+    def checker(self):
+        from armtwin.twin.clearance import Clearance
+        from armtwin.twin.geometry import ArmModel
+
+        from .segment import SegmentChecker, motion_rates
+
+        key = (self.twin.held_radius, self.twin.held_id)
+        if self._checker is None or key != self._key:
+            rates = motion_rates(ArmModel(self.twin), self.twin.params.lower, self.twin.params.upper)
+            self._checker = SegmentChecker(Clearance(self.twin), rates, contacts=self.twin.contacts)
+            self._key = key
+        return self._checker
+
+    def __call__(self, q_a, q_b) -> bool:
+        return self.checker()(q_a, q_b)
+
+    def blocking(self, q_a, q_b):
+        return self.checker().blocking(q_a, q_b)
+
+    def explain(self, q_a, q_b) -> str:
+        return self.checker().explain(q_a, q_b)
 
 
 @dataclass
@@ -119,7 +149,7 @@ def _line(twin, q_start, p_from, p_to, what: str) -> np.ndarray:
     every segment checked in the twin; the error names ``what`` when the IK or the twin refuses."""
     ps = twin.params
     n = max(1, int(np.ceil(np.linalg.norm(p_to - p_from) / LINE_STEP_M)))
-    seg = segment_checker(twin, samples=4)
+    seg = segment_checker(twin)
     out, q = [np.asarray(q_start, float)], np.asarray(q_start, float)
     for k in range(1, n + 1):
         p = p_from + (p_to - p_from) * k / n
@@ -199,7 +229,7 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
                         held=holding, target=point))
         twin.set_held(None if holding else held_radius)
         up = down[::-1]
-        seg_up = segment_checker(twin, samples=4)
+        seg_up = segment_checker(twin)
         if any(seg_up(a, b) for a, b in zip(up, up[1:])):
             raise ArmtwinError(f"the {'lift from' if not holding else 'retreat from'} the {what} {fmt_vec(point)} m "
                                "collides in the twin; expected room above it")

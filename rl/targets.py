@@ -2,11 +2,14 @@
 collision-free joint state — before any table is filled or any arm moves.
 
 :func:`check_target` raises one :class:`~armtwin.errors.ArmtwinError` naming the target and,
-when one is to blame, the obstacle; :func:`ik_solutions` is the multi-start inverse kinematics
+when one is to blame, the obstacle (:func:`target_reach` returns the verdict instead, for a
+caller that treats a twin's "out of reach" as provisional); :func:`ik_solutions` is the multi-start inverse kinematics
 on the parameter set's symbolic model it uses.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,12 +64,33 @@ def check_task_points(twin, pick, place, held_radius: float) -> None:
         twin.set_held(None)
 
 
+@dataclass(frozen=True)
+class TargetReach:
+    """What :func:`target_reach` found: ``q``, a collision-free joint state that puts the TCP on
+    the target (None when there is none); ``problem``: None, ``"obstacle"`` (the target lies
+    inside or on an obstacle: the scene's verdict, whatever the arm), ``"reach"`` (out of the
+    arm's reach) or ``"collision"`` (reachable only in collision) — the last two are verdicts on
+    this parameter set, provisional while its lengths are in doubt; ``message``: the error."""
+
+    q: np.ndarray | None
+    problem: str | None
+    message: str = ""
+
+
 def check_target(twin, target, what: str = "target") -> np.ndarray:
     """A joint state of ``twin``'s arm that puts the TCP on ``target`` without a collision.
 
     Raises ArmtwinError when the target lies inside or on an obstacle (within
     :data:`ON_SURFACE_M`), is out of the arm's reach, or every joint state that reaches it
     collides; the message names ``what`` and the obstacle."""
+    found = target_reach(twin, target, what)
+    if found.q is None:
+        raise ArmtwinError(found.message)
+    return found.q
+
+
+def target_reach(twin, target, what: str = "target") -> TargetReach:
+    """:func:`check_target`'s verdict without raising (see :class:`TargetReach`)."""
     from armtwin.twin.probe import point_distances
 
     target = vec3(target, what)
@@ -78,13 +102,13 @@ def check_target(twin, target, what: str = "target") -> np.ndarray:
         d, name = near[0]
         how = (f"inside obstacle {name!r} ({-1000 * d:.1f} mm deep)" if d < -5e-5 else
                f"on obstacle {name!r}" + (f" ({1000 * d:.1f} mm from its surface)" if d >= 5e-5 else " (on its surface)"))
-        raise ArmtwinError(f"{where} lies {how}; "
-                           f"expected a point at least {1000 * ON_SURFACE_M:.0f} mm clear of the scene's obstacles")
+        return TargetReach(None, "obstacle", f"{where} lies {how}; expected a point at least "
+                                             f"{1000 * ON_SURFACE_M:.0f} mm clear of the scene's obstacles")
     q, err = ik_solutions(ps, target)
     if err[0] > REACH_TOL_M:
-        raise ArmtwinError(f"{where} is out of reach of {ps.name}: the nearest point the arm reaches within its "
-                           f"joint limits is {1000 * err[0]:.1f} mm away ({fmt_vec(ps.family.fk(q[0], ps.p))} m); "
-                           "expected a point inside the workspace")
+        return TargetReach(None, "reach", f"{where} is out of reach of {ps.name}: the nearest point the arm reaches "
+                                          f"within its joint limits is {1000 * err[0]:.1f} mm away "
+                                          f"({fmt_vec(ps.family.fk(q[0], ps.p))} m); expected a point inside the workspace")
     reach = q[err <= REACH_TOL_M]
     hits: dict[str, int] = {}
     saved = twin.q
@@ -92,7 +116,7 @@ def check_target(twin, target, what: str = "target") -> np.ndarray:
         for qi in reach:
             pairs = twin.contacts(qi)
             if not pairs:
-                return qi
+                return TargetReach(qi, None)
             for a, b in pairs:
                 for name in (a, b):
                     if name in dist or name == "held":
@@ -102,5 +126,6 @@ def check_target(twin, target, what: str = "target") -> np.ndarray:
             twin.set_q(saved)
     blame = max(hits, key=lambda k: hits[k]) if hits else "the arm itself"
     blamed = f"obstacle {blame!r}" if blame in dist else ("the held object" if blame == "held" else blame)
-    raise ArmtwinError(f"{where} is reachable only in collision: every joint state of {ps.name} that puts the TCP "
-                       f"there collides (with {blamed}); expected a target the arm can reach freely")
+    return TargetReach(None, "collision", f"{where} is reachable only in collision: every joint state of {ps.name} "
+                                          f"that puts the TCP there collides (with {blamed}); expected a target the "
+                                          "arm can reach freely")

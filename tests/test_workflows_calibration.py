@@ -39,7 +39,7 @@ def test_suggested_poses_are_reachable_and_measure_plans_around_the_obstacles(ca
     # the straight joint line between some consecutive poses (from home) collides: measure
     # must have planned around it (the safety layer aborts a command the twin sees colliding)
     legs = np.vstack([ps.home, poses])
-    seg = segment_checker(twin, samples=50)
+    seg = segment_checker(twin)
     assert any(seg(a, b) for a, b in zip(legs, legs[1:]))
     rows = np.loadtxt(meas, delimiter=",", skiprows=1)
     assert rows.shape == (6, 7)

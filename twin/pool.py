@@ -30,6 +30,8 @@ class TwinSpec:
     urdf_text: str
     scene: Scene
     held_radius: float | None = None
+    #: pairs the twin does not check (``Twin(unchecked=...)``)
+    unchecked: tuple = ()
 
     def build(self):
         """A new :class:`~armtwin.twin.Twin` (its own DIRECT client) from this description."""
@@ -44,7 +46,7 @@ class TwinSpec:
             with os.fdopen(fd, "w") as fh:
                 fh.write(self.urdf_text)
         try:
-            twin = Twin(ps, self.scene, urdf_path=path)
+            twin = Twin(ps, self.scene, urdf_path=path, unchecked=self.unchecked)
         finally:
             if path:
                 os.unlink(path)
@@ -56,7 +58,11 @@ class TwinSpec:
         """The same arm with the scene's ground plane only (no obstacles)."""
         gz = self.scene.ground_z
         text = f'name = "ground-only"\n[ground]\nz = {gz!r}\n' if gz is not None else 'name = "empty"\n'
-        return replace(self, scene=parse_scene(text))
+        scene = parse_scene(text)
+        # unchecked pairs with an obstacle left out go too; the links' and the ground's stay
+        gone = {ob.name for ob in self.scene.obstacles}
+        keep = tuple(p for p in self.unchecked if not set(p) & gone)
+        return replace(self, scene=scene, unchecked=keep)
 
 
 _WORKER: dict = {}

@@ -57,9 +57,14 @@ class Twin:
     ``scene`` is a :class:`Scene`, a scene name/TOML path, or None. With ``client`` given, the
     twin borrows that PyBullet client (and resets its simulation first); otherwise it connects its
     own DIRECT client and disconnects it on :meth:`close`.
+
+    ``unchecked``: pairs of names (links, obstacles) the twin does not check beyond the adjacent
+    links — for a caller that knows their verdicts are wrong (the correction loop, where the real
+    arm stands in a state this parameter set puts them in contact); ``unchecked_pairs`` keeps them.
     """
 
-    def __init__(self, robot, scene=None, *, client: int | None = None, urdf_path: str | os.PathLike | None = None):
+    def __init__(self, robot, scene=None, *, client: int | None = None, urdf_path: str | os.PathLike | None = None,
+                 unchecked=()):
         self.params: ParameterSet = robot if isinstance(robot, ParameterSet) else load_robot(robot)
         self.scene: Scene = load_scene(scene, family=self.params.family.name)
         self._owns_client = client is None
@@ -76,7 +81,8 @@ class Twin:
         self._index_links()
         self.obstacle_ids: dict[str, int] = {}
         self._build_scene()
-        self.allowed_pairs = self._allowed_pairs()
+        self.unchecked_pairs = self._unchecked(unchecked)
+        self.allowed_pairs = self._allowed_pairs() | self.unchecked_pairs
         self._apply_filters()
         self._held_id: int | None = None
         self.held_radius: float | None = None
@@ -151,6 +157,17 @@ class Twin:
             raise ArmtwinError("PyBullet could not create an obstacle's collision shape")
         orn = pb.getQuaternionFromEuler(rpy)
         return pb.createMultiBody(0.0, col, vis, basePosition=pos, baseOrientation=orn, physicsClientId=c)
+
+    def _unchecked(self, pairs) -> frozenset:
+        names = set(self.link_index) | set(self.obstacle_ids)
+        out = set()
+        for pair in pairs:
+            pair = tuple(sorted(str(n) for n in pair))
+            if len(pair) != 2 or not set(pair) <= names or not set(pair) & set(self.link_index):
+                raise ArmtwinError(f"unchecked pair {pair} must name a link and a link or obstacle of this twin; "
+                                   f"expected names among {', '.join(sorted(names))}")
+            out.add(pair)
+        return frozenset(out)
 
     def _allowed_pairs(self) -> frozenset:
         pairs = {frozenset((child, parent)) for child, parent in self.parent_of.items()}
@@ -363,7 +380,8 @@ class Twin:
         which a worker process builds an identical one."""
         from .pool import TwinSpec
 
-        return TwinSpec(self.params.to_toml(), self.urdf_text, self.scene, self.held_radius)
+        return TwinSpec(self.params.to_toml(), self.urdf_text, self.scene, self.held_radius,
+                        tuple(sorted(self.unchecked_pairs)))
 
     def clearance(self, q=None, max_distance: float = 1.0) -> float:
         """Smallest signed distance (m) over all checked pairs; <= 0 when in contact."""

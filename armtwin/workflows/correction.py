@@ -29,6 +29,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
 from armtwin.urdf import apply_overrides, load_robot
+from armtwin.values import fmt_vec
 
 from .progress import Stages
 
@@ -36,6 +37,8 @@ from .progress import Stages
 #: ``[uncertainty]``): this fraction of the length, as read off a drawing (the demo's initial twin
 #: is wrong by 5-15 %)
 PRIOR_STD_FRACTION = 0.05
+#: grid states nearest a target the initial twin cannot reach, each refined towards it by IK
+NEAREST_CANDIDATES = 8
 
 
 class CorrectionLoop:
@@ -58,6 +61,10 @@ class CorrectionLoop:
         self.cache_dir = cache_dir
         self.stages = stages
         self.files: dict[str, str] = {}
+        #: targets the initial twin could not reach freely: where its first run went instead
+        self.substitutes: list[dict] = []
+        #: pairs the initial twin put in contact where the arm stood: unchecked until identified
+        self.unchecked: list[str] = []
         self.view = None            # a DemoView, set by the command with --view
 
     # ------------------------------------------------------------------ building blocks
@@ -98,12 +105,28 @@ class CorrectionLoop:
 
         return settle_tolerance(twin.params, 0.0005)
 
-    def _visit_targets(self, twin, table, arm, sim):
-        """Visit every target; the TCP error is measured on the (simulated) real arm."""
+    def _visit_targets(self, twin, table, arm, sim, provisional=None):
+        """Visit every target; the TCP error is measured on the (simulated) real arm.
+
+        ``provisional`` (the initial twin's run): target index -> why the twin cannot reach it
+        freely. The twin's lengths are in doubt, so its verdict is too: the arm goes to the
+        nearest point the twin reaches freely instead (:meth:`_travel_nearest`), and so does a
+        target the twin finds no collision-free path to. After identification (``None``) every
+        verdict stands."""
         errors, finals, paths = [], [], []
         self._paths = paths
-        for target in self.targets:
-            self._travel(arm, table, twin, target=target)
+        for i, target in enumerate(self.targets):
+            why = None if provisional is None else provisional.get(i)
+            if why is None:
+                try:
+                    self._travel(arm, table, twin, target=target)
+                except ArmtwinError as exc:
+                    if provisional is None:
+                        raise
+                    why = str(exc)
+            if why is not None:
+                why = why.split("; expected", 1)[0]
+                self._travel_nearest(arm, table, twin, i, why)
             measured = sim.measure_tcp()
             errors.append(float(np.linalg.norm(measured - target)))
             finals.append((arm.read().q.copy(), measured))
@@ -111,6 +134,45 @@ class CorrectionLoop:
         if self.view is not None:
             self.view.show_run(paths, finals, twin.params)
         return errors, finals
+
+    def _travel_nearest(self, arm, table, twin, i: int, why: str) -> None:
+        """Drive the arm to the nearest point to target ``i`` that ``twin`` reaches freely from
+        where the arm is: the grid states of the arm's component nearest the target, each refined
+        towards it by IK on a proven-free segment; the best one. Recorded in ``self.substitutes``."""
+        from armtwin.bridge import execute_path
+        from armtwin.rl.paths import plan_path
+        from armtwin.rl.pickplace import refine_ik, segment_checker
+
+        from .travel import reachable_from
+
+        target = self.targets[i]
+        q_now = np.clip(arm.read().q, twin.params.lower, twin.params.upper)
+        seg = segment_checker(twin)
+        comp = np.flatnonzero(reachable_from(table, twin, q_now) & ~table.collides)
+        d = np.linalg.norm(table.tcp[comp].astype(float) - target, axis=1)
+        best = None
+        for s in comp[np.argsort(d)[:NEAREST_CANDIDATES]]:
+            q, refined = refine_ik(twin, table.grid.q(s), target)
+            dist = float(np.linalg.norm(twin.params.family.fk(q, twin.params.p) - target))
+            if best is None or dist < best[0]:
+                best = (dist, int(s), q, refined)
+        if best is None:
+            raise ArmtwinError(f"target {i + 1}: {why}; and no free grid state is connected to the arm's joint "
+                               f"state {np.round(q_now, 4).tolist()}")
+        dist, s, q, refined = best
+        goal = np.zeros(table.n_states, dtype=bool)
+        goal[s] = True
+        path = np.vstack([q_now, table.grid.q(plan_path(table, goal, q_now, planner=self.planner,
+                                                        segment_collides=seg))] + ([q[None]] if refined else []))
+        self._last_path = path
+        execute_path(arm, path, settle_tol=self._settle(twin))
+        arm.backend.sleep(0.1)
+        aim = twin.tcp(path[-1])
+        self.substitutes.append({"target": i + 1, "why": why, "aim": aim.tolist(),
+                                 "aim_distance_m": float(np.linalg.norm(aim - target))})
+        self.stages.note(f"target {i + 1}: the initial twin's verdict is provisional ({why}); its first run goes to "
+                         f"the nearest point that twin reaches freely, {1000 * float(np.linalg.norm(aim - target)):.1f} "
+                         "mm from it")
 
     def _resolution(self, table) -> float:
         free = ~table.collides
@@ -130,9 +192,9 @@ class CorrectionLoop:
         sim = SimBackend(self.true_ps, self.scene, tcp_noise=self.noise, feedback_noise=self.feedback_noise,
                          seed=self.seed, realtime=False)
         sim.connect()
-        twin = Twin(self.twin_ps, self.scene)
+        twin = self._initial_twin(sim)
         try:
-            self._check_targets(sim.twin, twin)
+            provisional = self._check_targets(sim.twin, twin)
             with st.stage("fill_initial", f"filling the initial twin's transition table ({self._n_states()} states)"):
                 table = self._table(twin)
                 resolution = self._resolution(table)
@@ -142,7 +204,7 @@ class CorrectionLoop:
                         f"TCP at most {1000 * resolution:.1f} mm")
             arm = SafeArm(sim, twin)
             with st.stage("execute_before", f"planning and executing {len(self.targets)} target{'s' if len(self.targets) != 1 else ''} on the arm"):
-                before, finals_before = self._visit_targets(twin, table, arm, sim)
+                before, finals_before = self._visit_targets(twin, table, arm, sim, provisional)
                 st.note("TCP error " + ", ".join(f"{1000 * e:.1f}" for e in before) + " mm")
                 prior = self.twin_ps.uncertainty
                 if prior is None:
@@ -172,6 +234,7 @@ class CorrectionLoop:
             png_before = self._render_at_target(twin, finals_before[0])
             twin.close()
             twin = Twin(corrected, self.scene, urdf_path=urdf_out)
+            self._check_targets(None, twin)       # the corrected twin's verdicts stand
             with st.stage("fill_corrected", "refilling the corrected twin's table"):
                 table = self._table(twin)
             arm = SafeArm(sim, twin)
@@ -205,6 +268,8 @@ class CorrectionLoop:
             "per_point_mean": {k: float(np.mean([d[k] for d in paper.per_point])) for k in fam.param_names},
             "per_point_poses": len(paper.per_point),
             "tcp_error_before_m": before,
+            "substitutes_before": list(self.substitutes),
+            "unchecked_before": list(self.unchecked),
             "tcp_error_after_m": after,
             "measurement_noise_m": self.noise,
             "uncertain_path_states": {"before": uncertain_before, "after": uncertain_after},
@@ -218,13 +283,47 @@ class CorrectionLoop:
 
         return uncertain_path_states(ps, self.scene, paths, seed=self.seed)
 
-    def _check_targets(self, true_twin, twin) -> None:
-        """Every target within reach of the true arm and the twin, and clear of the obstacles."""
-        from armtwin.rl.targets import check_target
+    def _initial_twin(self, sim):
+        """The initial twin, with the pairs it puts in contact where the arm stands unchecked.
 
+        The arm is really there, so a contact the twin reports at that joint state is the wrong
+        lengths' doing (a shoulder too low sinks a link into the base): its verdicts are
+        provisional until the loop has measured, as the twin's other verdicts are. Recorded in
+        ``self.unchecked``; the corrected twin checks every pair again."""
+        from armtwin.twin import Twin
+
+        twin = Twin(self.twin_ps, self.scene)
+        q0 = np.clip(sim.read().q, self.twin_ps.lower, self.twin_ps.upper)
+        pairs = twin.contacts(q0)
+        if not pairs:
+            return twin
+        twin.close()
+        twin = Twin(self.twin_ps, self.scene, unchecked=pairs)
+        self.unchecked = ["-".join(p) for p in sorted(twin.unchecked_pairs)]
+        self.stages.note(f"the initial twin puts the arm where it stands, {np.round(q0, 4).tolist()}, in contact "
+                         f"({', '.join(self.unchecked)}); the real arm is there, so these pairs go unchecked until "
+                         "the loop has measured")
+        return twin
+
+    def _check_targets(self, true_twin, twin) -> dict[int, str]:
+        """Every target clear of the obstacles and within reach of the true arm (``true_twin``,
+        when given) and of ``twin``. The initial twin's lengths are wrong, so its "out of reach"
+        and "reachable only in collision" are provisional: returned (target index -> why) for the
+        first run to go as near as that twin can; after identification they are errors."""
+        from armtwin.rl.targets import check_target, target_reach
+
+        provisional: dict[int, str] = {}
         for i, target in enumerate(self.targets):
-            for tw in (true_twin, twin):
-                check_target(tw, target, f"target {i + 1}")
+            what = f"target {i + 1}"
+            if true_twin is not None:
+                check_target(true_twin, target, what)
+            found = target_reach(twin, target, what)
+            if found.q is not None:
+                continue
+            if true_twin is None or found.problem == "obstacle":
+                raise ArmtwinError(found.message)
+            provisional[i] = found.message
+        return provisional
 
     def _n_states(self) -> int:
         b = np.broadcast_to(np.asarray(self.bins), (3,))
@@ -254,6 +353,9 @@ class CorrectionLoop:
             self._travel(arm, table, twin, pose=pose)
             # measure() continues an existing file: rows 0..i-1 are done, so it measures pose i
             measure(arm, poses[: i + 1], path, tcp_source=source, settle_tol=self._settle(twin))
+        # back home before the twin is replaced: a pose the wrong twin found free near an obstacle
+        # may be in contact on the real arm, where the corrected twin could not plan out of it
+        self._travel(arm, table, twin, pose=self.twin_ps.home)
         from armtwin.identify import read_measurements
 
         m = read_measurements(path, fam)
@@ -369,6 +471,13 @@ def text_report(r: dict) -> str:
     lines.append(f"{'target':8s}{'x':>8s}{'y':>8s}{'z':>8s}{'TCP error before':>19s}{'after':>10s}")
     for i, (t, b, a) in enumerate(zip(r["targets"], r["tcp_error_before_m"], r["tcp_error_after_m"])):
         lines.append(f"{i + 1:<8d}{t[0]:8.3f}{t[1]:8.3f}{t[2]:8.3f}{1000 * b:16.1f} mm{1000 * a:7.1f} mm")
+    if r.get("unchecked_before"):
+        lines.append(f"the initial twin put the arm in contact where it stood ({', '.join(r['unchecked_before'])}): "
+                     "those pairs went unchecked until the lengths were identified")
+    for sub in r.get("substitutes_before", []):
+        lines.append(f"target {sub['target']}: the initial twin could not reach it freely ({sub['why']}); its first "
+                     f"run went to the nearest point that twin reaches, {fmt_vec(sub['aim'])} m, "
+                     f"{1000 * sub['aim_distance_m']:.1f} mm from it")
     before, after = np.array(r["tcp_error_before_m"]), np.array(r["tcp_error_after_m"])
     lines.append(f"worst error {1000 * before.max():.1f} mm -> {1000 * after.max():.1f} mm "
                  f"({before.max() / max(after.max(), 1e-12):.0f}x smaller)")

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from armtwin.errors import ArmtwinError
-from armtwin.rl.paths import entry_state, neighbour_states
+from armtwin.rl.paths import ENTRY_RADIUS, entry_state, neighbour_states
 from armtwin.rl.planners import FAILURE, NEUTRAL, SUCCESS, rollout
 
 if TYPE_CHECKING:
@@ -53,15 +53,15 @@ def default_max_steps(grid) -> int:
 
 def rollout_from(pf, start_q, *, max_steps: int | None = None, segment_collides=None) -> Rollout:
     """Follow the policy of ``pf`` (a :class:`~armtwin.rl.policy_io.PolicyFile`) from joint state
-    ``start_q``: join the grid at the nearest free state reachable on a checked straight segment
-    from which the goal can be reached, if any (:func:`armtwin.rl.paths.entry_state`;
-    ``segment_collides(q_a, q_b)`` from the twin), then
+    ``start_q``: join the grid at the nearest free state within a few grid steps reachable on a
+    proven-free straight segment from which the goal can be reached, if any
+    (:func:`armtwin.rl.paths.entry_state`; ``segment_collides(q_a, q_b)`` from the twin), then
     follow the policy until a success, a failure, a loop or ``max_steps``."""
     q0 = np.asarray(start_q, dtype=float)
     grid = pf.grid
     # join a neighbour from which the policy reaches the goal, if there is one
     reach = np.asarray(pf.value) > 0
-    near = neighbour_states(grid, q0)
+    near = neighbour_states(grid, q0, ENTRY_RADIUS)
     near = near[~np.asarray(pf.collides, dtype=bool)[near]]
     s0 = entry_state(pf, q0, segment_collides, reachable=reach if reach[near].any() else None)
     steps = default_max_steps(grid) if max_steps is None else int(max_steps)

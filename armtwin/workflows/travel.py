@@ -47,16 +47,21 @@ def path_to_target(table, twin, q_from, target, tolerance, *, planner: str = "sh
 
 
 def reachable_from(table, twin, q_start) -> np.ndarray:
-    """(S,) bool: the grid states connected by collision-free moves to the state joined from
-    ``q_start`` (its component of the table's free graph)."""
-    from armtwin.rl.paths import entry_state
+    """(S,) bool: the grid states connected by collision-free moves to the states joined from
+    ``q_start`` on proven-free segments (:func:`armtwin.rl.paths.entry_states`: the union of
+    their components of the table's free graph)."""
+    from armtwin.rl.paths import entry_states
     from armtwin.rl.pickplace import segment_checker
 
-    s0 = entry_state(table, q_start, segment_checker(twin))
+    seeds = entry_states(table, q_start, segment_checker(twin))
+    return _component(table, seeds)
+
+
+def _component(table, seeds) -> np.ndarray:
     ok = ~table.failure_mask()
     seen = np.zeros(table.n_states, dtype=bool)
-    seen[s0] = True
-    front = np.array([s0])
+    seen[seeds] = True
+    front = np.asarray(seeds, dtype=np.int64)
     while len(front):
         nxt = table.next_state[front][ok[front]]
         nxt = np.unique(nxt[~seen[nxt]])
@@ -67,8 +72,9 @@ def reachable_from(table, twin, q_start) -> np.ndarray:
 
 def poses_reachable(table, twin, poses, q_start) -> np.ndarray:
     """(N,) bool: which joint states ``poses`` (N, 3) the arm can visit from ``q_start``: collision-free,
-    and joined on a checked straight segment from a grid state of the start's free component."""
-    from armtwin.rl.paths import neighbour_states
+    and joined on a proven-free straight segment from a grid state of the start's free component
+    (the nearest few within a few grid steps, :data:`armtwin.rl.paths.ENTRY_RADIUS`)."""
+    from armtwin.rl.paths import ENTRY_RADIUS, ENTRY_TRIES, neighbour_states
     from armtwin.rl.pickplace import segment_checker
 
     comp = reachable_from(table, twin, q_start)
@@ -77,8 +83,9 @@ def poses_reachable(table, twin, poses, q_start) -> np.ndarray:
     collides, _ = twin.check_batch(poses)
     out = np.zeros(len(poses), dtype=bool)
     for i in np.flatnonzero(~collides):
-        for s in neighbour_states(table.grid, poses[i]):
-            if comp[s] and not seg(table.grid.q(s), poses[i]):
+        near = neighbour_states(table.grid, poses[i], ENTRY_RADIUS)
+        for s in near[comp[near]][:ENTRY_TRIES]:
+            if not seg(table.grid.q(s), poses[i]):
                 out[i] = True
                 break
     return out
