@@ -5,7 +5,12 @@ drives the task through the safety layer and returns the report
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from armtwin.rl import Grid
 
 
 def add_gripper_arg(p) -> None:
@@ -14,16 +19,18 @@ def add_gripper_arg(p) -> None:
                    "backend simulates its gripper, a Makeblock board without this option is asked itself")
 
 
-def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, sampler=None) -> dict:
+def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, sampler=None,
+               bins: "int | tuple | Grid" = 24) -> dict:
     """Open the backend of ``args`` and its gripper, drive ``path_q`` with the gripper ``events``
-    through the safety layer (every cycle handed to ``sampler``, a mirror
+    from where the arm stands (joined by :func:`armtwin.workflows.travel.path_from`, on a table of
+    ``bins`` per joint when a straight segment is not proven free) through the safety layer (every cycle handed to ``sampler``, a mirror
     :class:`~armtwin.bridge.mirroring.Sampler`, when given); the report of
     :func:`~armtwin.workflows.pick_place.run_task` plus the backend's name (and, on the simulated
     arm, where the object ended up)."""
     from armtwin.bridge import SafeArm, SimGripper, open_gripper
     from armtwin.twin import Twin
     from armtwin.workflows.pick_place import run_task, split_at_events
-    from armtwin.workflows.travel import settle_tolerance
+    from armtwin.workflows.travel import arm_q, path_from, settle_tolerance
 
     from .hil import backend_from_args
 
@@ -37,9 +44,13 @@ def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place
             (lambda s, q: sampler(s, age=s.age(backend.clock()), q_cmd=q))
         try:
             arm = SafeArm(backend, twin)
+            path_q, lead = path_from(twin, arm_q(arm), path_q, bins=bins,
+                                     cache_dir=False if getattr(args, "no_cache", False) else None)
+            events = [(i + lead, action) for i, action in events]
             report = run_task(arm, gripper, split_at_events(path_q, events), held_radius=held_radius, pick=pick,
                               place=place, measure_tcp=backend.true_tcp if sim else None,
                               settle_tol=settle_tolerance(ps, 0.0005), on_sample=on_sample)
+            report["lead_in_points"] = lead
             if isinstance(gripper, SimGripper) and pick is not None:
                 report["object_final_m"] = [float(v) for v in np.asarray(gripper.object_positions()[0])]
         finally:

@@ -28,6 +28,9 @@ def _add_backend_args(p) -> None:
                    help="sim: TCP measurement noise (std)")
     p.add_argument("--latency", type=nonnegative_float, default=0.0, metavar="S", help="sim: feedback latency")
     p.add_argument("--seed", type=seed_int, default=None, help="sim: random seed (>= 0)")
+    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
+                   help="sim: the joint state the simulated arm stands in when it connects (default: the home "
+                   "pose); every plan starts where the arm stands")
     p.add_argument("--fast", action="store_true", help="sim: virtual clock (faster than real time)")
     p.add_argument("--family", default="Arm", help="hebi: module family (default Arm)")
     p.add_argument("--names", default="J1_base,J2_shoulder,J3_elbow",
@@ -69,11 +72,10 @@ def register(sub) -> None:
 
     p = sub.add_parser("execute", help="run a planned path on the arm through the safety layer")
     p.add_argument("policy", metavar="POLICY.npz",
-                   help="a policy file from 'armtwin train' (its path is rolled out from --start), a task file "
+                   help="a policy file from 'armtwin train' (rolled out from where the arm stands), a task file "
                    "from 'armtwin pick-place -o' (the path with its gripper actions), or an .npz with a joint path "
-                   "'path_q' (N, 3) and the robot")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar="Q",
-                   help="start joint state of the policy's rollout (default: the home pose)")
+                   "'path_q' (N, 3) and the robot; a path is joined from where the arm stands (a segment proven "
+                   "free, or a path planned on the twin's table)")
     p.add_argument("--robot", metavar="ROBOT", help="parameter set (default: the one stored in the file)")
     add_robot_args(p, positional=False)
     add_scene_arg(p)
@@ -86,6 +88,7 @@ def register(sub) -> None:
     p.add_argument("--log", metavar="FILE", help="log every cycle (.csv or .jsonl)")
     add_force_arg(p, "an existing log (it is started afresh)")
     p.add_argument("--settle-tol", type=positive_float, default=0.01, metavar="RAD", help="settling tolerance")
+    _add_plan_args(p)
     p.add_argument("--view", action="store_true",
                    help="follow the arm in the live 3D view, with a ghost of the commanded target (armtwin[view])")
     p.set_defaults(func=cmd_execute)
@@ -113,11 +116,14 @@ def _backend(args, ps, scene):
         raise ArmtwinError(f"--imitation only applies to --backend hebi; got --backend {args.backend}")
     if args.backend == "sim":
         true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
+        start = None if args.start is None else true_ps.check_q(args.start, what="--start")
         return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
                             tcp_noise=args.tcp_noise, latency_s=args.latency, seed=args.seed,
-                            realtime=not args.fast, motion=getattr(args, "motion", None))
+                            realtime=not args.fast, motion=getattr(args, "motion", None), initial_q=start)
     if args.true_set:
         raise ArmtwinError("--true-set only applies to --backend sim")
+    if args.start is not None:
+        raise ArmtwinError("--start places the simulated arm (--backend sim); a real arm starts where it stands")
     if args.backend == "hebi":
         names = [n.strip() for n in args.names.split(",") if n.strip()]
         if len(names) != 3:
@@ -230,7 +236,7 @@ def cmd_execute(args) -> int:
 
     require_file(args.policy, "policy file")
     check_output(args, args.log, args.policy, what="log", stream=True)
-    loaded = load_path(args.policy, args.start)
+    loaded = load_path(args.policy)
     path_q, stored_robot, stored_scene, goal = loaded.path_q, loaded.robot, loaded.scene, loaded.goal
     robot = args.robot or stored_robot
     if robot is None:
@@ -256,6 +262,7 @@ def cmd_execute(args) -> int:
             try:
                 sampler = Sampler(view_twin, log=log, on_sample=_view_feed(view) if view is not None else None)
                 arm = SafeArm(backend, twin)
+                path_q = _from_arm(args, twin, arm, loaded)
                 measure_tcp = backend.measure_tcp if args.backend == "sim" else None
                 report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
                                       on_sample=lambda s, q: sampler(s, age=s.age(backend.clock()), q_cmd=q))
@@ -279,6 +286,21 @@ def cmd_execute(args) -> int:
     return 0
 
 
+def _from_arm(args, twin, arm, loaded) -> np.ndarray:
+    """The path to execute from where the arm stands: a policy rolled out from there, any other
+    path joined from there (:func:`armtwin.workflows.travel.path_from`)."""
+    from armtwin.rl.pickplace import segment_checker
+    from armtwin.workflows.rollout import rollout_from
+    from armtwin.workflows.travel import arm_q, path_from
+
+    q_arm = arm_q(arm)
+    if loaded.policy is not None:
+        q0 = np.clip(q_arm, twin.params.lower, twin.params.upper)
+        return rollout_from(loaded.policy, q0, segment_collides=segment_checker(twin)).path_q
+    path_q, _ = path_from(twin, q_arm, loaded.path_q, bins=args.plan_bins, cache_dir=False if args.no_cache else None)
+    return path_q
+
+
 def _execute_task(args, ps, scene, loaded, goal) -> int:
     """A task file from ``pick-place -o``: the path with its gripper actions, on the arm."""
     from armtwin.bridge.log import SampleLog
@@ -299,7 +321,7 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
         sampler = None if log_twin is None else \
             Sampler(log_twin, log=log, on_sample=_view_feed(view) if view is not None else None)
         r = run_on_arm(args, ps, scene, loaded.path_q, loaded.gripper, held_radius=loaded.held_radius,
-                       pick=loaded.pick, place=loaded.place, sampler=sampler)
+                       pick=loaded.pick, place=loaded.place, sampler=sampler, bins=args.plan_bins)
     finally:
         if log is not None:
             log.close()
@@ -307,7 +329,11 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
             log_twin.close()
         if view is not None:
             view.close()
-    print(f"executed {len(loaded.path_q)} path points and {len(r['gripper'])} gripper actions in {r['seconds']:.2f} s")
+    if r.get("lead_in_points"):
+        print(f"the arm stood off the path's start: joined it with {r['lead_in_points']} path points planned from "
+              "where it stood")
+    print(f"executed {len(loaded.path_q) + r.get('lead_in_points', 0)} path points and {len(r['gripper'])} gripper "
+          f"actions in {r['seconds']:.2f} s")
     for e in r["gripper"]:
         print(f"gripper {e['action']:5s} at {e['t']:.2f} s: {e['state']}, TCP {fmt_vec(e['tcp'])} m")
     if r["pick_error_m"] is not None and r["place_error_m"] is not None:

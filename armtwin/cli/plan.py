@@ -325,7 +325,7 @@ def cmd_pick_place(args) -> int:
         from .arm_task import run_on_arm
 
         result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
-                            place=plan.place)
+                            place=plan.place, bins=grid)
     _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
         print_json(dict(result, stops=stops, path_length=len(path_q)))
@@ -339,6 +339,9 @@ def cmd_pick_place(args) -> int:
                   f"{', IK refined' if st['refined'] and st['name'] in ('pre-grasp', 'pre-place') else ''})")
         if args.backend is not None:
             where = "true TCP" if args.backend == "sim" else "twin TCP at the measured joints"
+            if result.get("lead_in_points"):
+                print(f"the arm stood off the task's start: joined it with {result['lead_in_points']} path points "
+                      "planned from where it stood")
             print(f"on the arm ({args.backend}, {where}): grasp {1000 * result['pick_error_m']:.1f} mm from the pick "
                   f"point, release {1000 * result['place_error_m']:.1f} mm from the place point; gripper "
                   + ", ".join(f"{e['action']} at {e['t']:.2f} s" for e in result["gripper"])

@@ -17,6 +17,7 @@ from armtwin.rl.paths import ENTRY_RADIUS, entry_state, neighbour_states
 from armtwin.rl.planners import FAILURE, NEUTRAL, SUCCESS, rollout
 
 if TYPE_CHECKING:
+    from armtwin.rl.policy_io import PolicyFile
     from armtwin.twin.scene import Scene
     from armtwin.urdf import ParameterSet
 
@@ -119,6 +120,9 @@ class PathFile:
     held_radius: float | None = None
     pick: np.ndarray | None = None
     place: np.ndarray | None = None
+    #: a policy file's policy (``path_q`` is its rollout from the start asked for): an arm rolls
+    #: it out again from where it stands (:func:`rollout_from`)
+    policy: "PolicyFile | None" = None
 
 
 def load_path(path: str, start=None) -> PathFile:
@@ -152,7 +156,7 @@ def load_path(path: str, start=None) -> PathFile:
     ps = pf.ps
     q0 = ps.home if start is None else ps.check_q(start, "--start")
     run = rollout_from(pf, q0)
-    return PathFile(run.path_q, ps, pf.scene(), np.asarray(pf.goal, dtype=float))
+    return PathFile(run.path_q, ps, pf.scene(), np.asarray(pf.goal, dtype=float), policy=pf)
 
 
 def _task_file(path, path_q, robot, extra) -> PathFile:

@@ -5,14 +5,20 @@ same way: join the table at a free grid state next to the arm (:func:`armtwin.rl
 follow the planner into a goal region — the grid states that reach an exact joint state on a
 checked straight segment (:func:`armtwin.rl.paths.pose_goal`), or those near a TCP target — and
 finish on the exact joint state (for a target: the IK refinement on the twin's model). The
-joint path then runs on the arm through the safety layer (:func:`armtwin.bridge.execute_path`).
+joint path then runs on the arm through the safety layer (:func:`armtwin.bridge.execute_path`). A path planned elsewhere (a task file, a joint path)
+starts where the arm stands through :func:`path_from`.
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+
+if TYPE_CHECKING:
+    from armtwin.rl import Grid
 
 
 def path_to_pose(table, twin, q_from, q_goal, *, planner: str = "shortest") -> np.ndarray:
@@ -89,6 +95,40 @@ def poses_reachable(table, twin, poses, q_start) -> np.ndarray:
                 out[i] = True
                 break
     return out
+
+
+def arm_q(arm) -> np.ndarray:
+    """Where the arm stands: its first valid joint feedback through the safety layer (a
+    :class:`~armtwin.bridge.SafeArm` stops the arm and raises when none comes)."""
+    while True:
+        state = arm.read()
+        if state.valid:
+            return np.asarray(state.q, dtype=float).copy()
+        arm.backend.sleep(arm.period)
+
+
+def path_from(twin, q_arm, path_q, *, table=None, bins: "int | tuple | Grid" = 24, cache_dir=None,
+              planner: str = "shortest") -> tuple[np.ndarray, int]:
+    """``(joint path, lead)``: the path that brings the arm from where it stands, ``q_arm``, onto
+    ``path_q`` (N, 3) and follows it — the first ``lead`` rows come before ``path_q[0]``: none
+    when the arm stands on it, a straight segment proven free when there is one, else a path
+    planned on the twin's table (``table``, or one of the grid ``bins``: a Grid or bins per joint,
+    filled or cached)."""
+    from armtwin.rl import Grid, build_table
+    from armtwin.rl.pickplace import segment_checker
+
+    ps = twin.params
+    path_q = np.asarray(path_q, dtype=float)
+    q_arm = np.clip(np.asarray(q_arm, dtype=float), ps.lower, ps.upper)
+    if np.abs(q_arm - path_q[0]).max() <= 1e-9:
+        return path_q, 0
+    if not segment_checker(twin)(q_arm, path_q[0]):
+        return np.vstack([q_arm, path_q]), 1
+    if table is None:
+        grid = bins if isinstance(bins, Grid) else Grid.for_robot(ps, bins)
+        table = build_table(twin, grid, cache_dir=cache_dir, progress=False)
+    lead = path_to_pose(table, twin, q_arm, path_q[0], planner=planner)
+    return np.vstack([lead[:-1], path_q]), len(lead) - 1
 
 
 def settle_tolerance(ps, tcp_m: float) -> np.ndarray:
