@@ -436,6 +436,29 @@ def demo_setup(robot, *, true_set=(), twin_set=(), targets=None, n_targets: int 
     return true_ps, twin_ps, chosen, bins
 
 
+def random_twin_set(true_ps, rng, low: float, high: float) -> list[str]:
+    """``--twin-set`` overrides that make every length of ``true_ps`` wrong by ``low``..``high``
+    metres (uniform, random sign), within the plausible range of a length read off a drawing:
+    the same sign and half to twice the true magnitude (the other sign is taken when one leaves
+    it). For sweeps of the loop over twin errors (``rng``: a seeded numpy Generator)."""
+    if not 0 < low <= high:
+        raise ArmtwinError(f"twin errors must satisfy 0 < low <= high; got {low}, {high}")
+    out = []
+    for name, true in true_ps.lengths.items():
+        for _ in range(100):
+            d = float(rng.uniform(low, high)) * (1.0 if rng.random() < 0.5 else -1.0)
+            for value in (true + d, true - d):
+                if np.sign(value) == np.sign(true) and 0.5 * abs(true) <= abs(value) <= 2.0 * abs(true):
+                    break
+            else:
+                continue
+            out.append(f"{name}={value:.4f}")
+            break
+        else:
+            raise ArmtwinError(f"no error of {low}..{high} m keeps {name} = {true} m plausible")
+    return out
+
+
 def run_demo(true_ps, twin_ps, scene, targets, bins, *, out, stages=None, view=None, **options) -> dict:
     """Run the correction loop; writes its files and ``report.json`` into ``out`` and returns the
     report. ``options`` go to :class:`CorrectionLoop` (tolerance, poses, noise, feedback_noise,
