@@ -2,8 +2,8 @@
 
 A real arm (or an IK-refined pose) sits between grid states. :func:`entry_state` picks the
 grid state to join: among the free grid states within :data:`ENTRY_RADIUS` steps per joint of
-the arm, nearest first, the first that a straight joint-space segment reaches without collision
-(``segment_collides(q_a, q_b) -> bool``; from a twin, :func:`armtwin.rl.pickplace.segment_checker`
+the arm (widening to twice and three times that when none will do), nearest first, the first
+that a straight joint-space segment reaches without collision (``segment_collides(q_a, q_b) -> bool``; from a twin, :func:`armtwin.rl.pickplace.segment_checker`
 proves every segment free, :mod:`armtwin.rl.segment`) and — given ``reachable``, the states from
 which the goal can be reached — from which the goal can be reached. Joining a free neighbour
 that leads nowhere would strand the arm next to an obstacle; trying only the nearest grid
@@ -92,30 +92,55 @@ def _free_near(table, q, radius: int, segment_collides) -> np.ndarray:
     return states
 
 
+def entry_radii(radius: int = ENTRY_RADIUS) -> tuple[int, ...]:
+    """The radii the entry search widens through when nothing nearer will do: ``radius``, twice
+    and three times it (the straight segments are proven free, however long)."""
+    return (int(radius), 2 * int(radius), 3 * int(radius))
+
+
 def entry_state(table, q, segment_collides=None, reachable=None, *, radius: int = ENTRY_RADIUS,
                 tries: int = ENTRY_TRIES) -> int:
     """The free grid state to join from joint state ``q`` (see the module docstring);
-    ``reachable`` (S,) bool, when given, admits only states from which the goal can be reached."""
+    ``reachable`` (S,) bool, when given, admits only states from which the goal can be reached.
+    With a segment check, a search that finds none within ``radius`` steps widens
+    (:func:`entry_radii`); the error names the widest."""
     grid = table.grid
     q = np.asarray(q, dtype=float)
     _check_start(q, segment_collides)
-    states = _free_near(table, q, radius, segment_collides)
-    lead = ""
-    if reachable is not None:
-        n_free = len(states)
-        states = states[np.asarray(reachable, dtype=bool)[states]]
-        lead = " that leads to the goal"
-        if len(states) == 0:
-            raise ArmtwinError(f"the goal cannot be reached from joint state {_where(q)}: none of the {n_free} free "
-                               f"grid states within {radius} steps of it leads there without a collision in this scene")
-    tried = states[:tries]
-    for s in tried:
-        if segment_collides is None or not segment_collides(q, grid.q(s)):
-            return int(s)
-    why = _blocked_by(segment_collides, [(q, grid.q(s)) for s in tried])
-    raise ArmtwinError(f"no free grid state{lead} within {radius} steps of joint state {_where(q)} is reachable on a "
-                       f"straight segment proven free: the segments to the {len(tried)} nearest are blocked{why}; "
-                       "expected a start with room to move")
+    radii = entry_radii(radius) if segment_collides is not None else (min(int(radius), 1),)
+    blocked: set[int] = set()
+    for n, r in enumerate(radii):
+        last = n == len(radii) - 1
+        try:
+            states = _free_near(table, q, r, segment_collides)
+        except ArmtwinError:
+            if last:
+                raise
+            continue
+        lead = ""
+        if reachable is not None:
+            n_free = len(states)
+            states = states[np.asarray(reachable, dtype=bool)[states]]
+            lead = " that leads to the goal"
+            if len(states) == 0:
+                if not last:
+                    continue
+                raise ArmtwinError(f"the goal cannot be reached from joint state {_where(q)}: none of the {n_free} "
+                                   f"free grid states within {r} steps of it leads there without a collision in this "
+                                   "scene")
+        tried = states[:tries]
+        for s in tried:
+            if int(s) in blocked:
+                continue
+            if segment_collides is None or not segment_collides(q, grid.q(s)):
+                return int(s)
+            blocked.add(int(s))
+        if last:
+            why = _blocked_by(segment_collides, [(q, grid.q(s)) for s in tried])
+            raise ArmtwinError(f"no free grid state{lead} within {r} steps of joint state {_where(q)} is reachable on a "
+                               f"straight segment proven free: the segments to the {len(tried)} nearest are "
+                               f"blocked{why}; expected a start with room to move")
+    raise AssertionError("unreachable")     # pragma: no cover - the last radius returns or raises
 
 
 def entry_states(table, q, segment_collides=None, *, radius: int = ENTRY_RADIUS, tries: int = ENTRY_TRIES) -> np.ndarray:
@@ -156,32 +181,77 @@ def plan_path(table, goal_mask, start_q, *, planner: str = "shortest", segment_c
               max_steps: int | None = None) -> np.ndarray:
     """Grid states from the entry state of ``start_q`` into ``goal_mask`` (a single state if the
     entry state is a goal already). Raises ArmtwinError when no collision-free path exists."""
-    goal_mask = np.asarray(goal_mask, dtype=bool)
-    out = outcomes(table, goal_mask)
-    res = plan(planner, table.next_state, out)
-    reachable = goal_mask | (res.value > 0)
-    where = _where(start_q)
-    s0 = entry_state(table, start_q, segment_collides, reachable=reachable)
-    if goal_mask[s0]:
-        return np.array([s0])
-    steps = 4 * int(np.sum(table.grid.bins)) if max_steps is None else int(max_steps)
-    path = rollout(res.policy, table.next_state, out, s0, steps)
-    if len(path) < 2 or out[path[-2], res.policy[path[-2]]] != SUCCESS:
-        raise ArmtwinError(f"the target cannot be reached from {where} without a collision in this scene")
-    return path
+    return _Plan(table, goal_mask, planner, segment_collides, max_steps).grid_path(start_q)
+
+
+class _Plan:
+    """One goal's plan on a table (values and policy), asked from one start or several."""
+
+    def __init__(self, table, goal_mask, planner, segment_collides, max_steps):
+        self.table, self.seg = table, segment_collides
+        self.goal = np.asarray(goal_mask, dtype=bool)
+        self.out = outcomes(table, self.goal)
+        self.res = plan(planner, table.next_state, self.out)
+        self.reachable = self.goal | (self.res.value > 0)
+        self.steps = 4 * int(np.sum(table.grid.bins)) if max_steps is None else int(max_steps)
+
+    def grid_path(self, start_q) -> np.ndarray:
+        s0 = entry_state(self.table, start_q, self.seg, reachable=self.reachable)
+        if self.goal[s0]:
+            return np.array([s0])
+        path = rollout(self.res.policy, self.table.next_state, self.out, s0, self.steps)
+        if len(path) < 2 or self.out[path[-2], self.res.policy[path[-2]]] != SUCCESS:
+            raise ArmtwinError(f"the target cannot be reached from {_where(start_q)} without a collision in this scene")
+        return path
+
+    def back_along(self, start_q, trail, first: ArmtwinError) -> np.ndarray:
+        """Joint path from ``start_q`` back along ``trail`` (oldest first) to its latest point
+        from which the goal can be planned to, then into the goal; ``first`` is raised when no
+        point of it will do, or a segment of the way back is not proven free."""
+        back = [np.asarray(start_q, dtype=float)]
+        for k in range(len(trail) - 1, -1, -1):
+            q = np.asarray(trail[k], dtype=float)
+            if self.seg is not None and self.seg(back[-1], q):
+                break                            # the way back itself is blocked here
+            back.append(q)
+            try:
+                path = self.grid_path(q)
+            except ArmtwinError:
+                continue
+            return np.vstack([np.asarray(back), self.table.grid.q(path)])
+        raise first
+
+
+def plan_joint_path(table, goal_mask, start_q, *, planner: str = "shortest", segment_collides=None,
+                    max_steps: int | None = None, trail=None) -> np.ndarray:
+    """Joint path (N, 3) from ``start_q`` (its first row) through the table into ``goal_mask``:
+    :func:`plan_path` from ``start_q``, and when no grid state near it leads to the goal (a
+    refined pose or a proven entry can join two parts of the grid that its moves do not), back
+    along ``trail`` — the joint states the arm came along, oldest first, each joined to the next
+    by a straight segment (re-proven on the way back) — to its latest point from which one does:
+    the arm leaves the way it came."""
+    start_q = np.asarray(start_q, dtype=float)
+    p = _Plan(table, goal_mask, planner, segment_collides, max_steps)
+    try:
+        return np.vstack([start_q, table.grid.q(p.grid_path(start_q))])
+    except ArmtwinError as exc:
+        if trail is None or len(trail) == 0:
+            raise
+        return p.back_along(start_q, trail, exc)
 
 
 def path_to_pose(table, q_from, q_goal, *, planner: str = "shortest", segment_collides=None,
-                 max_steps: int | None = None) -> np.ndarray:
+                 max_steps: int | None = None, trail=None) -> np.ndarray:
     """Joint path (N, 3) from ``q_from`` through the table to exactly ``q_goal`` (``q_from`` its
     first row, ``q_goal`` its last): straight there within one grid step when the segment is
-    free, else planned into :func:`pose_goal` of ``q_goal``."""
+    free, else planned into :func:`pose_goal` of ``q_goal`` (:func:`plan_joint_path`, ``trail``
+    the way the arm came)."""
     q_from, q_goal = np.asarray(q_from, dtype=float), np.asarray(q_goal, dtype=float)
     if np.abs(q_from - q_goal).max() < 1e-12:
         return q_goal[None].copy()
     near = np.all(np.abs(q_from - q_goal) <= table.grid.step_size + 1e-12)
     if near and (segment_collides is None or not segment_collides(q_from, q_goal)):
         return np.vstack([q_from, q_goal])
-    path = plan_path(table, pose_goal(table, q_goal, segment_collides), q_from, planner=planner,
-                     segment_collides=segment_collides, max_steps=max_steps)
-    return np.vstack([q_from, table.grid.q(path), q_goal])
+    path = plan_joint_path(table, pose_goal(table, q_goal, segment_collides), q_from, planner=planner,
+                           segment_collides=segment_collides, max_steps=max_steps, trail=trail)
+    return np.vstack([path, q_goal])

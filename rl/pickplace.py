@@ -33,24 +33,32 @@ DEFAULT_BINS = 24
 APPROACH_M = 0.04
 #: m: the straight approach is followed by IK points at most this far apart
 LINE_STEP_M = 0.005
+#: grid steps per joint an IK refinement may move from the grid state it starts at: the entry
+#: search (:data:`armtwin.rl.paths.ENTRY_RADIUS`) finds that state again from the refined pose,
+#: so a refinement never strands the arm in a part of the grid it cannot plan out of
+REFINE_STEPS = 2.5
 
 
-def refine_ik(twin, q0, target):
+def refine_ik(twin, q0, target, max_move=None):
     """Joint state near ``q0`` whose model TCP is closest to ``target`` (the final "inaccuracy
-    compensation" approach): within limits, and with it and the straight joint-space approach
-    from ``q0`` collision-free in the twin. Returns ``(q, True)``, or ``(q0, False)`` when the
-    refinement would collide."""
-    q = _ik(twin.params, q0, target)
-    x0 = np.clip(np.asarray(q0, float), twin.params.lower + 1e-9, twin.params.upper - 1e-9)
-    if segment_checker(twin)(x0, q):
-        return np.asarray(q0, float), False
+    compensation" approach): within limits — and within ``max_move`` (per joint) of ``q0`` when
+    given, so the arm stays where the grid state it came from can be joined again — with the
+    straight joint-space segment from ``q0`` proven free in the twin. Returns ``(q, True)``, or
+    ``(q0, False)`` when the refinement would collide."""
+    q0 = np.clip(np.asarray(q0, float), twin.params.lower, twin.params.upper)
+    q = _ik(twin.params, q0, target, max_move)
+    if segment_checker(twin)(q0, q):
+        return q0, False
     return q, True
 
 
-def _ik(ps, q0, target):
+def _ik(ps, q0, target, max_move=None):
     from scipy.optimize import least_squares
 
     lo, hi = ps.lower, ps.upper
+    if max_move is not None:
+        move = np.broadcast_to(np.asarray(max_move, dtype=float), lo.shape)
+        lo, hi = np.maximum(lo, np.asarray(q0, float) - move), np.minimum(hi, np.asarray(q0, float) + move)
     x0 = np.clip(np.asarray(q0, float), lo + 1e-9, hi - 1e-9)
     p = ps.p
     res = least_squares(lambda q: ps.family.fk(q, p) - target, x0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12)
@@ -218,7 +226,7 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
         path = plan_path(table, goal_states(table, pre, tolerance), q, planner=planner, segment_collides=seg,
                          max_steps=max_steps)
         path_q = np.vstack([q, grid.q(path)])
-        q_pre, refined = refine_ik(twin, path_q[-1], pre)
+        q_pre, refined = refine_ik(twin, path_q[-1], pre, max_move=REFINE_STEPS * grid.step_size)
         if refined:
             path_q = np.vstack([path_q, q_pre])
         stage = "pre-grasp" if not holding else "pre-place"

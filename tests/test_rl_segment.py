@@ -203,7 +203,8 @@ class Everywhere(Wall):
 
 def test_the_entry_reaches_past_a_pocket_to_a_state_that_leads_to_the_goal():
     """The 3 x 3 x 3 block around the start is a pocket walled in from the goal; a free state
-    three steps away leads there: the entry joins it (on a segment the checker allows)."""
+    three steps away leads there: the entry joins it (on a segment the checker allows); walled in
+    all round, the search widens."""
     from armtwin.rl import plan_path
     from armtwin.rl.paths import entry_state, neighbour_states
 
@@ -221,9 +222,18 @@ def test_the_entry_reaches_past_a_pocket_to_a_state_that_leads_to_the_goal():
     assert entry_state(table, q, free) != exit_                # nearest first without a goal
     path = plan_path(table, goal, q, segment_collides=free)
     assert path[0] == exit_ and goal[path[-1]]
+    # walled in all round: the search widens beyond the walls, where a segment is not blocked ...
     collides[exit_] = True
-    with pytest.raises(ArmtwinError, match="none of the 27 free grid states within 3 steps of it leads there"):
-        plan_path(_table(collides)[1], goal, q, segment_collides=free)
+    walled = _table(collides)[1]
+    path = plan_path(walled, goal, q, segment_collides=free)
+    assert np.abs(grid.decode(path[0]) - 2).max() > 3 and goal[path[-1]]
+    # ... and says so when every segment out through the walls is blocked
+    inside = lambda a, b: bool(np.abs(np.asarray(b) - 2).max() > 1.5)      # noqa: E731
+    with pytest.raises(ArmtwinError, match="no free grid state that leads to the goal within 9 steps of joint state "
+                                           r"\[2.1, 2.0, 1.9\] is reachable on a straight segment proven free"):
+        plan_path(walled, goal, q, segment_collides=inside)
+    with pytest.raises(ArmtwinError, match="none of the 27 free grid states within 1 steps of it leads there"):
+        plan_path(walled, goal, q)                 # no segment check: the 3 x 3 x 3 block only
 
 
 def test_a_start_that_cannot_join_says_why():
@@ -245,5 +255,5 @@ def test_a_start_that_cannot_join_says_why():
     msg = str(exc.value)
     assert "segments to the 2 nearest are blocked (blocked by link3-wall: 2; the nearest at [3.45" in msg
     assert pose_goal(table, q, wall)[s]
-    with pytest.raises(ArmtwinError, match="no free grid state within 3 steps"):
+    with pytest.raises(ArmtwinError, match="no free grid state within 9 steps"):
         entry_state(_table(np.ones(9 ** 3, dtype=bool))[1], q, wall)

@@ -63,6 +63,7 @@ class CorrectionLoop:
         self.files: dict[str, str] = {}
         #: targets the initial twin could not reach freely: where its first run went instead
         self.substitutes: list[dict] = []
+        self._trail: list[np.ndarray] = []
         #: pairs the initial twin put in contact where the arm stood: unchecked until identified
         self.unchecked: list[str] = []
         self.view = None            # a DemoView, set by the command with --view
@@ -85,19 +86,30 @@ class CorrectionLoop:
     def _travel(self, arm, table, twin, target=None, pose=None):
         """Plan on the table from the arm's joints to TCP ``target`` (then refine it with IK) or
         to the exact joint state ``pose``, and drive the arm there through the safety layer."""
-        from armtwin.bridge import execute_path
-
         from .travel import path_to_pose, path_to_target
 
         q_now = arm.read().q
+        trail = self._trail_q()
         if pose is not None:
-            path = path_to_pose(table, twin, q_now, pose, planner=self.planner)
+            path = path_to_pose(table, twin, q_now, pose, planner=self.planner, trail=trail)
         else:
-            path, _ = path_to_target(table, twin, q_now, target, self.tolerance, planner=self.planner)
+            path, _ = path_to_target(table, twin, q_now, target, self.tolerance, planner=self.planner, trail=trail)
+        return self._drive(arm, twin, path)
+
+    def _drive(self, arm, twin, path):
+        """Execute ``path`` through the safety layer, come to rest, and add it to the trail."""
+        from armtwin.bridge import execute_path
+
         self._last_path = path
         report = execute_path(arm, path, settle_tol=self._settle(twin))
         arm.backend.sleep(0.1)          # come to rest before anything is measured
+        self._trail.append(np.asarray(path, dtype=float))
         return report
+
+    def _trail_q(self):
+        """The joint states the arm came along under the current twin, oldest first (None at
+        first): a plan that cannot leave the arm's part of the grid goes back along them."""
+        return np.vstack(self._trail) if self._trail else None
 
     @staticmethod
     def _settle(twin):
@@ -139,9 +151,8 @@ class CorrectionLoop:
         """Drive the arm to the nearest point to target ``i`` that ``twin`` reaches freely from
         where the arm is: the grid states of the arm's component nearest the target, each refined
         towards it by IK on a proven-free segment; the best one. Recorded in ``self.substitutes``."""
-        from armtwin.bridge import execute_path
-        from armtwin.rl.paths import plan_path
-        from armtwin.rl.pickplace import refine_ik, segment_checker
+        from armtwin.rl.paths import plan_joint_path
+        from armtwin.rl.pickplace import REFINE_STEPS, refine_ik, segment_checker
 
         from .travel import reachable_from
 
@@ -152,7 +163,7 @@ class CorrectionLoop:
         d = np.linalg.norm(table.tcp[comp].astype(float) - target, axis=1)
         best = None
         for s in comp[np.argsort(d)[:NEAREST_CANDIDATES]]:
-            q, refined = refine_ik(twin, table.grid.q(s), target)
+            q, refined = refine_ik(twin, table.grid.q(s), target, max_move=REFINE_STEPS * table.grid.step_size)
             dist = float(np.linalg.norm(twin.params.family.fk(q, twin.params.p) - target))
             if best is None or dist < best[0]:
                 best = (dist, int(s), q, refined)
@@ -162,11 +173,10 @@ class CorrectionLoop:
         dist, s, q, refined = best
         goal = np.zeros(table.n_states, dtype=bool)
         goal[s] = True
-        path = np.vstack([q_now, table.grid.q(plan_path(table, goal, q_now, planner=self.planner,
-                                                        segment_collides=seg))] + ([q[None]] if refined else []))
-        self._last_path = path
-        execute_path(arm, path, settle_tol=self._settle(twin))
-        arm.backend.sleep(0.1)
+        path = plan_joint_path(table, goal, q_now, planner=self.planner, segment_collides=seg, trail=self._trail_q())
+        if refined:
+            path = np.vstack([path, q[None]])
+        self._drive(arm, twin, path)
         aim = twin.tcp(path[-1])
         self.substitutes.append({"target": i + 1, "why": why, "aim": aim.tolist(),
                                  "aim_distance_m": float(np.linalg.norm(aim - target))})
@@ -234,6 +244,7 @@ class CorrectionLoop:
             png_before = self._render_at_target(twin, finals_before[0])
             twin.close()
             twin = Twin(corrected, self.scene, urdf_path=urdf_out)
+            self._trail = []                      # proven for the initial twin only
             self._check_targets(None, twin)       # the corrected twin's verdicts stand
             with st.stage("fill_corrected", "refilling the corrected twin's table"):
                 table = self._table(twin)
@@ -338,19 +349,26 @@ class CorrectionLoop:
         fam = self.twin_ps.family
         from .travel import reachable_from
 
-        # candidates: states connected to the arm's, every move out of which is free
-        free = np.flatnonzero(reachable_from(table, twin, arm.read().q) & ~table.failure_mask().any(axis=1))
-        rng = np.random.default_rng(self.seed)
-        cand_s = rng.choice(free, size=min(len(free), 4000), replace=False)
-        picked = suggest_poses(fam, self.twin_ps.p, table.grid.q(cand_s), self.n_poses)
-        # the all-zero pose exactly (its TCP_x is the identification's zero-x), then the picks
-        poses = np.vstack([np.zeros((1, 3)), table.grid.q(cand_s[picked])])
         path = self.out / "measurements.csv"
         if path.exists():
             path.unlink()
         source = sim_tcp_source(sim)
-        for i, pose in enumerate(poses):
-            self._travel(arm, table, twin, pose=pose)
+        # the all-zero pose exactly first (its TCP_x is the identification's zero-x) ...
+        zero = np.zeros((1, 3))
+        self._travel(arm, table, twin, pose=zero[0])
+        measure(arm, zero, path, tcp_source=source, settle_tol=self._settle(twin))
+        # ... then D-optimal picks among the states connected to it, every move out of which is free
+        calm = ~table.failure_mask().any(axis=1)
+        reach = reachable_from(table, twin, arm.read().q, among=calm, at_least=4 * self.n_poses)
+        free = np.flatnonzero(reach & calm)
+        if len(free) < 4 * self.n_poses:         # a grid cut up near the obstacles: any free state joined
+            free = np.flatnonzero(reach & ~table.collides)
+        rng = np.random.default_rng(self.seed)
+        cand_s = rng.choice(free, size=min(len(free), 4000), replace=False)
+        picked = suggest_poses(fam, self.twin_ps.p, table.grid.q(cand_s), self.n_poses)
+        poses = np.vstack([zero, table.grid.q(cand_s[picked])])
+        for i in range(1, len(poses)):
+            self._travel(arm, table, twin, pose=poses[i])
             # measure() continues an existing file: rows 0..i-1 are done, so it measures pose i
             measure(arm, poses[: i + 1], path, tcp_source=source, settle_tol=self._settle(twin))
         # back home before the twin is replaced: a pose the wrong twin found free near an obstacle

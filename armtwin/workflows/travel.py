@@ -21,9 +21,11 @@ if TYPE_CHECKING:
     from armtwin.rl import Grid
 
 
-def path_to_pose(table, twin, q_from, q_goal, *, planner: str = "shortest") -> np.ndarray:
+def path_to_pose(table, twin, q_from, q_goal, *, planner: str = "shortest", trail=None) -> np.ndarray:
     """Joint path (N, 3) from ``q_from`` through the table to exactly ``q_goal`` (its last row);
-    ``q_goal`` must be collision-free in ``twin``."""
+    ``q_goal`` must be collision-free in ``twin``. ``trail``: the joint states the arm came along
+    (oldest first), to go back along when no grid state near it leads on
+    (:func:`armtwin.rl.paths.plan_joint_path`)."""
     from armtwin.rl.paths import path_to_pose as plan_to_pose
     from armtwin.rl.pickplace import segment_checker
 
@@ -33,34 +35,78 @@ def path_to_pose(table, twin, q_from, q_goal, *, planner: str = "shortest") -> n
         raise ArmtwinError(f"pose {np.round(q_goal, 4).tolist()} collides in the twin ({twin.contacts(q_goal)}); "
                            "expected a collision-free pose")
     q_from = np.clip(np.asarray(q_from, dtype=float), ps.lower, ps.upper)
-    return plan_to_pose(table, q_from, q_goal, planner=planner, segment_collides=segment_checker(twin))
+    return plan_to_pose(table, q_from, q_goal, planner=planner, segment_collides=segment_checker(twin), trail=trail)
 
 
-def path_to_target(table, twin, q_from, target, tolerance, *, planner: str = "shortest") -> tuple[np.ndarray, bool]:
+def path_to_target(table, twin, q_from, target, tolerance, *, planner: str = "shortest",
+                   trail=None) -> tuple[np.ndarray, bool]:
     """Joint path from ``q_from`` into the grid states within ``tolerance`` of TCP ``target``,
-    then onto the target by the IK refinement when it is collision-free: ``(path (N, 3), refined)``."""
+    then onto the target by the IK refinement when it is collision-free: ``(path (N, 3), refined)``
+    (``trail`` as for :func:`path_to_pose`)."""
     from armtwin.rl import goal_states
-    from armtwin.rl.paths import plan_path
-    from armtwin.rl.pickplace import refine_ik, segment_checker
+    from armtwin.rl.paths import plan_joint_path
+    from armtwin.rl.pickplace import REFINE_STEPS, refine_ik, segment_checker
 
     ps = twin.params
     seg = segment_checker(twin)
     q_from = np.clip(np.asarray(q_from, dtype=float), ps.lower, ps.upper)
-    path = plan_path(table, goal_states(table, target, tolerance), q_from, planner=planner, segment_collides=seg)
-    path_q = np.vstack([q_from, table.grid.q(path)])
-    q_ik, refined = refine_ik(twin, path_q[-1], target)
+    path_q = plan_joint_path(table, goal_states(table, target, tolerance), q_from, planner=planner,
+                             segment_collides=seg, trail=trail)
+    q_ik, refined = refine_ik(twin, path_q[-1], target, max_move=REFINE_STEPS * table.grid.step_size)
     return (np.vstack([path_q, q_ik]) if refined else path_q), refined
 
 
-def reachable_from(table, twin, q_start) -> np.ndarray:
-    """(S,) bool: the grid states connected by collision-free moves to the states joined from
-    ``q_start`` on proven-free segments (:func:`armtwin.rl.paths.entry_states`: the union of
-    their components of the table's free graph)."""
-    from armtwin.rl.paths import entry_states
+def reachable_from(table, twin, q_start, *, among=None, at_least: int = 1) -> np.ndarray:
+    """(S,) bool: the grid states connected by collision-free moves to a state joined from
+    ``q_start`` on a proven-free segment — every part of the grid's free graph with a member
+    among the free states within :data:`armtwin.rl.paths.ENTRY_RADIUS` steps that such a segment
+    reaches (up to :data:`~armtwin.rl.paths.ENTRY_TRIES` tried per part, nearest first), so an
+    arm in a small pocket of the grid next to a large part reaches that too. The search widens
+    (:func:`armtwin.rl.paths.entry_radii`) until ``at_least`` of the states ``among`` (S,) bool
+    (default: any) are reached."""
+    from armtwin.rl.paths import ENTRY_TRIES, entry_radii, entry_state, neighbour_states
     from armtwin.rl.pickplace import segment_checker
 
-    seeds = entry_states(table, q_start, segment_checker(twin))
-    return _component(table, seeds)
+    seg = segment_checker(twin)
+    q = np.clip(np.asarray(q_start, dtype=float), twin.params.lower, twin.params.upper)
+    labels = _parts(table)
+    among = np.ones(table.n_states, dtype=bool) if among is None else np.asarray(among, dtype=bool)
+    seeds: list[int] = []
+    done: set[int] = set()
+    reach = np.zeros(table.n_states, dtype=bool)
+    if seg(q, q):
+        entry_state(table, q, seg)          # raises: the start collides, and with what
+    for radius in entry_radii():
+        near = neighbour_states(table.grid, q, radius)
+        near = near[~np.asarray(table.collides)[near]]
+        for part in dict.fromkeys(labels[near].tolist()):
+            if part in done:
+                continue
+            done.add(part)
+            for s in near[labels[near] == part][:ENTRY_TRIES]:
+                if not seg(q, table.grid.q(s)):
+                    seeds.append(int(s))
+                    break
+        if seeds:
+            reach = _component(table, np.asarray(seeds, dtype=np.int64))
+            if int((reach & among).sum()) >= at_least:
+                break
+    if not seeds:                       # none: the error that says why
+        reach = _component(table, np.array([entry_state(table, q, seg)], dtype=np.int64))
+    return reach
+
+
+def _parts(table) -> np.ndarray:
+    """(S,) the label of each state's part of the free graph (moves either way; colliding states
+    are parts of their own)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ok = ~table.failure_mask()
+    rows = np.repeat(np.arange(table.n_states), ok.shape[1]).reshape(ok.shape)[ok]
+    cols = np.asarray(table.next_state)[ok]
+    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(table.n_states,) * 2)
+    return connected_components(graph, directed=True, connection="weak")[1]
 
 
 def _component(table, seeds) -> np.ndarray:
