@@ -257,3 +257,36 @@ def test_a_start_that_cannot_join_says_why():
     assert pose_goal(table, q, wall)[s]
     with pytest.raises(ArmtwinError, match="no free grid state within 9 steps"):
         entry_state(_table(np.ones(9 ** 3, dtype=bool))[1], q, wall)
+
+
+def test_a_plan_goes_back_the_way_the_arm_came_when_its_part_of_the_grid_leads_nowhere():
+    """Two halves of the grid joined by no move (every move across x = 4.5 fails) and every
+    straight segment across blocked above y = 2: the arm, far in one half, cannot join the goal's
+    half; the plan retraces the trail the arm came along (each segment re-proven) to where it can."""
+    from armtwin.rl.paths import plan_joint_path
+
+    grid, _ = _table(np.zeros(9 ** 3, dtype=bool))
+    S = grid.n_states
+    idx = grid.decode(np.arange(S))
+    motion = np.zeros((S, 6), dtype=bool)
+    motion[idx[:, 0] == 4, 1] = True                            # no move from x = 4 up to x = 5 ...
+    motion[idx[:, 0] == 5, 0] = True                            # ... nor back down
+    _, table = _table(np.zeros(S, dtype=bool), motion)
+    goal = np.zeros(S, dtype=bool)
+    goal[grid.encode([0, 0, 0])] = True
+    trail = np.array([[1.0, 1.0, 1.0], [3.0, 1.0, 1.0], [4.0, 1.0, 1.0], [4.6, 1.0, 1.0]])
+    start = np.array([8.0, 8.0, 8.0])
+
+    def across(a, b):
+        return bool(min(a[0], b[0]) < 4.5 < max(a[0], b[0]) and max(a[1], b[1]) > 2)
+
+    with pytest.raises(ArmtwinError, match="no free grid state that leads to the goal within 9 steps"):
+        plan_joint_path(table, goal, start, segment_collides=across)
+    path = plan_joint_path(table, goal, start, segment_collides=across, trail=trail)
+    assert np.allclose(path[0], start) and np.allclose(path[1], trail[-1])
+    assert grid.decode(grid.nearest(path[2]))[0] <= 4 and goal[grid.nearest(path[-1])]
+    assert not any(across(a, b) for a, b in zip(path, path[1:]))
+    # the way back is blocked too: the first error stands
+    with pytest.raises(ArmtwinError, match="no free grid state that leads to the goal"):
+        plan_joint_path(table, goal, start, segment_collides=lambda a, b: across(a, b) or min(a[0], b[0]) < 7 < max(a[0], b[0]),
+                        trail=trail)
