@@ -82,6 +82,7 @@ def main() -> None:
     for robot in a.robot or ROBOTS:
         ps = load_robot(robot)
         bins = QUICK_BINS[robot] if a.quick else None
+        run_one(robot, [], 0, QUICK_BINS[robot])      # warm-up: imports and first calls are not timed
         base = run_one(robot, [], 0, bins)            # the family's default demo: the baseline
         if not base["ok"]:
             raise SystemExit(f"the default demo of {robot} fails: {base['error']}")

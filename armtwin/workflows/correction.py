@@ -2,16 +2,22 @@
 
 1. A "true" robot stands in for the real arm on the bridge's ``sim`` backend (feedback noise, TCP
    measurement noise). The twin's lengths are wrong by a few centimetres (the family's demo
-   defaults, or ``twin_set`` overrides).
-2. The twin's transition table is filled on the scene; the planner plans to each target and the
-   final approach is refined with inverse kinematics on the twin's model.
+   defaults, or ``twin_set`` overrides). Its verdicts are provisional until the loop has
+   measured: pairs it puts in contact where the arm stands go unchecked (the arm is there), and
+   a target it cannot reach freely (out of its reach, reachable only in collision, no path) is
+   visited at the nearest point it reaches instead.
+2. The twin's transition table is filled on the scene; the planner plans to each target from
+   where the arm stands and the final approach is refined with inverse kinematics on the twin's
+   model (every segment off the grid proven free, :mod:`armtwin.rl.segment`).
 3. The plan runs on the arm through the safety layer; the TCP error at each target is measured:
    the "before" figure.
 4. The all-zero pose and D-optimal measurement poses from the planner's lattice are visited
-   through the bridge (paths planned on the table, :mod:`armtwin.workflows.travel`) and measured; the lengths are identified (lstsq with standard
-   errors; the paper's per-point figures alongside); the URDF and parameter set are rewritten.
-5. The table is refilled for the corrected twin, the targets are replanned and executed: the
-   "after" figure.
+   through the bridge (paths planned on the table, :mod:`armtwin.workflows.travel`; a plan that
+   cannot leave the arm's part of the grid goes back the way the arm came) and measured, and
+   the arm returns home; the lengths are identified (lstsq with standard errors; the paper's
+   per-point figures alongside); the URDF and parameter set are rewritten.
+5. The table is refilled for the corrected twin, whose verdicts stand (a target out of its
+   reach is the error), the targets are replanned and executed: the "after" figure.
 6. A report: lengths (true, initial twin, identified +- std), TCP errors before/after, how many
    states of the executed paths are uncertain (collide in some but not all twins drawn from the
    lengths' uncertainty: before, the initial set's ``[uncertainty]`` or :data:`PRIOR_STD_FRACTION`
