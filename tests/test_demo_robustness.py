@@ -88,3 +88,36 @@ def test_after_identification_a_target_out_of_reach_is_the_error(make_twin):
     assert list(provisional) == [0] and "out of reach of short" in provisional[0]
     with pytest.raises(ArmtwinError, match="target 1 .* is out of reach of short"):
         loop._check_targets(None, wrong)                                # noqa: SLF001
+
+
+@pytest.mark.parametrize("robot, overrides, pair", [
+    ("hebi-rrr", [], ("ground", "link3")),                      # the rotational fill (the ground turns with the arm)
+    ("makeblock-rrp", ["l4=-0.0268"], ("link2", "tcp")),        # the generic fill: the gripper inside link 2 at home
+])
+def test_a_twin_with_unchecked_pairs_fills_its_own_verdicts(robot, overrides, pair, make_twin):
+    """Pairs a twin does not check (the loop's contradicted pairs) leave its table equal to the
+    naive loop state by state, under a cache key of their own; workers build the same twin."""
+    from armtwin.rl import Grid, build_table
+    from armtwin.rl.cache import table_key
+    from armtwin.twin import Twin, load_scene
+    from armtwin.urdf import load_robot
+
+    ps = load_robot(robot, overrides)
+    grid = Grid.for_robot(ps, 9)
+    with Twin(ps, "default", unchecked=[pair]) as relaxed:
+        plain = make_twin(ps, load_scene("default", family=ps.family.name))
+        assert pair in relaxed.unchecked_pairs and pair not in relaxed.checked_pairs
+        assert table_key(relaxed, grid) != table_key(plain, grid)
+        table = build_table(relaxed, grid, cache_dir=False, progress=False)
+        Q = grid.q(np.arange(grid.n_states))
+        np.testing.assert_array_equal(table.collides, relaxed.check_batch(Q)[0])
+        assert plain.check_batch(Q)[0].sum() > table.collides.sum()
+        rebuilt = relaxed.spec().build()
+        try:
+            assert rebuilt.unchecked_pairs == relaxed.unchecked_pairs
+        finally:
+            rebuilt.close()
+    from armtwin.errors import ArmtwinError
+
+    with pytest.raises(ArmtwinError, match="unchecked pair"):
+        Twin(ps, "default", unchecked=[("link2", "nothing")])
