@@ -29,6 +29,9 @@ def _add_backend_args(p) -> None:
                    help="sim: TCP measurement noise (std)")
     p.add_argument("--latency", type=nonnegative_float, default=0.0, metavar="S", help="sim: feedback latency")
     p.add_argument("--seed", type=seed_int, default=None, help="sim: random seed (>= 0)")
+    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
+                   help="sim: the joint state the simulated arm stands in when it connects (default: the home "
+                   "pose); every plan starts where the arm stands")
     p.add_argument("--fast", action="store_true",
                    help="sim: virtual clock (faster than real time); replay: every recorded sample once, at once")
     p.add_argument("--joint-topic", default="/joint_states", metavar="TOPIC",
@@ -135,11 +138,10 @@ def register(sub) -> None:
 
     p = sub.add_parser("execute", help="run a planned path on the arm through the safety layer")
     p.add_argument("policy", metavar="POLICY.npz",
-                   help="a policy file from 'armtwin train' (its path is rolled out from --start), a task file "
+                   help="a policy file from 'armtwin train' (rolled out from where the arm stands), a task file "
                    "from 'armtwin pick-place -o' (the path with its gripper actions), or an .npz with a joint path "
-                   "'path_q' (N, 3) and the robot")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar="Q",
-                   help="start joint state of the policy's rollout (default: the home pose)")
+                   "'path_q' (N, 3) and the robot; a path is joined from where the arm stands (a segment proven "
+                   "free, or a path planned on the twin's table)")
     p.add_argument("--robot", metavar="ROBOT", help="parameter set (default: the one stored in the file)")
     add_robot_args(p, positional=False)
     add_scene_arg(p)
@@ -152,6 +154,7 @@ def register(sub) -> None:
     add_stream_args(p)
     add_force_arg(p, "an existing log (it is started afresh)")
     p.add_argument("--settle-tol", type=positive_float, default=0.01, metavar="RAD", help="settling tolerance")
+    _add_plan_args(p)
     p.add_argument("--view", action="store_true",
                    help="follow the arm in the live 3D view, with a ghost of the commanded target (armtwin[view])")
     p.set_defaults(func=cmd_execute)
@@ -183,11 +186,14 @@ def _backend(args, ps, scene):
         return open_backend("replay", ps, log=_recording(args), topic=args.joint_topic, realtime=not args.fast)
     if args.backend == "sim":
         true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
+        start = None if args.start is None else true_ps.check_q(args.start, what="--start")
         return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
                             tcp_noise=args.tcp_noise, latency_s=args.latency, seed=args.seed,
-                            realtime=not args.fast, motion=getattr(args, "motion", None))
+                            realtime=not args.fast, motion=getattr(args, "motion", None), initial_q=start)
     if args.true_set:
         raise ArmtwinError("--true-set only applies to --backend sim")
+    if args.start is not None:
+        raise ArmtwinError("--start places the simulated arm (--backend sim); a real arm starts where it stands")
     if args.backend == "hebi":
         names = [n.strip() for n in args.names.split(",") if n.strip()]
         if len(names) != 3:
@@ -348,7 +354,7 @@ def cmd_execute(args) -> int:
     if args.backend == "replay":
         raise ArmtwinError("execute commands the arm; a replayed recording cannot be commanded (mirror replays it)")
     check_stream_outputs(args, args.policy)
-    loaded = load_path(args.policy, args.start)
+    loaded = load_path(args.policy)
     path_q, stored_robot, stored_scene, goal = loaded.path_q, loaded.robot, loaded.scene, loaded.goal
     robot = args.robot or stored_robot
     if robot is None:
@@ -372,6 +378,7 @@ def cmd_execute(args) -> int:
         with Twin(ps, scene) as twin, backend:
             feed = _feed(args, ps, scene, backend, "execute", view)
             arm = SafeArm(backend, twin)
+            path_q = _from_arm(args, twin, arm, loaded)
             measure_tcp = backend.measure_tcp if args.backend == "sim" else None
             report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
                                   on_sample=feed.on_state)
@@ -396,6 +403,21 @@ def cmd_execute(args) -> int:
     return 0
 
 
+def _from_arm(args, twin, arm, loaded) -> np.ndarray:
+    """The path to execute from where the arm stands: a policy rolled out from there, any other
+    path joined from there (:func:`armtwin.workflows.travel.path_from`)."""
+    from armtwin.rl.pickplace import segment_checker
+    from armtwin.workflows.rollout import rollout_from
+    from armtwin.workflows.travel import arm_q, path_from
+
+    q_arm = arm_q(arm)
+    if loaded.policy is not None:
+        q0 = np.clip(q_arm, twin.params.lower, twin.params.upper)
+        return rollout_from(loaded.policy, q0, segment_collides=segment_checker(twin)).path_q
+    path_q, _ = path_from(twin, q_arm, loaded.path_q, bins=args.plan_bins, cache_dir=False if args.no_cache else None)
+    return path_q
+
+
 def _execute_task(args, ps, scene, loaded, goal) -> int:
     """A task file from ``pick-place -o``: the path with its gripper actions, on the arm."""
     from .arm_task import run_on_arm
@@ -407,11 +429,15 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
                 view.add_point(name, xyz, 0.0)
     try:
         r = run_on_arm(args, ps, scene, loaded.path_q, loaded.gripper, held_radius=loaded.held_radius,
-                       pick=loaded.pick, place=loaded.place, view=view, command="execute")
+                       pick=loaded.pick, place=loaded.place, view=view, command="execute", bins=args.plan_bins)
     finally:
         if view is not None:
             view.close()
-    print(f"executed {len(loaded.path_q)} path points and {len(r['gripper'])} gripper actions in {r['seconds']:.2f} s")
+    if r.get("lead_in_points"):
+        print(f"the arm stood off the path's start: joined it with {r['lead_in_points']} path points planned from "
+              "where it stood")
+    print(f"executed {len(loaded.path_q) + r.get('lead_in_points', 0)} path points and {len(r['gripper'])} gripper "
+          f"actions in {r['seconds']:.2f} s")
     for e in r["gripper"]:
         print(f"gripper {e['action']:5s} at {e['t']:.2f} s: {e['state']}, TCP {fmt_vec(e['tcp'])} m")
     if r["pick_error_m"] is not None and r["place_error_m"] is not None:
