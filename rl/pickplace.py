@@ -33,38 +33,84 @@ DEFAULT_BINS = 24
 APPROACH_M = 0.04
 #: m: the straight approach is followed by IK points at most this far apart
 LINE_STEP_M = 0.005
+#: grid steps per joint an IK refinement may move from the grid state it starts at: the entry
+#: search (:data:`armtwin.rl.paths.ENTRY_RADIUS`) finds that state again from the refined pose,
+#: so a refinement never strands the arm in a part of the grid it cannot plan out of
+REFINE_STEPS = 2.5
 
 
-def refine_ik(twin, q0, target):
+def refine_ik(twin, q0, target, max_move=None):
     """Joint state near ``q0`` whose model TCP is closest to ``target`` (the final "inaccuracy
-    compensation" approach): within limits, and with it and the straight joint-space approach
-    from ``q0`` collision-free in the twin. Returns ``(q, True)``, or ``(q0, False)`` when the
-    refinement would collide."""
-    q = _ik(twin.params, q0, target)
-    x0 = np.clip(np.asarray(q0, float), twin.params.lower + 1e-9, twin.params.upper - 1e-9)
-    if segment_checker(twin)(x0, q):
-        return np.asarray(q0, float), False
+    compensation" approach): within limits — and within ``max_move`` (per joint) of ``q0`` when
+    given, so the arm stays where the grid state it came from can be joined again — with the
+    straight joint-space segment from ``q0`` proven free in the twin. Returns ``(q, True)``, or
+    ``(q0, False)`` when the refinement would collide."""
+    q0 = np.clip(np.asarray(q0, float), twin.params.lower, twin.params.upper)
+    q = _ik(twin.params, q0, target, max_move)
+    if segment_checker(twin)(q0, q):
+        return q0, False
     return q, True
 
 
-def _ik(ps, q0, target):
+def _ik(ps, q0, target, max_move=None):
     from scipy.optimize import least_squares
 
     lo, hi = ps.lower, ps.upper
+    if max_move is not None:
+        move = np.broadcast_to(np.asarray(max_move, dtype=float), lo.shape)
+        lo, hi = np.maximum(lo, np.asarray(q0, float) - move), np.minimum(hi, np.asarray(q0, float) + move)
     x0 = np.clip(np.asarray(q0, float), lo + 1e-9, hi - 1e-9)
     res = least_squares(lambda q: ps.tcp(q) - target, x0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12)
     return np.clip(res.x, lo, hi)
 
 
-def segment_checker(twin, samples: int = 12):
-    """``segment_collides(q_a, q_b)``: whether the straight joint-space segment collides in ``twin``."""
-    t = np.linspace(0.0, 1.0, samples)[:, None]
+def segment_checker(twin) -> "TwinSegments":
+    """``segment_collides(q_a, q_b)``: whether the straight joint-space segment is NOT proven free
+    in ``twin`` (:mod:`armtwin.rl.segment`: the twin's clearance at samples, refined by
+    bisection, against a bound on how fast any arm point moves); its ``explain(q_a, q_b)`` names
+    what blocks a segment."""
+    return TwinSegments(twin)
 
-    def segment_collides(q_a, q_b) -> bool:
-        q_a = np.asarray(q_a, dtype=float)
-        return bool(twin.check_batch(q_a + t * (np.asarray(q_b, dtype=float) - q_a))[0].any())
 
-    return segment_collides
+class TwinSegments:
+    """:class:`~armtwin.rl.segment.SegmentChecker` on a twin: its clearance (PyBullet, every pair
+    the twin checks, the held object included) and the rates of its arm model; rebuilt when the
+    twin takes or drops a held object."""
+
+    def __init__(self, twin):
+        self.twin = twin
+        self._key: tuple | None = None
+        self._checker = None
+
+    def checker(self):
+        from armtwin.twin.clearance import Clearance
+        from armtwin.twin.geometry import ArmModel
+
+        from .segment import SegmentChecker, motion_rates
+
+        key = (self.twin.held_radius, self.twin.held_id)
+        if self._checker is None or key != self._key:
+            from .table import fast_fill_applies
+
+            if fast_fill_applies(self.twin):
+                rates = motion_rates(ArmModel(self.twin), self.twin.params.lower, self.twin.params.upper)
+                self._checker = SegmentChecker(Clearance(self.twin), rates, contacts=self.twin.contacts)
+            else:       # any arm: the reference fill's bound on how far a unit of each joint moves any point
+                from .fill_reference import displacement_bounds
+
+                rates = displacement_bounds(self.twin.model, np.ones(self.twin.model.nq), self.twin.held_radius)
+                self._checker = SegmentChecker(self.twin.clearance_batch, rates, contacts=self.twin.contacts)
+            self._key = key
+        return self._checker
+
+    def __call__(self, q_a, q_b) -> bool:
+        return self.checker()(q_a, q_b)
+
+    def blocking(self, q_a, q_b):
+        return self.checker().blocking(q_a, q_b)
+
+    def explain(self, q_a, q_b) -> str:
+        return self.checker().explain(q_a, q_b)
 
 
 @dataclass
@@ -118,7 +164,7 @@ def _line(twin, q_start, p_from, p_to, what: str) -> np.ndarray:
     every segment checked in the twin; the error names ``what`` when the IK or the twin refuses."""
     ps = twin.params
     n = max(1, int(np.ceil(np.linalg.norm(p_to - p_from) / LINE_STEP_M)))
-    seg = segment_checker(twin, samples=4)
+    seg = segment_checker(twin)
     out, q = [np.asarray(q_start, float)], np.asarray(q_start, float)
     for k in range(1, n + 1):
         p = p_from + (p_to - p_from) * k / n
@@ -187,7 +233,7 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
         path = plan_path(table, goal_states(table, pre, tolerance), q, planner=planner, segment_collides=seg,
                          max_steps=max_steps)
         path_q = np.vstack([q, grid.q(path)])
-        q_pre, refined = refine_ik(twin, path_q[-1], pre)
+        q_pre, refined = refine_ik(twin, path_q[-1], pre, max_move=REFINE_STEPS * grid.step_size)
         if refined:
             path_q = np.vstack([path_q, q_pre])
         stage = "pre-grasp" if not holding else "pre-place"
@@ -198,7 +244,7 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
                         held=holding, target=point))
         twin.set_held(None if holding else held_radius)
         up = down[::-1]
-        seg_up = segment_checker(twin, samples=4)
+        seg_up = segment_checker(twin)
         if any(seg_up(a, b) for a, b in zip(up, up[1:])):
             raise ArmtwinError(f"the {'lift from' if not holding else 'retreat from'} the {what} {fmt_vec(point)} m "
                                "collides in the twin; expected room above it")

@@ -44,8 +44,9 @@ class NaiveChecker:
             p.resetJointState(self.body, joints[name], value, physicsClientId=c)
         self.obstacles = {}
         if scene is not None:
-            if scene.ground_z is not None:
-                self.obstacles["ground"] = self._box((1.5, 1.5, 0.005), (0, 0, scene.ground_z - 0.005), (0, 0, 0))
+            if scene.ground_z is not None:      # the half-space below the table plane (100 m wide and deep)
+                z = float(scene.ground_z)
+                self.obstacles["ground"] = self._box((100.0, 100.0, 50.0), (0, 0, z - 50.0), (0, 0, 0))
             for ob in scene.obstacles:
                 if ob.shape == "box":
                     self.obstacles[ob.name] = self._box(tuple(s / 2 for s in ob.size), ob.position, ob.rpy)

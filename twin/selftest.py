@@ -52,6 +52,10 @@ def self_test(twin, samples: int = 2000, seed: int = 0) -> list[CheckResult]:
     else:
         results.append(CheckResult("collision shapes load", True, f"{len(kinds)} shapes: {', '.join(sorted(set(kinds)))}"
                                    + ("; meshes collide as their convex hulls" if "mesh" in kinds else "")))
+    obstacles = twin.obstacle_kinds()
+    if obstacles:   # which obstacles are solids (a link inside collides) and which only surfaces
+        results.append(CheckResult("obstacles are solids or surfaces", True,
+                                   "; ".join(f"{name}: {what}" for name, what in obstacles.items())))
     tcp_err = float(np.abs(twin.tcp(home) - ps.tcp(home)).max())
     what = "the symbolic model" if family else "the kinematic model"
     results.append(CheckResult(f"twin TCP matches {what}", tcp_err < 1e-6, f"max |difference| {tcp_err:.2e} m at home"))

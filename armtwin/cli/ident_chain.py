@@ -24,9 +24,10 @@ def _key(q) -> int:
     return hash(np.asarray(q, dtype=float).tobytes())
 
 
-def cmd_identify_chain(args, robot) -> int:
-    """``identify`` of a URDF robot (the outputs were checked by the caller)."""
-    from armtwin.identify import analyse_identifiability, identify_chain, read_measurements
+def cmd_identify_chain(args, robot, read) -> int:
+    """``identify`` of a URDF robot (the outputs were checked by the caller; ``read()`` gives the
+    measurements: a CSV, or a recording matched as for a family)."""
+    from armtwin.identify import analyse_identifiability, identify_chain
     from armtwin.identify.chain_rewrite import rewrite_chain_urdf
 
     if args.method == "per-point":
@@ -41,7 +42,7 @@ def cmd_identify_chain(args, robot) -> int:
     if args.zero_x is not None:
         raise ArmtwinError("--zero-x belongs to the per-point method of a robot family; expected it without a URDF robot")
     model = robot.model()
-    meas = read_measurements(args.measurements, robot, limits=robot)
+    meas = read()
     names = model.parameter_names(offsets=args.method == "nonlinear")
     report = analyse_identifiability(model, names)
     fit = identify_chain(model, meas.q, meas.tcp, method=args.method, sigma=meas.sigma, identifiability=report)

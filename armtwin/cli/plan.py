@@ -57,9 +57,10 @@ def register(sub) -> None:
     _out_args(p)
     p.add_argument("-o", "--output", metavar="TASK.npz", help="write the planned path and gripper events (execute runs it)")
     from .arm_task import add_gripper_arg
-    from .hil import add_backend_args
+    from .hil import add_backend_args, add_stream_args
 
     add_backend_args(p)
+    add_stream_args(p, output=False)
     add_gripper_arg(p)
     p.set_defaults(func=cmd_pick_place, backend=None)
 
@@ -300,6 +301,14 @@ def cmd_pick_place(args) -> int:
     from armtwin.twin import Twin
 
     check_output(args, args.render, what="animation")
+    if args.backend is not None:
+        from .hil import check_stream_outputs
+
+        if args.backend == "replay":
+            raise ArmtwinError("pick-place commands the arm; a replayed recording cannot be commanded")
+        check_stream_outputs(args, args.output)
+    elif args.log or args.foxglove is not None:
+        raise ArmtwinError("--log and --foxglove record the arm's motion; expected them with --backend")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     grid = _grid(ps, args.bins)
@@ -328,7 +337,7 @@ def cmd_pick_place(args) -> int:
         from .arm_task import run_on_arm
 
         result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
-                            place=plan.place)
+                            place=plan.place, bins=grid)
     _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
         print_json(dict(result, stops=stops, path_length=len(path_q)))
@@ -342,6 +351,9 @@ def cmd_pick_place(args) -> int:
                   f"{', IK refined' if st['refined'] and st['name'] in ('pre-grasp', 'pre-place') else ''})")
         if args.backend is not None:
             where = "true TCP" if args.backend == "sim" else "twin TCP at the measured joints"
+            if result.get("lead_in_points"):
+                print(f"the arm stood off the task's start: joined it with {result['lead_in_points']} path points "
+                      "planned from where it stood")
             print(f"on the arm ({args.backend}, {where}): grasp {1000 * result['pick_error_m']:.1f} mm from the pick "
                   f"point, release {1000 * result['place_error_m']:.1f} mm from the place point; gripper "
                   + ", ".join(f"{e['action']} at {e['t']:.2f} s" for e in result["gripper"])
