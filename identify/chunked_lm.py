@@ -48,7 +48,7 @@ def linearise(chunks: ChunkFn, x: np.ndarray) -> Linearised:
     return Linearised(np.array(x, dtype=float), R[:k, :k], R[:k, k], cost, rows)
 
 
-def solve(chunks: ChunkFn, x0, *, max_passes: int = 200, rtol: float = 1e-15) -> Linearised:
+def solve(chunks: ChunkFn, x0: np.ndarray, *, max_passes: int = 200, rtol: float = 1e-15) -> Linearised:
     """Minimise ``sum r^2`` from ``x0`` (Levenberg-Marquardt with Marquardt's scaling by the
     Jacobian's column norms); returns the linearisation at the answer (its ``R`` gives the
     covariance ``inv(R^T R)`` and the condition number). Stops when a step changes neither ``x``

@@ -11,11 +11,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
 from .methods import identify
+
+if TYPE_CHECKING:
+    from armtwin.urdf import ParameterSet
 
 __all__ = ["ExplainResult", "explain"]
 
@@ -80,7 +86,8 @@ class ExplainResult:
         return "\n".join(lines)
 
 
-def explain(ps, samples_q, samples_tcp, *, zero_x=None, source="twin") -> ExplainResult:
+def explain(ps: "ParameterSet", samples_q: ArrayLike, samples_tcp: ArrayLike, *, zero_x: float | None = None,
+            source: str = "twin") -> ExplainResult:
     """Derive lengths per sample (per-point method) and compare them with ``ps``'s lengths.
 
     ``samples_q`` (N, 3) joint states and ``samples_tcp`` (N, 3) TCP positions (m) sampled

@@ -22,6 +22,8 @@ import os
 import re
 from dataclasses import dataclass
 
+from typing import Any, Sequence
+
 import numpy as np
 
 from armtwin.errors import ArmtwinError
@@ -37,7 +39,7 @@ def legacy_columns(n: int) -> tuple[str, ...]:
     return tuple(f"q{j + 1}" for j in range(n))
 
 
-def joint_columns(header, joint_names, where: str) -> tuple[str, ...]:
+def joint_columns(header: Sequence[str], joint_names: Sequence[str], where: str) -> tuple[str, ...]:
     """The joint columns of a file with ``header``: the robot's joint names, else the older
     ``q1 .. qn``; ArmtwinError naming the first missing column otherwise."""
     names = tuple(joint_names)
@@ -89,7 +91,7 @@ def _unit(robot, j: int) -> str:
     return "m" if j < len(types) and types[j] == "prismatic" else "rad"
 
 
-def read_measurements(path, robot, *, limits=None) -> Measurements:
+def read_measurements(path: "str | os.PathLike[str]", robot: Any, *, limits: Any = None) -> Measurements:
     """Read a measurement CSV for ``robot`` (a parameter set or a URDF robot: its joint names
     are the columns; or a robot family).
 

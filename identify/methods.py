@@ -11,15 +11,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, Callable, Sequence, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
+
 import scipy.linalg
 import scipy.optimize
 
 from armtwin.errors import ArmtwinError
 
 from .regressor import regressor_for
+
+if TYPE_CHECKING:
+    from armtwin.urdf import Family
 
 __all__ = ["Identification", "identify", "METHODS", "CONDITION_LIMIT", "check_identifiable",
            "stack_rows", "free_offsets"]
@@ -101,13 +106,16 @@ def _as_inputs(q, tcp, sigma):
     return q, tcp, sigma
 
 
-def stack_rows(family, q, tcp, zero_x=None, sigma=None):
+def stack_rows(family: "Family", q: ArrayLike, tcp: ArrayLike, zero_x: float | None = None,
+               sigma: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stacked weighted linear system ``A p = b``: 3 rows per pose plus the zero-x row.
 
     Rows are divided by their sigma when given (the zero-x row by the mean x-sigma).
     Returns ``(A, b, w)`` with ``w`` the row weights (1/sigma, or ones).
     """
     reg = regressor_for(family)
+    q, tcp = np.asarray(q, dtype=float), np.asarray(tcp, dtype=float)
+    sigma = None if sigma is None else np.asarray(sigma, dtype=float)
     n = q.shape[0]
     A = reg.Y(q).reshape(3 * n, -1)
     b = (tcp - reg.c(q)).reshape(3 * n)
@@ -157,8 +165,9 @@ def _r_factor(A: np.ndarray) -> np.ndarray:
     return cast(np.ndarray, np.linalg.qr(A, mode="r"))
 
 
-def check_identifiable(names, A, *, n_poses, n_distinct, jac_of_q, limits=None,
-                       cond_limit=CONDITION_LIMIT, what="the parameters") -> float:
+def check_identifiable(names: Sequence[str], A: np.ndarray, *, n_poses: int, n_distinct: int,
+                       jac_of_q: Callable[[np.ndarray], np.ndarray], limits: Any = None,
+                       cond_limit: float = CONDITION_LIMIT, what: str = "the parameters") -> float:
     """Raise ArmtwinError unless ``A`` (stacked, weighted) determines every parameter.
 
     Returns the condition number. ``jac_of_q(q (1,3)) -> rows`` gives a new pose's rows, used
@@ -189,7 +198,7 @@ def check_identifiable(names, A, *, n_poses, n_distinct, jac_of_q, limits=None,
         f" (armtwin suggest-poses picks good ones)")
 
 
-def free_offsets(family, p_nominal=None) -> list[int]:
+def free_offsets(family: "Family", p_nominal: ArrayLike | None = None) -> list[int]:
     """Joints whose zero offset is identifiable together with the lengths.
 
     An offset column that lies in the span of the length columns at generic poses (rrp: the
@@ -210,8 +219,9 @@ def free_offsets(family, p_nominal=None) -> list[int]:
     return free
 
 
-def identify(family, q, tcp, *, zero_x=None, sigma=None, method="lstsq", nominal=None,
-             limits=None, cond_limit=CONDITION_LIMIT) -> Identification:
+def identify(family: "Family", q: ArrayLike, tcp: ArrayLike, *, zero_x: float | None = None,
+             sigma: ArrayLike | None = None, method: str = "lstsq", nominal: Any = None, limits: Any = None,
+             cond_limit: float = CONDITION_LIMIT) -> Identification:
     """Identify ``family``'s lengths from joint states ``q`` (N, 3) and TCP positions (N, 3).
 
     ``zero_x``: the measured TCP_x at the all-zero pose (m), used as one extra row.

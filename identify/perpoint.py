@@ -14,12 +14,18 @@ standard error of that mean (when there are >= 2 poses).
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
 from .methods import Identification
 from .regressor import regressor_for
+
+if TYPE_CHECKING:
+    from armtwin.urdf import Family
 
 __all__ = ["per_point", "per_point_condition", "SINGULAR_LIMIT"]
 
@@ -34,21 +40,21 @@ def _recipe(family):
     return family.per_point
 
 
-def per_point_condition(family, q) -> np.ndarray:
+def per_point_condition(family: "Family", q: ArrayLike) -> np.ndarray:
     """Condition number (N,) of each pose's 3 x 3 per-point system (inf when singular)."""
     reg = regressor_for(family)
     k, rows = _recipe(family).isolated, _recipe(family).rows
     others = [i for i in range(len(family.param_names)) if i != k]
     zrow, _ = reg.zero_x_row()
     Y = reg.Y(np.atleast_2d(np.asarray(q, float)))
-    M = np.stack([np.broadcast_to(zrow[others], (len(Y), len(others))) if r == "zero" else Y[:, r][:, others]
+    M = np.stack([np.broadcast_to(zrow[others], (len(Y), len(others))) if isinstance(r, str) else Y[:, r][:, others]
                   for r in rows], axis=1)
     with np.errstate(all="ignore"):
         c = np.linalg.cond(M) if len(M) else np.zeros(0)
     return np.where(np.isfinite(c), c, np.inf)
 
 
-def per_point(family, q, tcp, zero_x) -> Identification:
+def per_point(family: "Family", q: ArrayLike, tcp: ArrayLike, zero_x: float | None) -> Identification:
     """Per-pose parameters (the paper's Tables 2b / 3b) and their mean."""
     recipe = _recipe(family)
     if zero_x is None:
@@ -75,7 +81,7 @@ def per_point(family, q, tcp, zero_x) -> Identification:
     M = np.empty((len(q), len(rows), len(others)))
     rhs = np.empty((len(q), len(rows)))
     for j, r in enumerate(rows):
-        if r == "zero":
+        if isinstance(r, str):          # "zero": the all-zero pose's TCP_x row
             M[:, j] = zrow[others]
             rhs[:, j] = float(zero_x) - zconst - zrow[k] * pk
         else:

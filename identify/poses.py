@@ -11,13 +11,14 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
 from .regressor import regressor_for
 
 if TYPE_CHECKING:
-    from armtwin.urdf import RobotModel
+    from armtwin.urdf import Family, RobotModel
 
     from .chain import Identifiability
 
@@ -34,7 +35,8 @@ def _rows(family, p_nominal, q, offsets):
     return Y
 
 
-def information_logdet(family, p_nominal, q, *, zero_x=True, offsets=False) -> float:
+def information_logdet(family: "Family", p_nominal: ArrayLike, q: ArrayLike, *, zero_x: bool = True,
+                       offsets: bool = False) -> float:
     """log det of the information matrix of poses ``q`` (N, 3) (plus the zero-x row)."""
     Y = _rows(family, p_nominal, np.atleast_2d(np.asarray(q, float)), offsets)
     Y = Y.reshape(-1, Y.shape[-1])
@@ -45,7 +47,8 @@ def information_logdet(family, p_nominal, q, *, zero_x=True, offsets=False) -> f
     return float(logdet) if sign > 0 else float("-inf")
 
 
-def suggest_poses(family, p_nominal, candidates_q, k, *, given_q=None, offsets=False):
+def suggest_poses(family: "Family", p_nominal: ArrayLike, candidates_q: ArrayLike, k: int, *,
+                  given_q: ArrayLike | None = None, offsets: bool = False) -> np.ndarray:
     """Indices (k,) into ``candidates_q`` (M, 3) of the poses that most improve the fit.
 
     Greedy D-optimal: maximise det(YᵀY) of the zero-pose row, the ``given_q`` poses and the
@@ -63,10 +66,11 @@ def suggest_poses(family, p_nominal, candidates_q, k, *, given_q=None, offsets=F
         raise ArmtwinError(f"cannot pick {k} poses from {len(cand)} collision-free candidates; "
                            f"expected at most {len(cand)} (use more --bins)")
     Yc = _rows(family, p_nominal, cand, offsets)            # (M, 3, n)
-    M = _rows(family, p_nominal, np.zeros((1, 3)), offsets)[0, :1]
+    M = _rows(family, p_nominal, np.zeros((1, family.n_joints)), offsets)[0, :1]
     M = M.T @ M
-    if given_q is not None and len(given_q):
-        Yg = _rows(family, p_nominal, np.atleast_2d(np.asarray(given_q, float)), offsets)
+    given = None if given_q is None else np.atleast_2d(np.asarray(given_q, float))
+    if given is not None and given.size:
+        Yg = _rows(family, p_nominal, given, offsets)
         M = M + np.einsum("mij,mik->jk", Yg, Yg)
     return greedy_d_optimal(Yc, k, M)
 
@@ -122,7 +126,7 @@ def suggest_chain_poses(model: "RobotModel", candidates_q: object, k: int, *,
     return greedy_d_optimal(chain_regressor(model, cand, names), k, prior)
 
 
-def lattice(lower, upper, bins) -> np.ndarray:
+def lattice(lower: ArrayLike, upper: ArrayLike, bins: ArrayLike) -> np.ndarray:
     """All states of a regular joint lattice: ``bins`` values per joint (one number, or one per
     joint) from lower to upper (inclusive), (prod(bins), n), joint 1 slowest."""
     lower = np.atleast_1d(np.asarray(lower, dtype=float))

@@ -14,12 +14,16 @@ For the nonlinear method (joint zero offsets) the Jacobian with respect to the j
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import sympy as sp
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
+
+if TYPE_CHECKING:
+    from armtwin.urdf import Family
 
 __all__ = ["Regressor", "regressor_for"]
 
@@ -58,21 +62,21 @@ class Regressor:
     #: the family's joints (the last axis of every q)
     n_joints: int
 
-    def Y(self, q) -> np.ndarray:
+    def Y(self, q: ArrayLike) -> np.ndarray:
         """Regressor ``d base2tcp / d p``: q (..., n) -> (..., 3, n_params)."""
         q = np.asarray(q, dtype=float)
         return self._y(*np.moveaxis(q, -1, 0))
 
-    def c(self, q) -> np.ndarray:
+    def c(self, q: ArrayLike) -> np.ndarray:
         """Length-free part of the TCP: q (..., n) -> (..., 3)."""
         q = np.asarray(q, dtype=float)
         return self._c(*np.moveaxis(q, -1, 0))[..., 0]
 
-    def tcp(self, q, p) -> np.ndarray:
+    def tcp(self, q: ArrayLike, p: ArrayLike) -> np.ndarray:
         """base2tcp position from the regressor: q (..., n), p (n_params,) -> (..., 3)."""
         return self.Y(q) @ np.asarray(p, dtype=float) + self.c(q)
 
-    def jac_q(self, q, p) -> np.ndarray:
+    def jac_q(self, q: ArrayLike, p: ArrayLike) -> np.ndarray:
         """``d base2tcp / d q``: q (..., n), p (n_params,) -> (..., 3, n)."""
         q = np.asarray(q, dtype=float)
         p = np.asarray(p, dtype=float)
@@ -87,7 +91,7 @@ class Regressor:
 _CACHE: dict[tuple[str, str], Regressor] = {}
 
 
-def regressor_for(family) -> Regressor:
+def regressor_for(family: "Family") -> Regressor:
     """The (cached) regressor of ``family``, derived from ``family.tcp_expr``.
 
     Raises ArmtwinError if the family's TCP is not affine in its length parameters.

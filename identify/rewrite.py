@@ -16,10 +16,17 @@ from __future__ import annotations
 import io
 import os
 
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write, check_output_path
+
+if TYPE_CHECKING:
+    from armtwin.urdf import Family, ParameterSet
 
 __all__ = ["format_changes", "identified_params", "length_components", "rewrite_urdf", "urdf_with_lengths",
            "write_params"]
@@ -29,7 +36,7 @@ def _origins(family, lengths) -> dict[str, tuple[float, float, float]]:
     return family.joint_origins(dict(lengths))
 
 
-def length_components(family) -> dict[str, list[int]]:
+def length_components(family: "Family") -> dict[str, list[int]]:
     """joint name -> indices (0=x, 1=y, 2=z) of its origin that depend on the lengths."""
     a = _origins(family, {k: 0.1 + 0.01 * i for i, k in enumerate(family.param_names)})
     b = _origins(family, {k: 0.3 + 0.02 * i for i, k in enumerate(family.param_names)})
@@ -57,7 +64,8 @@ def _load(urdf_text_or_path):
                            f"URDF document") from None
 
 
-def urdf_with_lengths(urdf_text_or_path, family, lengths, *, geometry=None, name: str | None = None,
+def urdf_with_lengths(urdf_text_or_path: "str | Path", family: "Family", lengths: Mapping[str, float], *,
+                      geometry: Mapping[str, Any] | None = None, name: str | None = None,
                       density: float | None = None) -> tuple[str, list[tuple]]:
     """URDF text with ``lengths`` (dict name -> m) placed in the joint origins and, given the
     parameter set's ``geometry``, in the generated link shapes (see the module docstring);
@@ -198,7 +206,8 @@ def _resize_shapes(robot, family, old, new, geometry, density) -> list[tuple]:
     return changes
 
 
-def rewrite_urdf(urdf_text_or_path, family, lengths, out_path, *, force=False, geometry=None,
+def rewrite_urdf(urdf_text_or_path: "str | Path", family: "Family", lengths: Mapping[str, float],
+                 out_path: "str | Path", *, force: bool = False, geometry: Mapping[str, Any] | None = None,
                  name: str | None = None) -> list[tuple]:
     """Write the URDF with ``lengths`` in its joint origins (and, given ``geometry``, its
     generated link shapes) to ``out_path`` (atomic); ``name`` renames the robot.
@@ -213,7 +222,8 @@ def rewrite_urdf(urdf_text_or_path, family, lengths, out_path, *, force=False, g
     return changes
 
 
-def identified_params(ps, lengths, *, offsets=None, name: str | None = None, covariance=None):
+def identified_params(ps: "ParameterSet", lengths: Mapping[str, float], *, offsets: Mapping[str, float] | None = None,
+                      name: str | None = None, covariance: ArrayLike | None = None) -> "ParameterSet":
     """``ps`` with identified ``lengths`` (dict name -> m) and, from the nonlinear method, joint
     zero ``offsets`` (``{"q1": ..}``, rad or m) folded into the mapping: the true model joint is
     the measured one plus the offset, so ``mapping.offset`` grows by it. ``name`` defaults to
@@ -239,8 +249,9 @@ def identified_params(ps, lengths, *, offsets=None, name: str | None = None, cov
     return new
 
 
-def write_params(ps, lengths, out_path, *, force=False, offsets=None, name: str | None = None, inputs=(),
-                 covariance=None) -> str:
+def write_params(ps: "ParameterSet", lengths: Mapping[str, float], out_path: "str | Path", *, force: bool = False,
+                 offsets: Mapping[str, float] | None = None, name: str | None = None, inputs: Sequence[Any] = (),
+                 covariance: ArrayLike | None = None) -> str:
     """Write :func:`identified_params` as TOML to ``out_path`` (atomic); returns the text."""
     out = check_output_path(out_path, force=force, inputs=(getattr(ps, "source", None), *inputs),
                             what="parameter set")

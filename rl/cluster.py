@@ -38,7 +38,7 @@ CONNECT_TIMEOUT = 20.0
 _ADDRESS = re.compile(r"^(tcp|tls)://[^\s:/]+:\d{1,5}$")
 
 
-def import_distributed():
+def import_distributed() -> Any:
     """The ``distributed`` module, or an ArmtwinError naming the extra to install."""
     try:
         import distributed
@@ -161,7 +161,7 @@ def _bar(total: int, progress, desc: str):
     return tqdm(total=total, unit="task", desc=desc, file=sys.stderr, leave=False, mininterval=0)
 
 
-def run_tasks(fn: Callable, tasks: Sequence, client=None, *, progress=None, desc: str = "fills",
+def run_tasks(fn: Callable, tasks: Sequence, client: Any = None, *, progress: bool | None = None, desc: str = "fills",
               **kwargs) -> Iterator[tuple[int, Any]]:
     """Yield ``(index, fn(tasks[index], **kwargs))`` for every task: on ``client`` (submitted at
     once) in the order results arrive, or (``client`` None) one after another in this process.

@@ -14,11 +14,17 @@ and the bit packing of boolean arrays on disk (n: the grid's joints).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
 from .grid import Grid
+
+if TYPE_CHECKING:
+    from armtwin.urdf import Robot
 
 #: states per chunk of a URDF robot's grid TCPs
 TCP_CHUNK = 262_144
@@ -95,7 +101,7 @@ def _chain(ps):
     return fam, origins
 
 
-def chain_tcp(ps, Q) -> np.ndarray:
+def chain_tcp(ps: "Robot", Q: ArrayLike) -> np.ndarray:
     """(N, 3) float64: the chain's TCP at joint states Q (N, n)."""
     if getattr(ps, "family", None) is None:
         return ps.model().tcp(np.asarray(Q, dtype=float).reshape(-1, ps.nq))
@@ -112,7 +118,7 @@ def chain_tcp(ps, Q) -> np.ndarray:
     return v
 
 
-def grid_tcp(ps, grid: Grid) -> np.ndarray:
+def grid_tcp(ps: "Robot", grid: Grid) -> np.ndarray:
     """(S, 3) float32: the chain's TCP at every grid state, joint by joint over the axes (plain
     products and sums, so every machine gets the same numbers); a URDF robot's by its model."""
     if getattr(ps, "family", None) is None:
@@ -147,7 +153,7 @@ def pack(bits: np.ndarray) -> np.ndarray:
     return np.packbits(np.asarray(bits, dtype=bool).ravel(), bitorder="little")
 
 
-def unpack(data: np.ndarray, shape, what: str) -> np.ndarray:
+def unpack(data: np.ndarray, shape: tuple[int, ...], what: str) -> np.ndarray:
     """Packed bytes back to a boolean array of ``shape``; ArmtwinError on a wrong length/dtype."""
     n = int(np.prod(shape))
     if not isinstance(data, np.ndarray) or data.dtype != np.uint8 or data.shape != ((n + 7) // 8,):

@@ -25,13 +25,20 @@ engines exist for the families' big tables.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, Callable
+
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.urdf import load_mesh
 
 from .derive import has_up, states_q
+
+if TYPE_CHECKING:
+    from .grid import Grid
+    from armtwin.twin import Twin
 
 __all__ = ["MIN_GAP_M", "displacement_bounds", "fill_reference", "geometry_radius", "prove_move"]
 
@@ -43,7 +50,7 @@ MARGIN_PAD_M = 0.005
 _TIE = 1e-9
 
 
-def geometry_radius(geometry) -> float:
+def geometry_radius(geometry: Any) -> float:
     """The largest distance (m) of a collision element's points from its link frame's origin."""
     off = math.sqrt(sum(float(v) ** 2 for v in geometry.xyz))
     if geometry.kind == "box":
@@ -57,7 +64,7 @@ def geometry_radius(geometry) -> float:
     return off + (float(np.linalg.norm(vertices, axis=1).max()) if len(vertices) else 0.0)
 
 
-def displacement_bounds(model, step, held_radius: float | None = None) -> np.ndarray:
+def displacement_bounds(model: Any, step: np.ndarray, held_radius: float | None = None) -> np.ndarray:
     """(nq,) per joint: an upper bound (m) of how far any point of the arm's collision solids
     (and of a held sphere at the tip) travels when that joint moves by ``step[j]``, at any
     state of the other joints."""
@@ -84,7 +91,7 @@ def displacement_bounds(model, step, held_radius: float | None = None) -> np.nda
     return out
 
 
-def prove_move(clearance_at, q0, j: int, step: float, upper: float, D: float, n: int,
+def prove_move(clearance_at: Callable[..., Any], q0: ArrayLike, j: int, step: float, upper: float, D: float, n: int,
                c0: float, c1: float) -> tuple[bool, int]:
     """Whether the move ``q0 -> q0 + step e_j`` (joint j clipped at ``upper``) is proven free
     (see the module docstring), and how many clearances it asked. ``clearance_at(q)``: the
@@ -119,7 +126,7 @@ def prove_move(clearance_at, q0, j: int, step: float, upper: float, D: float, n:
     return True, asked
 
 
-def fill_reference(twin, grid, Q, motions, motion_resolution, workers, bar):
+def fill_reference(twin: "Twin", grid: Grid, Q: np.ndarray | None, motions: bool, motion_resolution: float, workers: int, bar: Any) -> tuple[np.ndarray, np.ndarray, int, list[int]]:
     """(collides (S,), motion_up (S, n), PyBullet queries, interior samples per joint) of
     ``grid`` for ``twin``, in this process (``workers`` unused). ``Q``: the grid's states (None:
     computed)."""

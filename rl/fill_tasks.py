@@ -11,6 +11,8 @@ fill of the whole grid (``tests/test_rl_uncertainty.py`` checks it).
 
 from __future__ import annotations
 
+from typing import Any
+
 import threading
 from dataclasses import dataclass
 
@@ -120,7 +122,7 @@ def slab_rows(b1: int, chunks: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
 
-def slab_tasks(spec, grid: Grid, chunks: int, *, first_index: int = 0,
+def slab_tasks(spec: Any, grid: Grid, chunks: int, *, first_index: int = 0,
                motion_resolution: float = MOTION_RESOLUTION) -> list[FillTask]:
     """One task per slab; a slab's grid holds its rows plus the next slab's first row (the moves
     across the cut are filled once, by the slab below it)."""
@@ -133,7 +135,7 @@ def slab_tasks(spec, grid: Grid, chunks: int, *, first_index: int = 0,
     return out
 
 
-def assemble_slabs(grid: Grid, tasks: list[FillTask], results: dict[int, PackedFill]):
+def assemble_slabs(grid: Grid, tasks: list[FillTask], results: dict[int, PackedFill]) -> tuple[np.ndarray, np.ndarray, dict]:
     """``(collides (S,), motion_up (S, n), meta)`` of ``grid`` from its slabs' results (keyed by
     task index; ``tasks`` from :func:`slab_tasks`, in order): each slab gives its own rows, the
     moves up from its last own row included. ``meta``: the first slab's, checks summed."""

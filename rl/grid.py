@@ -12,11 +12,15 @@ would leave the grid leaves the state unchanged (the neutral "stay").
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
+
+if TYPE_CHECKING:
+    from armtwin.urdf import Robot
 
 
 def action_of(joint: int, direction: int, n_joints: int | None = None) -> int:
@@ -36,7 +40,7 @@ class Grid:
     n ints, each >= 2.
     """
 
-    def __init__(self, lower, upper, bins):
+    def __init__(self, lower: ArrayLike, upper: ArrayLike, bins: Any):
         lower = np.asarray(lower, dtype=np.float64).reshape(-1)
         upper = np.asarray(upper, dtype=np.float64).reshape(-1)
         n_joints = lower.size
@@ -80,12 +84,12 @@ class Grid:
         self._whole: Grid | None = None
 
     @classmethod
-    def for_robot(cls, ps, bins) -> "Grid":
+    def for_robot(cls, ps: "Robot", bins: Any) -> "Grid":
         """The grid covering a robot's joint limits (``ps.lower`` .. ``ps.upper``)."""
         return cls(ps.lower, ps.upper, bins)
 
     # -- index conversions ---------------------------------------------------------------
-    def encode(self, idx) -> np.ndarray:
+    def encode(self, idx: ArrayLike) -> np.ndarray:
         """Per-joint bin indices ``(..., n)`` -> flat states ``(...)`` (int64)."""
         idx = np.asarray(idx)
         if idx.shape[-1:] != (self.n_joints,):
@@ -94,14 +98,14 @@ class Grid:
             raise ArmtwinError(f"bin index outside the grid; expected 0 <= idx < {self.shape}")
         return np.asarray(np.ravel_multi_index(tuple(np.moveaxis(idx, -1, 0)), self.shape), dtype=np.int64)
 
-    def decode(self, s) -> np.ndarray:
+    def decode(self, s: ArrayLike) -> np.ndarray:
         """Flat states ``(...)`` -> per-joint bin indices ``(..., n)`` (int64)."""
         s = np.asarray(s)
         if np.any(s < 0) or np.any(s >= self.n_states):
             raise ArmtwinError(f"state outside the grid; expected 0 <= s < {self.n_states}")
         return np.stack(np.unravel_index(s, self.shape), axis=-1).astype(np.int64)
 
-    def q(self, s) -> np.ndarray:
+    def q(self, s: ArrayLike) -> np.ndarray:
         """Joint values ``(..., n)`` of flat states ``(...)`` (never outside lower..upper)."""
         base, top = self._base
         return np.minimum(base + (self.decode(s) + self.origin) * self.step_size, top)
@@ -132,7 +136,7 @@ class Grid:
         """The grid this one is a :meth:`slab` of (itself for a grid of its own)."""
         return self if self._whole is None else self._whole
 
-    def nearest(self, q) -> Any:
+    def nearest(self, q: ArrayLike) -> Any:
         """The flat state nearest (per joint) to joint values ``q`` (..., n); clipped to the grid:
         an int64 array of the leading shape, or an ``int`` for a single joint state."""
         q = np.asarray(q, dtype=np.float64)
@@ -200,7 +204,7 @@ def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BY
             f"(half this machine's memory); expected {fewer}")
 
 
-def check_table_grid(ps, grid: Grid) -> None:
+def check_table_grid(ps: "Robot", grid: Grid) -> None:
     """What every table fill checks before any work (build_table, the sampled fills, the
     environments through them): one grid axis per joint, the grid within ``ps``'s joint limits and
     a table that fits."""

@@ -18,14 +18,21 @@ path ends in a success; :func:`pose_goal` is the goal region of one exact joint 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Callable
+
 from collections import Counter
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
 from .planners import SUCCESS, plan, rollout
 from .transitions import outcomes
+
+if TYPE_CHECKING:
+    from .grid import Grid
+    from .transitions import Table
 
 #: grid steps per joint around a joint state within which the grid states to join are sought
 ENTRY_RADIUS = 3
@@ -37,7 +44,7 @@ ENTRY_TRIES = 12
 MAX_BLOCK_STATES = 20_000
 
 
-def neighbour_states(grid, q, radius: int = 1) -> np.ndarray:
+def neighbour_states(grid: Grid, q: ArrayLike, radius: int = 1) -> np.ndarray:
     """The grid states within ``radius`` steps per joint of the grid point nearest ``q`` (the
     3 x ... x 3 block, one step either way along every joint, for ``radius`` 1; a smaller radius
     where the block would hold more than :data:`MAX_BLOCK_STATES`), nearest ``q`` first
@@ -108,7 +115,7 @@ def entry_radii(radius: int = ENTRY_RADIUS) -> tuple[int, ...]:
     return (int(radius), 2 * int(radius), 3 * int(radius))
 
 
-def entry_state(table, q, segment_collides=None, reachable=None, *, radius: int = ENTRY_RADIUS,
+def entry_state(table: "Table", q: ArrayLike, segment_collides: Callable[[np.ndarray, np.ndarray], bool] | None = None, reachable: ArrayLike | None = None, *, radius: int = ENTRY_RADIUS,
                 tries: int = ENTRY_TRIES) -> int:
     """The free grid state to join from joint state ``q`` (see the module docstring);
     ``reachable`` (S,) bool, when given, admits only states from which the goal can be reached.
@@ -153,7 +160,7 @@ def entry_state(table, q, segment_collides=None, reachable=None, *, radius: int 
     raise AssertionError("unreachable")     # pragma: no cover - the last radius returns or raises
 
 
-def entry_states(table, q, segment_collides=None, *, radius: int = ENTRY_RADIUS, tries: int = ENTRY_TRIES) -> np.ndarray:
+def entry_states(table: "Table", q: ArrayLike, segment_collides: Callable[[np.ndarray, np.ndarray], bool] | None = None, *, radius: int = ENTRY_RADIUS, tries: int = ENTRY_TRIES) -> np.ndarray:
     """Every free grid state among the ``tries`` nearest within ``radius`` steps of ``q`` that a
     straight segment from ``q`` reaches without collision (nearest first); the errors of
     :func:`entry_state` when there is none."""
@@ -167,7 +174,7 @@ def entry_states(table, q, segment_collides=None, *, radius: int = ENTRY_RADIUS,
     return np.asarray(ok, dtype=np.int64)
 
 
-def pose_goal(table, q, segment_collides=None, *, radius: int = ENTRY_RADIUS, tries: int = ENTRY_TRIES) -> np.ndarray:
+def pose_goal(table: "Table", q: ArrayLike, segment_collides: Callable[[np.ndarray, np.ndarray], bool] | None = None, *, radius: int = ENTRY_RADIUS, tries: int = ENTRY_TRIES) -> np.ndarray:
     """(S,) bool: the free grid states near joint state ``q`` (the ``tries`` nearest within
     ``radius`` steps) from which a straight segment reaches ``q`` without collision — the goal
     region for visiting ``q`` exactly."""
@@ -187,7 +194,7 @@ def pose_goal(table, q, segment_collides=None, *, radius: int = ENTRY_RADIUS, tr
     return mask
 
 
-def plan_path(table, goal_mask, start_q, *, planner: str = "shortest", segment_collides=None,
+def plan_path(table: "Table", goal_mask: ArrayLike, start_q: ArrayLike, *, planner: str = "shortest", segment_collides: Callable[[np.ndarray, np.ndarray], bool] | None = None,
               max_steps: int | None = None) -> np.ndarray:
     """Grid states from the entry state of ``start_q`` into ``goal_mask`` (a single state if the
     entry state is a goal already). Raises ArmtwinError when no collision-free path exists."""
@@ -232,7 +239,7 @@ class _Plan:
         raise first
 
 
-def plan_joint_path(table, goal_mask, start_q, *, planner: str = "shortest", segment_collides=None,
+def plan_joint_path(table: "Table", goal_mask: ArrayLike, start_q: ArrayLike, *, planner: str = "shortest", segment_collides: Callable[[np.ndarray, np.ndarray], bool] | None = None,
                     max_steps: int | None = None, trail=None) -> np.ndarray:
     """Joint path (N, 3) from ``start_q`` (its first row) through the table into ``goal_mask``:
     :func:`plan_path` from ``start_q``, and when no grid state near it leads to the goal (a
@@ -250,7 +257,7 @@ def plan_joint_path(table, goal_mask, start_q, *, planner: str = "shortest", seg
         return p.back_along(start_q, trail, exc)
 
 
-def path_to_pose(table, q_from, q_goal, *, planner: str = "shortest", segment_collides=None,
+def path_to_pose(table: "Table", q_from: ArrayLike, q_goal: ArrayLike, *, planner: str = "shortest", segment_collides: Callable[[np.ndarray, np.ndarray], bool] | None = None,
                  max_steps: int | None = None, trail=None) -> np.ndarray:
     """Joint path (N, n) from ``q_from`` through the table to exactly ``q_goal`` (``q_from`` its
     first row, ``q_goal`` its last): straight there within one grid step when the segment is

@@ -17,9 +17,12 @@ reports every stop.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 from armtwin.values import fmt_vec, vec3
@@ -27,6 +30,9 @@ from armtwin.values import fmt_vec, vec3
 from .grid import Grid
 from .paths import path_to_pose, plan_path
 from .transitions import goal_states
+
+if TYPE_CHECKING:
+    from armtwin.twin import Twin
 
 DEFAULT_BINS = 24
 #: m: how far above the pick and place points the approach starts (shortened when out of reach)
@@ -39,7 +45,7 @@ LINE_STEP_M = 0.005
 REFINE_STEPS = 2.5
 
 
-def refine_ik(twin, q0, target, max_move=None):
+def refine_ik(twin: "Twin", q0: ArrayLike, target: ArrayLike, max_move: ArrayLike | None = None) -> tuple[np.ndarray, bool]:
     """Joint state near ``q0`` whose model TCP is closest to ``target`` (the final "inaccuracy
     compensation" approach): within limits — and within ``max_move`` (per joint) of ``q0`` when
     given, so the arm stays where the grid state it came from can be joined again — with the
@@ -64,7 +70,7 @@ def _ik(ps, q0, target, max_move=None):
     return np.clip(res.x, lo, hi)
 
 
-def segment_checker(twin) -> "TwinSegments":
+def segment_checker(twin: "Twin") -> "TwinSegments":
     """``segment_collides(q_a, q_b)``: whether the straight joint-space segment is NOT proven free
     in ``twin`` (:mod:`armtwin.rl.segment`: the twin's clearance at samples, refined by
     bisection, against a bound on how fast any arm point moves); its ``explain(q_a, q_b)`` names
@@ -77,12 +83,12 @@ class TwinSegments:
     the twin checks, the held object included) and the rates of its arm model; rebuilt when the
     twin takes or drops a held object."""
 
-    def __init__(self, twin):
+    def __init__(self, twin: "Twin"):
         self.twin = twin
         self._key: tuple | None = None
         self._checker = None
 
-    def checker(self):
+    def checker(self) -> Any:
         from armtwin.twin.clearance import Clearance
         from armtwin.twin.geometry import ArmModel
 
@@ -106,10 +112,10 @@ class TwinSegments:
     def __call__(self, q_a, q_b) -> bool:
         return self.checker()(q_a, q_b)
 
-    def blocking(self, q_a, q_b):
+    def blocking(self, q_a: ArrayLike, q_b: ArrayLike) -> tuple[str, np.ndarray] | None:
         return self.checker().blocking(q_a, q_b)
 
-    def explain(self, q_a, q_b) -> str:
+    def explain(self, q_a: ArrayLike, q_b: ArrayLike) -> str:
         return self.checker().explain(q_a, q_b)
 
 
@@ -197,9 +203,9 @@ def _above(twin, point, approach, what) -> tuple[np.ndarray, float]:
                        "reachable without a collision; expected room above it (try --approach)")
 
 
-def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int, int] | Grid" = DEFAULT_BINS,
-                    tolerance=None, held_radius=None, approach=APPROACH_M, cache_dir=None, planner="shortest",
-                    max_steps=10_000) -> TaskPlan:
+def plan_pick_place(twin: "Twin", pick: ArrayLike, place: ArrayLike, *, home: ArrayLike | None = None, bins: "int | tuple[int, int, int] | Grid" = DEFAULT_BINS,
+                    tolerance: float | None = None, held_radius: float | None = None, approach: float = APPROACH_M, cache_dir: Any = None, planner: str = "shortest",
+                    max_steps: int | None = 10_000) -> TaskPlan:
     """Plan the task on ``twin`` (see the module docstring); raises ArmtwinError naming the point
     or leg that cannot be done. ``tolerance`` and ``held_radius`` (m) default to the robot
     family's task defaults (``Family.task_tolerance``, ``Family.task_held_radius``)."""
@@ -260,9 +266,9 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
                     tolerance)
 
 
-def pick_and_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int, int] | Grid" = DEFAULT_BINS,
-                   tolerance=None, held_radius=None, cache_dir=None, max_steps=10_000, approach=APPROACH_M,
-                   planner="shortest"):
+def pick_and_place(twin: "Twin", pick: ArrayLike, place: ArrayLike, *, home: ArrayLike | None = None, bins: "int | tuple[int, int, int] | Grid" = DEFAULT_BINS,
+                   tolerance: float | None = None, held_radius: float | None = None, cache_dir: Any = None, max_steps: int | None = 10_000, approach: float = APPROACH_M,
+                   planner: str = "shortest") -> Any:
     """Plan and run the task on ``twin``; returns ``(stops, path_q)``.
 
     ``stops``: dicts with ``name``, ``action``, ``q``, ``tcp``, ``target``, ``tcp_error`` (m),
@@ -274,7 +280,7 @@ def pick_and_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int,
     return task_stops(twin, plan), plan.path_q()
 
 
-def task_stops(twin, plan: TaskPlan) -> list[dict]:
+def task_stops(twin: "Twin", plan: TaskPlan) -> list[dict]:
     """One stop per leg of ``plan``: where the twin's TCP ends and how far from the leg's target."""
     stops, q = [], plan.home
     for leg in plan.legs:

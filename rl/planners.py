@@ -27,10 +27,13 @@ convergence returns the shortest-path values bit for bit.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import weakref
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
@@ -85,7 +88,7 @@ def _check(next_state, outcome, rewards, gamma):
     return next_state, outcome, rewards, gamma
 
 
-def apply_backups(V, cand, nv):
+def apply_backups(V: np.ndarray, cand: np.ndarray, nv: np.ndarray) -> tuple[np.ndarray, float]:
     """Write the backed-up values ``nv`` of states ``cand`` into ``V`` (one synchronous sweep's
     update); returns the states whose value changed and the largest change."""
     diff = nv - V[cand]
@@ -125,8 +128,8 @@ def _greedy(next_state, outcome, V, rewards, gamma, keep=None):
 
 
 # -- value iteration -------------------------------------------------------------------------
-def value_iteration(next_state, outcome, *, rewards=(1.0, -1.0, 0.0), gamma=0.95, tol=1e-10,
-                    max_iter=100_000) -> PlanResult:
+def value_iteration(next_state: np.ndarray, outcome: np.ndarray, *, rewards: Sequence[float] = (1.0, -1.0, 0.0), gamma: float = 0.95, tol: float = 1e-10,
+                    max_iter: int = 100_000) -> PlanResult:
     """Synchronous value iteration from V = 0 until the largest change is <= ``tol``.
 
     ``iterations`` counts sweeps (the first one is a full sweep; later ones revisit only
@@ -194,7 +197,7 @@ def value_iteration(next_state, outcome, *, rewards=(1.0, -1.0, 0.0), gamma=0.95
 
 
 # -- policy iteration ------------------------------------------------------------------------
-def evaluate_policy(policy, next_state, outcome, *, rewards=(1.0, -1.0, 0.0), gamma=0.95) -> np.ndarray:
+def evaluate_policy(policy: np.ndarray, next_state: np.ndarray, outcome: np.ndarray, *, rewards: Sequence[float] = (1.0, -1.0, 0.0), gamma: float = 0.95) -> np.ndarray:
     """Exact value of a deterministic policy (to ~1e-13), by pointer doubling.
 
     Following the policy from every state is a functional graph (terminal transitions go to
@@ -232,8 +235,8 @@ def evaluate_policy(policy, next_state, outcome, *, rewards=(1.0, -1.0, 0.0), ga
     return acc[:S]
 
 
-def policy_iteration(next_state, outcome, *, rewards=(1.0, -1.0, 0.0), gamma=0.95, init_policy=None,
-                     max_iter=10_000) -> PlanResult:
+def policy_iteration(next_state: np.ndarray, outcome: np.ndarray, *, rewards: Sequence[float] = (1.0, -1.0, 0.0), gamma: float = 0.95, init_policy: np.ndarray | None = None,
+                     max_iter: int = 10_000) -> PlanResult:
     """Howard's policy iteration with exact evaluation (:func:`evaluate_policy`).
 
     ``init_policy``: an (S,) action array, ``"zeros"`` for a cold start, or ``None`` (default)
@@ -279,7 +282,7 @@ def _first_per_row(mask):
     return rows[keep], cols[keep]
 
 
-def shortest_path(next_state, outcome, *, rewards=(1.0, -1.0, 0.0), gamma=0.95) -> PlanResult:
+def shortest_path(next_state: np.ndarray, outcome: np.ndarray, *, rewards: Sequence[float] = (1.0, -1.0, 0.0), gamma: float = 0.95) -> PlanResult:
     """Exact optimal policy and values by breadth-first search (see the module docstring).
 
     Breadth-first from the goal set over the reversed graph gives the fewest transitions
@@ -450,7 +453,7 @@ def _derive(out, next_state, base, succ_u, succ_a):
 PLANNERS = {"value": value_iteration, "policy": policy_iteration, "shortest": shortest_path}
 
 
-def plan(name, next_state, outcome, **kw) -> PlanResult:
+def plan(name: str, next_state: np.ndarray, outcome: np.ndarray, **kw) -> PlanResult:
     """Run the planner called ``name`` ("value", "policy" or "shortest")."""
     try:
         fn = PLANNERS[name]
@@ -459,7 +462,7 @@ def plan(name, next_state, outcome, **kw) -> PlanResult:
     return fn(next_state, outcome, **kw)
 
 
-def rollout(policy, next_state, outcome, start_s, max_steps) -> np.ndarray:
+def rollout(policy: np.ndarray, next_state: np.ndarray, outcome: np.ndarray, start_s: int, max_steps: int) -> np.ndarray:
     """States visited following ``policy`` from ``start_s`` (start included); stops after a
     success or failure transition, when a state repeats (a deterministic loop), or after
     ``max_steps`` steps."""

@@ -26,6 +26,8 @@ Files of the older format ``armtwin-policy-1`` are refused with a message to ret
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, Sequence
+
 import hashlib
 import io
 import json
@@ -34,6 +36,7 @@ from functools import cached_property, partial
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
@@ -43,6 +46,10 @@ from .derive import grid_tcp, pack, unpack
 from .grid import Grid
 from .planners import FAILURE, NEUTRAL, PLANNERS, SUCCESS
 from .transitions import Table, outcomes
+
+if TYPE_CHECKING:
+    from armtwin.twin import Scene
+    from armtwin.urdf import Robot
 
 FORMAT = "armtwin-policy-2"
 OLD_FORMATS = ("armtwin-policy-1",)
@@ -73,7 +80,7 @@ class PolicyFile:
         self.uncertainty = uncertainty
 
     @cached_property
-    def ps(self):
+    def ps(self) -> "Robot":
         return parse_robot_toml(self.ps_toml, "<policy file>")
 
     def __getattr__(self, name: str) -> np.ndarray:
@@ -87,13 +94,13 @@ class PolicyFile:
             self._outcome = outcomes(self.table, self.goal_mask)
         return self._outcome
 
-    def scene(self):
+    def scene(self) -> "Scene":
         """The scene the policy was trained in (mesh files must still be where they were)."""
         return scene_from_data(self.scene_data, self.scene_hash)
 
 
 # --------------------------------------------------------------------------- scenes as data
-def scene_data(scene) -> dict:
+def scene_data(scene: Any) -> dict:
     """A scene as JSON-able data that rebuilds it exactly (mesh paths are absolute)."""
     obstacles = []
     for ob in scene.obstacles:
@@ -122,7 +129,7 @@ def _file_sha256(path: Path) -> str:
 _HOLDERS = {"policy": ("policy", "trained", "armtwin train"), "task": ("task", "planned", "armtwin pick-place -o")}
 
 
-def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True, holder: str = "policy"):
+def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True, holder: str = "policy") -> "Scene":
     """Rebuild a scene from :func:`scene_data`; ArmtwinError when the data is malformed, the
     scene's hash differs from ``want_hash``, or (with ``files``) a mesh file is missing or changed.
     ``holder`` (``"policy"`` or ``"task"``) names the file in the messages."""
@@ -172,8 +179,8 @@ def _value_arrays(value) -> dict:
     return {"value": value}
 
 
-def save_policy(path, *, ps, scene, table, goal, tolerance, outcome, result, gamma, rewards, goal_mask=None,
-                probabilities=None, robust: float | None = None) -> None:
+def save_policy(path: Any, *, ps: "Robot", scene: Any, table: "Table", goal: ArrayLike, tolerance: float, outcome: ArrayLike, result: Any, gamma: float, rewards: Sequence[float], goal_mask: ArrayLike | None = None,
+                probabilities: Any = None, robust: float | None = None) -> None:
     """Write a policy file atomically (``table``: a Table; ``result``: a PlanResult; ``outcome``
     the planner's outcomes; ``goal_mask`` the goal region, else the states its successes enter;
     ``probabilities``: a :class:`~armtwin.rl.uncertainty.CollisionProbabilities` and the
@@ -401,7 +408,7 @@ def _probabilities(data: dict, meta: dict, S: int, A: int) -> dict:
     return out
 
 
-def load_policy(path, ps=None) -> PolicyFile:
+def load_policy(path: Any, ps: Robot | None = None) -> PolicyFile:
     """Read and validate a policy file; with ``ps`` also check it was made for that robot
     (same URDF). Damaged files, files of an older format or for another robot raise ArmtwinError."""
     data = _read(path)

@@ -9,12 +9,19 @@ on the parameter set's symbolic model it uses.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 from armtwin.values import fmt_vec, vec3
+
+if TYPE_CHECKING:
+    from armtwin.twin import Twin
+    from armtwin.urdf import Robot
 
 #: m: a target closer than this to an obstacle's surface counts as on it
 ON_SURFACE_M = 0.002
@@ -22,7 +29,7 @@ ON_SURFACE_M = 0.002
 REACH_TOL_M = 1e-4
 
 
-def ik_solutions(ps, target, n_starts: int = 32, seed: int = 0, iterations: int = 60) -> tuple[np.ndarray, np.ndarray]:
+def ik_solutions(ps: "Robot", target: ArrayLike, n_starts: int = 32, seed: int = 0, iterations: int = 60) -> tuple[np.ndarray, np.ndarray]:
     """Joint states within the limits whose model TCP is nearest ``target``, from ``n_starts``
     seeded starts (the home pose first), all at once: Levenberg-Marquardt on the robot's model
     (a family's symbolic one), each step clipped into the joint limits and kept only when it
@@ -54,7 +61,7 @@ def ik_solutions(ps, target, n_starts: int = 32, seed: int = 0, iterations: int 
     return q[order], err[order]
 
 
-def check_task_points(twin, pick, place, held_radius: float) -> None:
+def check_task_points(twin: "Twin", pick: ArrayLike, place: ArrayLike, held_radius: float) -> None:
     """:func:`check_target` for a pick-and-place task: the pick point with the gripper empty, the
     place point carrying the sphere of ``held_radius`` (m)."""
     check_target(twin, pick, "pick point")
@@ -78,7 +85,7 @@ class TargetReach:
     message: str = ""
 
 
-def check_target(twin, target, what: str = "target") -> np.ndarray:
+def check_target(twin: "Twin", target: ArrayLike, what: str = "target") -> np.ndarray:
     """A joint state of ``twin``'s arm that puts the TCP on ``target`` without a collision.
 
     Raises ArmtwinError when the target lies inside or on an obstacle (within
@@ -90,7 +97,7 @@ def check_target(twin, target, what: str = "target") -> np.ndarray:
     return found.q
 
 
-def target_reach(twin, target, what: str = "target") -> TargetReach:
+def target_reach(twin: "Twin", target: ArrayLike, what: str = "target") -> TargetReach:
     """:func:`check_target`'s verdict without raising (see :class:`TargetReach`)."""
     from armtwin.twin.probe import point_distances
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 from armtwin.values import vec3
@@ -46,8 +47,8 @@ class Table:
     fill statistics).
     """
 
-    def __init__(self, grid: Grid, next_state=None, collides=None, motion_collides=None, tcp=None,
-                 key: str = "", meta: dict | None = None, *, motion_up=None,
+    def __init__(self, grid: Grid, next_state: ArrayLike | None = None, collides: ArrayLike | None = None, motion_collides: ArrayLike | None = None, tcp: ArrayLike | None = None,
+                 key: str = "", meta: dict | None = None, *, motion_up: ArrayLike | None = None,
                  tcp_fn: Callable[[], np.ndarray] | None = None):
         S = grid.n_states
         self.grid = grid
@@ -133,7 +134,7 @@ class Table:
         return self._symmetric
 
 
-def goal_states(table: Table, goal_xyz, tolerance) -> np.ndarray:
+def goal_states(table: Table, goal_xyz: ArrayLike, tolerance: float) -> np.ndarray:
     """(S,) bool: free (non-colliding) states whose TCP lies within ``tolerance`` (m) of
     ``goal_xyz``. Raises ArmtwinError naming the nearest reachable TCP distance if none does."""
     goal = vec3(goal_xyz, "goal")
@@ -163,7 +164,7 @@ def goal_states(table: Table, goal_xyz, tolerance) -> np.ndarray:
     return mask
 
 
-def outcomes(table: Table, goal_mask) -> np.ndarray:
+def outcomes(table: Table, goal_mask: ArrayLike) -> np.ndarray:
     """(S, A) int8: FAILURE where the move collides (state or motion), SUCCESS where it enters
     a goal state, NEUTRAL otherwise (also every stay at the grid's edge).
 

@@ -24,9 +24,12 @@ sampled twins in which it collides:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, Callable
+
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
@@ -34,6 +37,10 @@ from .fill_tasks import FillTask, PackedFill, run_fill
 from .grid import Grid, check_table_grid
 from .motion import MOTION_RESOLUTION
 from .transitions import Table
+
+if TYPE_CHECKING:
+    from armtwin.twin import Twin
+    from armtwin.urdf import ParameterSet, Robot
 
 __all__ = ["CollisionProbabilities", "MAX_SAMPLES", "accumulate", "collision_probabilities", "draw_lengths",
            "fill_tables", "path_probabilities", "robust_table", "sample_tasks", "sampled_sets", "state_probabilities",
@@ -66,7 +73,7 @@ def _check_samples(samples) -> int:
     return int(samples)
 
 
-def draw_lengths(ps, samples: int, seed: int = 0) -> np.ndarray:
+def draw_lengths(ps: "ParameterSet", samples: int, seed: int = 0) -> np.ndarray:
     """(K, n) lengths drawn from ``ps.uncertainty`` around ``ps.p`` (seeded). The covariance is
     factored as ``D R D`` (``D`` the standard errors, ``R`` the correlations of the uncertain
     lengths, Cholesky where it is definite, else its eigen-decomposition)."""
@@ -91,7 +98,7 @@ def draw_lengths(ps, samples: int, seed: int = 0) -> np.ndarray:
     return ps.p[None, :] + delta
 
 
-def sampled_sets(ps, samples: int, seed: int = 0) -> list:
+def sampled_sets(ps: "ParameterSet", samples: int, seed: int = 0) -> list:
     """The K parameter sets of :func:`draw_lengths` (no uncertainty of their own). A draw that
     leaves a length implausible is an ArmtwinError naming it."""
     names = ps.family.param_names
@@ -112,14 +119,14 @@ def _spec(ps, scene, held_radius):
     return TwinSpec(ps.to_toml(), ps.urdf(), scene, held_radius)
 
 
-def sample_tasks(ps, scene, grid: Grid, samples: int, seed: int = 0, *, held_radius=None,
+def sample_tasks(ps: "ParameterSet", scene: Any, grid: Grid, samples: int, seed: int = 0, *, held_radius: float | None = None,
                  motion_resolution: float = MOTION_RESOLUTION, first_index: int = 0) -> list[FillTask]:
     """One fill task per sampled twin (indices ``first_index ..``)."""
     return [FillTask(_spec(p, scene, held_radius), grid, first_index + k, motion_resolution)
             for k, p in enumerate(sampled_sets(ps, samples, seed))]
 
 
-def accumulate(grid: Grid):
+def accumulate(grid: Grid) -> tuple[Callable[[PackedFill], None], Callable[..., CollisionProbabilities]]:
     """Counters for the packed fills of ``grid``: ``add(PackedFill)`` and ``result(samples, seed,
     lengths)``. Whole numbers: the order the fills are added in does not change the result."""
     n_states = grid.n_states
@@ -142,9 +149,9 @@ def accumulate(grid: Grid):
     return add, result
 
 
-def collision_probabilities(ps, scene, grid: Grid, samples: int, *, seed: int = 0, client=None,
+def collision_probabilities(ps: "ParameterSet", scene: Any, grid: Grid, samples: int, *, seed: int = 0, client: Any = None,
                             held_radius: float | None = None, motion_resolution: float = MOTION_RESOLUTION,
-                            progress=None) -> CollisionProbabilities:
+                            progress: bool | None = None) -> CollisionProbabilities:
     """The collision probabilities of every state and move of ``grid`` for ``ps`` (with its
     ``[uncertainty]``) in ``scene``: ``samples`` tables of twins drawn from the covariance
     (``seed``), filled on ``client`` (a ``distributed.Client``, e.g. from
@@ -164,8 +171,8 @@ def collision_probabilities(ps, scene, grid: Grid, samples: int, *, seed: int = 
     return result(len(tasks), seed, draw_lengths(ps, samples, seed))
 
 
-def fill_tables(twin, grid: Grid, samples: int = 0, *, uncertainty=None, seed: int = 0, client=None,
-                chunks: int = 1, cache_dir=None, progress=None) -> tuple[Table, CollisionProbabilities | None]:
+def fill_tables(twin: "Twin", grid: Grid, samples: int = 0, *, uncertainty: Any = None, seed: int = 0, client: Any = None,
+                chunks: int = 1, cache_dir: Any = None, progress: bool | None = None) -> tuple[Table, CollisionProbabilities | None]:
     """The nominal :class:`Table` of ``grid`` for ``twin`` and, with ``samples``, the collision
     probabilities of ``samples`` twins drawn from ``uncertainty`` (a
     :class:`~armtwin.urdf.LengthUncertainty`; default ``twin.params.uncertainty``) around its
@@ -181,9 +188,12 @@ def fill_tables(twin, grid: Grid, samples: int = 0, *, uncertainty=None, seed: i
     from .fill_tasks import assemble_slabs, slab_tasks
     from .table import build_table
 
+    from armtwin.urdf import require_family
+
     ps = twin.params
-    if samples and uncertainty is None and ps.uncertainty is None:
-        draw_lengths(ps, samples)                       # the error that says how to give one
+    fam_ps = require_family(ps, "sampled twins (a family's length uncertainty)") if samples else None
+    if fam_ps is not None and uncertainty is None and fam_ps.uncertainty is None:
+        draw_lengths(fam_ps, samples)                   # the error that says how to give one
     check_table_grid(ps, grid)
     if client is None and not samples:
         return build_table(twin, grid, cache_dir=cache_dir, progress=progress), None
@@ -193,9 +203,9 @@ def fill_tables(twin, grid: Grid, samples: int = 0, *, uncertainty=None, seed: i
     table = load_cached(path, key, grid, tcp_fn) if path is not None and path.exists() else None
     nominal = [] if table is not None else (
         slab_tasks(twin.spec(), grid, chunks) if chunks > 1 else [FillTask(twin.spec(), grid, 0)])
-    sampled = ps if uncertainty is None else ps.with_uncertainty(uncertainty)
+    sampled = None if fam_ps is None else fam_ps if uncertainty is None else fam_ps.with_uncertainty(uncertainty)
     extra = sample_tasks(sampled, twin.scene, grid, samples, seed, held_radius=twin.held_radius,
-                         first_index=len(nominal)) if samples else []
+                         first_index=len(nominal)) if sampled is not None else []
     add, result = accumulate(grid)
     parts: dict[int, PackedFill] = {}
     for i, fill in run_tasks(run_fill, nominal + extra, client, progress=progress, desc="table fills",
@@ -212,7 +222,7 @@ def fill_tables(twin, grid: Grid, samples: int = 0, *, uncertainty=None, seed: i
         table = Table(grid, collides=collides, motion_up=motion_up, tcp_fn=tcp_fn, key=key, meta=meta)
         if path is not None:
             save_cached(path, table)
-    probs = result(samples, seed, draw_lengths(sampled, samples, seed)) if samples else None
+    probs = result(samples, seed, draw_lengths(sampled, samples, seed)) if sampled is not None else None
     return table, probs
 
 
@@ -235,7 +245,7 @@ def robust_table(table: Table, probabilities: CollisionProbabilities, threshold:
     return Table(table.grid, table.next_state, collides, motion, table.tcp, key="", meta=meta)
 
 
-def state_probabilities(ps, scene, Q, samples: int, seed: int = 0, *, held_radius=None) -> np.ndarray:
+def state_probabilities(ps: "ParameterSet", scene: Any, Q: ArrayLike, samples: int, seed: int = 0, *, held_radius: float | None = None) -> np.ndarray:
     """(N,) float: the fraction of ``samples`` sampled twins (as :func:`draw_lengths`) in which each
     joint state of ``Q`` (N, nq) collides; checked in this process (a path's states, not a grid)."""
     Q = np.asarray(Q, dtype=float).reshape(-1, ps.nq)
@@ -245,8 +255,8 @@ def state_probabilities(ps, scene, Q, samples: int, seed: int = 0, *, held_radiu
     return hits / samples
 
 
-def path_probabilities(ps, scene, path_q, samples: int, seed: int = 0, *, per_move: int = 8,
-                       held_radius=None) -> np.ndarray:
+def path_probabilities(ps: "ParameterSet", scene: Any, path_q: ArrayLike, samples: int, seed: int = 0, *, per_move: int = 8,
+                       held_radius: float | None = None) -> np.ndarray:
     """(N,) float: for each state of the joint path ``path_q`` (N, nq), the fraction of sampled
     twins in which it, or the straight move from it to the next state (``per_move`` samples
     along it), collides."""
@@ -273,7 +283,7 @@ def _checks(ps, scene, held_radius, Q) -> np.ndarray:
         return twin.check_batch(Q)[0]
 
 
-def uncertain_count(probability) -> int:
+def uncertain_count(probability: ArrayLike) -> int:
     """How many of these probabilities are neither 0 nor 1."""
     p = np.asarray(probability)
     return int(np.count_nonzero((p > 0) & (p < 1)))

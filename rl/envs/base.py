@@ -14,10 +14,11 @@ distance to the target ``(n,)`` in metres (for the dense reward's potential, see
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Sequence
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import ArrayLike
 from gymnasium import spaces
 
 from armtwin.errors import ArmtwinError
@@ -38,7 +39,7 @@ MAX_TRAIL = 1000
 _TRAIL_RGBA = (0.85, 0.2, 0.85, 1.0)
 
 
-def as_xyz(value, what: str) -> np.ndarray:
+def as_xyz(value: Any, what: str) -> np.ndarray:
     """Three finite numbers (m) as a float array, or ArmtwinError naming ``what``."""
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
@@ -175,7 +176,7 @@ class TableEnv(gym.Env):
         return self._s
 
     @property
-    def P(self):
+    def P(self) -> dict[int, dict[int, list[tuple[float, int, float, bool]]]]:
         """toy_text transitions over environment states, in every observation mode:
         ``P[s][a] == [(1.0, next_s, reward, terminated)]`` with this env's reward mode."""
         if self._P is None:
@@ -185,7 +186,7 @@ class TableEnv(gym.Env):
                        for s in range(len(ns))}
         return self._P
 
-    def transition_arrays(self):
+    def transition_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """``(next_state, outcome)``, both ``(n, 2 nq)``: the planners' input (armtwin.rl.planners)."""
         return self._ns, self._oc
 
@@ -193,7 +194,7 @@ class TableEnv(gym.Env):
         """``(n, 2 nq)`` float64: the reward of every transition in this env's reward mode."""
         return self._R
 
-    def observe(self, state):
+    def observe(self, state: Any) -> Any:
         """The observation of environment state ``state`` in this env's observation mode."""
         s = int(state)
         if self.observation == "index":
@@ -228,7 +229,7 @@ class TableEnv(gym.Env):
         return s
 
     # ------------------------------------------------------------------ gymnasium API
-    def reset(self, *, seed=None, options=None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
         if options is not None and not isinstance(options, dict):
             raise ArmtwinError(f"reset options must be a dict; got {type(options).__name__}")
@@ -249,7 +250,7 @@ class TableEnv(gym.Env):
         self._trail = [self._tcp(s)] if self.render_mode else []
         return self.observe(s), self._info()
 
-    def step(self, action):
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._s is None:
             raise ArmtwinError("step() before reset(); call reset() first")
         if not self.action_space.contains(action):
@@ -275,7 +276,7 @@ class TableEnv(gym.Env):
         return {}
 
     # ------------------------------------------------------------------ pictures
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
         if self._s is None:
@@ -324,7 +325,7 @@ class TableEnv(gym.Env):
     def _held_radius_at(self, s) -> float | None:
         return None
 
-    def close(self):
+    def close(self) -> None:
         twin = getattr(self, "twin", None)
         if twin is not None:
             twin.close()         # idempotent
@@ -346,7 +347,7 @@ class TableEnv(gym.Env):
         raise NotImplementedError
 
 
-def sparse_rewards(outcome, rewards) -> np.ndarray:
+def sparse_rewards(outcome: ArrayLike, rewards: Sequence[float]) -> np.ndarray:
     """``(n, A)`` float64: success, failure or neutral reward per outcome."""
     rs, rf, rn = rewards
     return np.where(outcome == SUCCESS, rs, np.where(outcome == FAILURE, rf, rn)).astype(np.float64)

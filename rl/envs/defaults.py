@@ -13,6 +13,8 @@ environments check any goal at construction and raise ArmtwinError when it canno
 
 from __future__ import annotations
 
+from typing import Any
+
 from armtwin.errors import ArmtwinError
 
 DEFAULT_BINS = 16
@@ -30,7 +32,7 @@ def _table() -> dict[str, dict]:
 FAMILY_DEFAULTS: dict[str, dict] = _table()
 
 
-def resolve(family: str | None, key: str, value):
+def resolve(family: str | None, key: str, value: Any) -> Any:
     """``value``, or the family's default for ``key`` when it is None (``family`` None: a URDF
     robot, whose tolerance and held sphere have the general defaults and whose points must be
     given)."""

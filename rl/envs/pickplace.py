@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any, Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
@@ -93,10 +96,10 @@ class PickPlaceEnv(TableEnv):
 
     _OPTION_KEYS = ("start", "pick", "place", "goal")
 
-    def __init__(self, robot="hebi-rrr", scene="default", bins=DEFAULT_BINS, pick=None, place=None,
-                 tolerance=None, held_radius=None, start=None, observation="index", reward="sparse",
-                 rewards=(1.0, -1.0, 0.0), pick_reward=0.0, gamma=0.99, shaping=None, distance="route",
-                 render_mode=None, width=160, height=120, cache_dir=None):
+    def __init__(self, robot: Any = "hebi-rrr", scene: Any = "default", bins: Any = DEFAULT_BINS, pick: ArrayLike | None = None, place: ArrayLike | None = None,
+                 tolerance: float | None = None, held_radius: float | None = None, start: Any = None, observation: str = "index", reward: str = "sparse",
+                 rewards: Sequence[float] = (1.0, -1.0, 0.0), pick_reward: float = 0.0, gamma: float = 0.99, shaping: float | None = None, distance: str = "route",
+                 render_mode: str | None = None, width: int = 160, height: int = 120, cache_dir: Any = None):
         self._configure(robot, scene, bins, observation=observation, reward=reward, rewards=rewards,
                         gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height)
         try:

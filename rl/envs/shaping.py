@@ -14,13 +14,14 @@ distance ``d`` is in metres, one of:
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..planners import FAILURE, SUCCESS
 
 DISTANCES = ("route", "straight")
 
 
-def route_distance(next_state, outcome, tcp) -> np.ndarray:
+def route_distance(next_state: np.ndarray, outcome: np.ndarray, tcp: np.ndarray) -> np.ndarray:
     """(n,) metres: shortest collision-free TCP route from every state through a success
     transition (Dijkstra on the reversed move graph from a sink behind the successes);
     states without a route get the largest finite length."""
