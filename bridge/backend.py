@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
@@ -54,7 +55,7 @@ class Backend(Protocol):
 
     def connect(self) -> None: ...
     def read(self) -> JointState: ...
-    def write(self, q_target) -> None: ...
+    def write(self, q_target: ArrayLike) -> None: ...
     def stop(self) -> None: ...
     def close(self) -> None: ...
     def clock(self) -> float: ...
@@ -107,7 +108,7 @@ class BaseBackend:
 class JointMapping:
     """Per-joint affine map between the device's joints (``real``) and the model's."""
 
-    def __init__(self, scale, offset):
+    def __init__(self, scale: ArrayLike, offset: ArrayLike):
         self.scale = np.asarray(scale, dtype=float).reshape(-1)
         self.offset = np.asarray(offset, dtype=float).reshape(-1)
         if self.scale.shape != self.offset.shape:
@@ -119,7 +120,7 @@ class JointMapping:
             raise ArmtwinError(f"mapping scale must be non-zero for every joint; got {self.scale.tolist()}")
 
     @classmethod
-    def from_params(cls, ps) -> "JointMapping":
+    def from_params(cls, ps: Any) -> "JointMapping":
         """The mapping of a parameter set (``ps.mapping_scale``, ``ps.mapping_offset``)."""
         return cls(ps.mapping_scale, ps.mapping_offset)
 
@@ -127,17 +128,17 @@ class JointMapping:
     def identity(cls, n: int) -> "JointMapping":
         return cls(np.ones(n), np.zeros(n))
 
-    def to_model(self, q_real) -> np.ndarray:
+    def to_model(self, q_real: ArrayLike) -> np.ndarray:
         return self.scale * np.asarray(q_real, dtype=float) + self.offset
 
-    def to_real(self, q_model) -> np.ndarray:
+    def to_real(self, q_model: ArrayLike) -> np.ndarray:
         return (np.asarray(q_model, dtype=float) - self.offset) / self.scale
 
-    def dq_to_model(self, dq_real) -> np.ndarray:
+    def dq_to_model(self, dq_real: ArrayLike) -> np.ndarray:
         return self.scale * np.asarray(dq_real, dtype=float)
 
 
-def check_command(q, n: int) -> np.ndarray:
+def check_command(q: ArrayLike, n: int) -> np.ndarray:
     """A joint command as a float vector of length ``n``; raises ``BridgeFault('command')``
     when it has the wrong length or non-finite values."""
     try:

@@ -2,9 +2,12 @@
 the final measured joints and TCP against the plan."""
 from __future__ import annotations
 
+from typing import Any, Callable
+
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 @dataclass
@@ -27,8 +30,8 @@ class ExecuteReport:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
 
 
-def execute_path(arm, path_q, *, settle_tol: "float | np.ndarray" = 0.01, timeout_s: float | None = None,
-                 measure_tcp=None, on_sample=None) -> ExecuteReport:
+def execute_path(arm: Any, path_q: ArrayLike, *, settle_tol: "float | np.ndarray" = 0.01, timeout_s: float | None = None,
+                 measure_tcp: Callable[[], np.ndarray] | None = None, on_sample: Callable[..., Any] | None = None) -> ExecuteReport:
     """Follow ``path_q`` (N, nq) with ``arm`` (a :class:`SafeArm`); ``measure_tcp()`` (optional)
     gives an external TCP measurement at the end; ``on_sample(state, q_cmd)`` sees every cycle
     (e.g. a mirror :class:`Sampler`). Faults propagate as ``BridgeFault`` after the arm stopped."""

@@ -13,7 +13,10 @@ returning the state the device reports, ``"OPEN"`` or ``"CLOSED"``):
 """
 from __future__ import annotations
 
+from typing import Any, Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import BridgeFault
 from .makeblock import SerialLink
@@ -87,7 +90,7 @@ class SimGripper:
     then carries it until the gripper opens. ``events`` lists what happened (``t`` on the
     backend's clock, ``action``, ``grasped``)."""
 
-    def __init__(self, sim, *, objects=None, actuation_s: float = 0.3, grasp_tolerance: float = 0.01):
+    def __init__(self, sim: Any, *, objects: Sequence[ArrayLike] | None = None, actuation_s: float = 0.3, grasp_tolerance: float = 0.01):
         self.sim = sim
         self.objects = [np.asarray(o, dtype=float) for o in (objects if objects is not None else [])]
         self.actuation_s = float(actuation_s)
@@ -135,7 +138,7 @@ class SimGripper:
         pass
 
 
-def open_gripper(backend, *, port: str | None = None, objects=None, **link_options):
+def open_gripper(backend: Any, *, port: str | None = None, objects: Sequence[ArrayLike] | None = None, **link_options) -> Any:
     """The gripper for ``backend`` (not connected): the simulated one for a sim backend, a
     :class:`SerialGripper` on ``port`` when given, else the Makeblock board's own link."""
     from .makeblock import MakeblockBackend

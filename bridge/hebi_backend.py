@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import ctypes
 import time
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 
@@ -25,7 +26,7 @@ MSTOP_TRIGGERED = 0
 POSITION_LIMIT_BELOW, POSITION_LIMIT_ABOVE = 0, 4
 
 
-def import_hebi():
+def import_hebi() -> Any:
     """``import hebi`` or a clear ArmtwinError naming the extra to install."""
     import contextlib
     import io
@@ -60,7 +61,7 @@ def _enum_present(fbk, field_name: str) -> np.ndarray | None:
         return None
 
 
-def mstop_triggered(mstop_state, present=None) -> bool:
+def mstop_triggered(mstop_state: Any, present: Any = None) -> bool:
     """The M-stop decision: True when any module that reports an M-stop state reports it
     triggered (raw 0). ``present`` masks modules that did not report the field."""
     state = np.asarray(mstop_state).reshape(-1)
@@ -68,14 +69,14 @@ def mstop_triggered(mstop_state, present=None) -> bool:
     return bool(np.any((state == MSTOP_TRIGGERED) & mask))
 
 
-def position_limit_violated(limit_state, present=None) -> bool:
+def position_limit_violated(limit_state: Any, present: Any = None) -> bool:
     """True when a module reports its position below or above its safety limits."""
     state = np.asarray(limit_state).reshape(-1)
     mask = np.ones(state.shape, dtype=bool) if present is None else np.asarray(present, dtype=bool).reshape(-1)
     return bool(np.any(((state == POSITION_LIMIT_BELOW) | (state == POSITION_LIMIT_ABOVE)) & mask))
 
 
-def feedback_flags(fbk) -> tuple[str, ...]:
+def feedback_flags(fbk: Any) -> tuple[str, ...]:
     """Device flags of a real ``hebi.GroupFeedback``: ``mstop`` and ``position-limit``."""
     flags = []
     if mstop_triggered(fbk.mstop_state, _enum_present(fbk, "MstopState")):
@@ -93,8 +94,8 @@ class HebiBackend(BaseBackend):
     """A HEBI group of one module per joint, ``names`` in ``family`` (model joint order, base to
     tip; default :data:`DEFAULT_NAMES` for a robot of as many joints)."""
 
-    def __init__(self, ps=None, *, family: str = "Arm", names=None,
-                 group=None, imitation: bool = False, mapping: JointMapping | None = None,
+    def __init__(self, ps: Any = None, *, family: str = "Arm", names: Sequence[str] | None = None,
+                 group: Any = None, imitation: bool = False, mapping: JointMapping | None = None,
                  lookup_wait_s: float = 2.0, lookup_timeout_ms: int = 1000, feedback_timeout_ms: int = 50,
                  command_lifetime_ms: int = 250, feedback_hz: float = 100.0):
         n = ps.nq if ps is not None else len(DEFAULT_NAMES if names is None else names)
@@ -164,7 +165,7 @@ class HebiBackend(BaseBackend):
         self._last = state
         return state
 
-    def write(self, q_target) -> None:
+    def write(self, q_target: ArrayLike) -> None:
         q = check_command(q_target, self.n_joints)
         if not self.connected:
             raise BridgeFault("disconnected", "HEBI backend is not connected; call connect() first")

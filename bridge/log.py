@@ -20,6 +20,8 @@ objects, MCAP files, the live Foxglove server).
 """
 from __future__ import annotations
 
+from typing import Any, Sequence
+
 import collections
 import csv
 import io
@@ -39,7 +41,7 @@ class LogWriteError(ArmtwinError):
 SAMPLE_FIELDS = ("x", "y", "z", "t", "seq", "valid", "age", "collision", "flags")
 
 
-def sample_columns(joint_names) -> tuple[str, ...]:
+def sample_columns(joint_names: Sequence[str]) -> tuple[str, ...]:
     """The CSV columns of a sample log for a robot with ``joint_names``: each joint by name (the
     measured value), ``x, y, z, t, seq, valid, age, collision, flags``, each command as
     ``<name>_cmd`` and ``contacts`` (``a-b`` pairs, ``|``-separated). A joint named like another
@@ -110,7 +112,7 @@ class QueuedWorker:
     def failure(self) -> BaseException:
         return self.error or RuntimeError("worker failed")
 
-    def put(self, item) -> bool:
+    def put(self, item: Any) -> bool:
         """Queue one item; False (and counted in ``dropped``) if the queue is full. Raises
         :meth:`failure` once the worker has failed."""
         if self.error is not None:
@@ -150,7 +152,7 @@ class SampleLog(QueuedWorker):
     objects with a ``row()`` dict (a :class:`~armtwin.bridge.stream.Sample`, turned into its row on
     the writer thread). ``truncate``: start the file afresh instead of appending to it."""
 
-    def __init__(self, path, fmt: str | None = None, *, columns=SAMPLE_COLUMNS, maxsize: int = 4096,
+    def __init__(self, path: Any, fmt: str | None = None, *, columns: Sequence[str] = SAMPLE_COLUMNS, maxsize: int = 4096,
                  truncate: bool = False):
         self.path = str(path)
         self.fmt = log_format(self.path, fmt)

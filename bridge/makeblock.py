@@ -8,9 +8,12 @@ angles in radians, mapped to model joints with ``ps.mapping_scale`` / ``ps.mappi
 """
 from __future__ import annotations
 
+from typing import Any
+
 import time
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .backend import BaseBackend, JointMapping, JointState, check_command
 from .errors import BridgeFault, ProtocolError
@@ -38,7 +41,7 @@ class SerialLink:
 
     def __init__(self, port: str, *, baud: int = 115200, timeout_s: float = 0.1,
                  ready_timeout_s: float = 3.0, reconnect_attempts: int = 3,
-                 reconnect_delay_s: float = 0.3, port_finder=None, expect_name: str | None = None):
+                 reconnect_delay_s: float = 0.3, port_finder: Any = None, expect_name: str | None = None):
         self.port = port
         self.baud = baud
         self.timeout_s = timeout_s
@@ -206,7 +209,7 @@ class MakeblockBackend(BaseBackend):
         """Whole servo degrees through the mapping (model units per joint)."""
         return np.radians(1.0) * np.abs(np.asarray(self.mapping.scale, dtype=float))
 
-    def __init__(self, ps=None, port: str = "", *, mapping: JointMapping | None = None,
+    def __init__(self, ps: Any = None, port: str = "", *, mapping: JointMapping | None = None,
                  speed_rpm: float | None = None, watchdog_ms: int = 500, **link_options):
         if ps is not None and ps.nq != MAKEBLOCK_JOINTS:
             raise BridgeFault("command", f"the makeblock board drives {MAKEBLOCK_JOINTS} joints; {ps.name} has "
@@ -274,7 +277,7 @@ class MakeblockBackend(BaseBackend):
         self._last = state
         return state
 
-    def write(self, q_target) -> None:
+    def write(self, q_target: ArrayLike) -> None:
         q = check_command(q_target, MAKEBLOCK_JOINTS)
         self._check_reboot()
         deg = np.degrees(self.mapping.to_real(q))

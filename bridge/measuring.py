@@ -10,6 +10,8 @@ resuming checks that the rows already there were measured at the first poses of 
 """
 from __future__ import annotations
 
+from typing import Any, Callable, Sequence
+
 import fcntl
 import math
 import os
@@ -17,6 +19,7 @@ import sys
 import time
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 from armtwin.values import vec3
@@ -25,7 +28,7 @@ from armtwin.values import vec3
 MEASURE_TAIL = ("x", "y", "z", "t")
 
 
-def measure_columns(joint_names) -> tuple[str, ...]:
+def measure_columns(joint_names: Sequence[str]) -> tuple[str, ...]:
     """The header of a measurement file for a robot with ``joint_names``."""
     return (*joint_names, *MEASURE_TAIL)
 
@@ -38,12 +41,12 @@ def _split(line: str) -> list[str]:
     return line.replace(",", " ").split()
 
 
-def sim_tcp_source(sim_backend):
+def sim_tcp_source(sim_backend: Any) -> Callable[[np.ndarray | None], np.ndarray]:
     """The simulated arm's noisy ground truth (:meth:`SimBackend.measure_tcp`)."""
     return lambda q_measured: sim_backend.measure_tcp()
 
 
-def prompt_tcp_source(ask=input, out=sys.stderr, attempts: int = 3):
+def prompt_tcp_source(ask: Callable[[str], str] = input, out: Any = sys.stderr, attempts: int = 3) -> Callable[[np.ndarray | None], np.ndarray]:
     """Ask the operator to type the measured TCP (``x y z`` in metres) for each pose."""
 
     def source(q_measured):
@@ -61,7 +64,7 @@ def prompt_tcp_source(ask=input, out=sys.stderr, attempts: int = 3):
     return source
 
 
-def stream_tcp_source(stream, skip: int = 0):
+def stream_tcp_source(stream: Any, skip: int = 0) -> Callable[[np.ndarray | None], np.ndarray]:
     """Read one ``x,y,z`` (or ``x y z``) line per pose from a file path or an open text stream
     (a tracker piping lines); blank lines and ``#`` comments are skipped, and so is a header
     line that is not numeric. ``skip`` data lines are consumed first (resuming)."""
@@ -135,7 +138,7 @@ def _check_text(path: str, text: str, joint_names) -> list[str]:
     return rows
 
 
-def measurement_progress(out_csv, joint_names) -> int:
+def measurement_progress(out_csv: Any, joint_names: Sequence[str]) -> int:
     """Rows already in ``out_csv`` (0 if it does not exist); checks its header and that the
     last row is complete. Comment and blank lines are not rows."""
     path = str(out_csv)
@@ -178,7 +181,7 @@ class MeasurementFile:
     ``x,y,z,t``.
     """
 
-    def __init__(self, path, joint_names):
+    def __init__(self, path: Any, joint_names: Sequence[str]):
         self.path = str(path)
         self.joint_names = tuple(joint_names)
         try:
@@ -231,7 +234,7 @@ class MeasurementFile:
         """Rows already measured."""
         return len(self.q_done)
 
-    def check_poses(self, poses, tol) -> int:
+    def check_poses(self, poses: ArrayLike, tol: ArrayLike) -> int:
         """Check that the rows already there were measured at the first poses of ``poses`` (within
         ``tol`` per joint); returns how many are done."""
         poses = np.asarray(poses, dtype=float)
@@ -247,7 +250,7 @@ class MeasurementFile:
                     "the file was started with (or another -o file)")
         return self.done
 
-    def append(self, values) -> None:
+    def append(self, values: Sequence[float]) -> None:
         """One row (the joints, ``x,y,z,t``), flushed and fsynced; it counts as done from now on."""
         n = len(self.joint_names)
         if len(values) != n + len(MEASURE_TAIL):
@@ -275,7 +278,7 @@ class MeasurementFile:
         self.close()
 
 
-def resume_tolerance(ps, settle_tol: float) -> np.ndarray:
+def resume_tolerance(ps: Any, settle_tol: float) -> np.ndarray:
     """How far (per joint) a row already measured may lie from its pose: 5 % of the joint's range
     or five settling tolerances, whichever is larger (a hand-placed arm lands near, not on, it)."""
     span = np.asarray(ps.upper, dtype=float) - np.asarray(ps.lower, dtype=float)
@@ -286,7 +289,7 @@ class ManualArm:
     """For arms moved by hand: asks the operator to move to each pose, then reads the joints
     (``ps``: the robot, whose joints name the file's columns)."""
 
-    def __init__(self, backend, ask=input, out=sys.stderr, ps=None):
+    def __init__(self, backend: Any, ask: Callable[[str], str] = input, out: Any = sys.stderr, ps: Any = None):
         self.backend = backend
         self.ps = ps
         self.ask = ask
@@ -295,14 +298,14 @@ class ManualArm:
         if not getattr(backend, "connected", True):
             backend.connect()
 
-    def move_to(self, q, *, settle_tol=None, timeout_s=None):
+    def move_to(self, q: Sequence[float] | np.ndarray, *, settle_tol: ArrayLike | None = None, timeout_s: float | None = None) -> Any:
         try:
             self.ask(f"move the arm to q=({', '.join(f'{v:.4f}' for v in q)}) and press Enter ")
         except EOFError:
             raise ArmtwinError("input ended; expected Enter once the arm is at the pose") from None
         return self.read()
 
-    def read(self):
+    def read(self) -> Any:
         for _ in range(50):
             state = self.backend.read()
             if state.valid:
@@ -311,8 +314,9 @@ class ManualArm:
         raise ArmtwinError("no valid joint feedback from the arm; check the connection")
 
 
-def measure(arm, poses_q, out_csv, *, tcp_source, settle_tol: "float | np.ndarray" = 0.005, timeout_s: float = 20.0,
-            average: int = 5, on_row=None, on_observation=None, unix_time=None) -> dict:
+def measure(arm: Any, poses_q: ArrayLike, out_csv: Any, *, tcp_source: Callable[[np.ndarray], ArrayLike], settle_tol: "float | np.ndarray" = 0.005, timeout_s: float = 20.0,
+            average: int = 5, on_row: Callable[..., Any] | None = None, on_observation: Callable[..., Any] | None = None,
+            unix_time: Callable[[], float] | None = None) -> dict:
     """Measure ``poses_q`` (N, n) with ``arm`` (a :class:`SafeArm` or :class:`ManualArm`),
     appending rows to ``out_csv`` (a path, or a :class:`MeasurementFile` the caller holds). An
     existing file is continued: its rows must be the first poses done (see

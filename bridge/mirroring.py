@@ -10,6 +10,8 @@ driver) mirroring ends with a ``BridgeFault`` after stopping the arm and closing
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, Callable
+
 import time
 from dataclasses import dataclass, field
 
@@ -18,6 +20,9 @@ import numpy as np
 from .errors import BridgeFault
 from .sinks import TableSink
 from .stream import CollisionWatch, RunInfo, Sample, SampleBus, clock_epoch
+
+if TYPE_CHECKING:
+    from armtwin.twin import Twin
 
 #: feedback older than this (s) is flagged ``stale`` (the safety layer's default limit)
 STALE_AFTER_S = 0.25
@@ -33,7 +38,7 @@ class Sampler:
     backend's clock read 0 (:func:`~armtwin.bridge.stream.clock_epoch`); None anchors the first
     sample's time to the wall clock."""
 
-    def __init__(self, twin, *, bus: SampleBus | None = None, on_sample=None, check_collision: bool = True,
+    def __init__(self, twin: "Twin", *, bus: SampleBus | None = None, on_sample: Callable[..., Any] | None = None, check_collision: bool = True,
                  stale_after_s: float = STALE_AFTER_S, epoch: float | None = None, links: bool | None = None):
         self.twin = twin
         self.stale_after_s = float(stale_after_s)
@@ -66,7 +71,7 @@ class Sampler:
                 tcp = self.twin.tcp()
             collision = self.twin.in_collision() if self.check_collision else False
             if collision:
-                contacts = tuple(tuple(p) for p in self.twin.contacts())
+                contacts = tuple((a, b) for a, b in self.twin.contacts())
         else:
             tcp, collision = np.full(3, np.nan), False
             flags.append("non-finite")
@@ -126,9 +131,9 @@ def status_text(sample: Sample) -> str:
             f"{'COLLISION' if sample.collision else 'clear'}  {'ok' if sample.valid else 'NO FEEDBACK'}  {flags}")
 
 
-def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | None = None,
-           log_path=None, on_sample=None, log_format: str | None = None, max_samples: int | None = None,
-           check_collision: bool = True, status=None, status_every_s: float = 0.1,
+def mirror(backend: Any, twin: "Twin", *, rate_hz: float | None = 100.0, duration_s: float | None = None,
+           log_path: Any = None, on_sample: Callable[..., Any] | None = None, log_format: str | None = None, max_samples: int | None = None,
+           check_collision: bool = True, status: Callable[[str], Any] | None = None, status_every_s: float = 0.1,
            stale_after_s: float = STALE_AFTER_S, give_up_after_s: float | None = GIVE_UP_AFTER_S,
            log_truncate: bool = False, bus: SampleBus | None = None, command: str = "mirror") -> MirrorStats:
     """Mirror ``backend`` onto ``twin`` at ``rate_hz`` (None: as fast as possible) for

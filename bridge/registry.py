@@ -57,7 +57,7 @@ def register_backend(name: str, factory: Callable[..., Any] | str) -> None:
         BACKENDS[name] = factory
 
 
-def open_backend(name: str, ps, *, true_ps=None, scene=None, port=None, **options):
+def open_backend(name: str, ps: Any, *, true_ps: Any = None, scene: Any = None, port: str | None = None, **options) -> Any:
     """Create (not connect) the backend ``name`` for the model parameter set ``ps``.
 
     ``sim``: a :class:`~armtwin.bridge.sim.SimBackend` whose true robot is ``true_ps``

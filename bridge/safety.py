@@ -18,13 +18,19 @@ is latched: the :class:`SafeArm` sends no further motion command until :meth:`Sa
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, Callable
+
 import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .backend import JointState, check_command
 from .errors import BridgeFault
+
+if TYPE_CHECKING:
+    from armtwin.twin import Twin
 
 
 def _per_joint(value, n: int, what: str) -> np.ndarray:
@@ -59,9 +65,9 @@ class SafeArm:
     not block.
     """
 
-    def __init__(self, backend, twin, *, max_step=None, stale_after_s: float = 0.25, max_missed: int = 5,
-                 tracking_tol=None, rate_hz: float | None = None, check_collision: bool = True,
-                 on_state=None):
+    def __init__(self, backend: Any, twin: "Twin", *, max_step: ArrayLike | None = None, stale_after_s: float = 0.25, max_missed: int = 5,
+                 tracking_tol: ArrayLike | None = None, rate_hz: float | None = None, check_collision: bool = True,
+                 on_state: Callable[..., Any] | None = None):
         self.backend = backend
         self.twin = twin
         self.ps = twin.params
@@ -218,7 +224,7 @@ class SafeArm:
             self.backend.sleep(self.period - (self.backend.clock() - t0))
 
     # --- commands ----------------------------------------------------------------------------
-    def sanitize(self, q) -> np.ndarray:
+    def sanitize(self, q: ArrayLike) -> np.ndarray:
         """Reject (wrong length, non-finite) or clamp a target to the joint limits."""
         q = check_command(q, self.n_joints)
         clamped = np.clip(q, self.ps.lower, self.ps.upper)
@@ -226,7 +232,7 @@ class SafeArm:
             self.stats.clamped += 1
         return clamped
 
-    def command(self, q_target) -> np.ndarray:
+    def command(self, q_target: ArrayLike) -> np.ndarray:
         """Send one cycle's command towards ``q_target``: sanitized, step-limited from the last
         command, collision-checked on the twin. Returns what was sent. Nothing is sent after a
         fault (latched) or past the feedback deadline."""
@@ -313,7 +319,7 @@ class SafeArm:
         finally:
             self._moving = False
 
-    def settle_floor(self, tol) -> np.ndarray:
+    def settle_floor(self, tol: ArrayLike) -> np.ndarray:
         """``tol`` per joint, raised to what the device can settle to: a device that commands and
         reports in steps (``backend.resolution``: whole degrees on a Makeblock servo) stops up to
         half a step from a target between steps, so no joint is asked to come closer than 0.6 of
@@ -322,12 +328,12 @@ class SafeArm:
         res = getattr(self.backend, "resolution", None)
         return tol if res is None else np.maximum(tol, 0.6 * np.asarray(res, dtype=float))
 
-    def move_to(self, q, *, settle_tol=0.01, timeout_s: float = 10.0) -> JointState:
+    def move_to(self, q: ArrayLike, *, settle_tol: ArrayLike = 0.01, timeout_s: float = 10.0) -> JointState:
         """Move to ``q`` (ramped at ``max_step`` per cycle) and wait until every joint is within
         ``settle_tol`` for two samples. Returns the settled joint state."""
         return self._drive([q], settle_tol, timeout_s)
 
-    def follow(self, path_q, *, settle_tol=0.01, timeout_s: float | None = None) -> JointState:
+    def follow(self, path_q: ArrayLike, *, settle_tol: ArrayLike = 0.01, timeout_s: float | None = None) -> JointState:
         """Stream a joint path (N, nq) through the ramp without stopping at the waypoints, then
         settle at the last one. ``timeout_s`` defaults to twice the path's duration at the
         ramp speed plus 5 s."""

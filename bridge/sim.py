@@ -27,9 +27,10 @@ from __future__ import annotations
 import collections
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 from armtwin.values import finite
@@ -44,7 +45,7 @@ if TYPE_CHECKING:
 MAX_DRIFT_M_PER_S = 0.01
 
 
-def parse_drift(spec, names) -> dict[str, float]:
+def parse_drift(spec: Any, names: Sequence[str]) -> dict[str, float]:
     """Drift rates (m/s) by length name from ``"l3=+0.001/60"`` (metres per seconds; several
     comma-separated; ``"l3=+0.00002"``: per second) or a mapping name -> m/s. ``names``: the
     robot's length names."""
@@ -107,9 +108,9 @@ class SimBackend(BaseBackend):
     is the std of the joint feedback in the device's joint units (servo radians), seen in the
     model through ``true_ps``'s mapping scale (a lead-screw axis: metres)."""
 
-    def __init__(self, true_ps, scene=None, *, rate_hz: float = 100.0, feedback_noise: float = 0.0,
-                 tcp_noise: float = 0.001, latency_s: float = 0.0, seed=None, faults: SimFaults | dict | None = None,
-                 realtime: bool = True, initial_q=None, motion: str | None = None, drift=None):
+    def __init__(self, true_ps: Any, scene: Any = None, *, rate_hz: float = 100.0, feedback_noise: float = 0.0,
+                 tcp_noise: float = 0.001, latency_s: float = 0.0, seed: int | None = None, faults: SimFaults | dict | None = None,
+                 realtime: bool = True, initial_q: ArrayLike | None = None, motion: str | None = None, drift: Any = None):
         if not rate_hz > 0:
             raise BridgeFault("command", f"rate_hz must be > 0; got {rate_hz}")
         if feedback_noise < 0 or tcp_noise < 0 or latency_s < 0:
@@ -248,7 +249,7 @@ class SimBackend(BaseBackend):
         self._last = state
         return state
 
-    def write(self, q_target) -> None:
+    def write(self, q_target: ArrayLike) -> None:
         q = check_command(q_target, self.n_joints)
         self._count_call()
         self._advance()
@@ -330,7 +331,7 @@ SWEEP_PERIOD_S = 8.0
 SWEEP_FRACTIONS = (1.0, 0.5, 0.25, 0.125, 0.0)
 
 
-def sweep_motion(twin, q_home, *, period_s: float = SWEEP_PERIOD_S, samples: int = 400):
+def sweep_motion(twin: "Twin", q_home: ArrayLike, *, period_s: float = SWEEP_PERIOD_S, samples: int = 400) -> Callable[[float], np.ndarray] | None:
     """A scripted motion ``t -> q`` about ``q_home`` that never collides in ``twin``'s scene:
     every joint swings sinusoidally (joint 1 once per period, joint j j times as fast) over up
     to a sixth of its range; the widest swing (joint 1 first) whose ``samples`` states along a

@@ -235,7 +235,7 @@ def evaluate_policy(policy: np.ndarray, next_state: np.ndarray, outcome: np.ndar
     return acc[:S]
 
 
-def policy_iteration(next_state: np.ndarray, outcome: np.ndarray, *, rewards: Sequence[float] = (1.0, -1.0, 0.0), gamma: float = 0.95, init_policy: np.ndarray | None = None,
+def policy_iteration(next_state: np.ndarray, outcome: np.ndarray, *, rewards: Sequence[float] = (1.0, -1.0, 0.0), gamma: float = 0.95, init_policy: np.ndarray | str | None = None,
                      max_iter: int = 10_000) -> PlanResult:
     """Howard's policy iteration with exact evaluation (:func:`evaluate_policy`).
 
@@ -462,7 +462,8 @@ def plan(name: str, next_state: np.ndarray, outcome: np.ndarray, **kw) -> PlanRe
     return fn(next_state, outcome, **kw)
 
 
-def rollout(policy: np.ndarray, next_state: np.ndarray, outcome: np.ndarray, start_s: int, max_steps: int) -> np.ndarray:
+def rollout(policy: np.ndarray, next_state: np.ndarray, outcome: np.ndarray, start_s: "int | np.integer | np.ndarray",
+            max_steps: int) -> np.ndarray:
     """States visited following ``policy`` from ``start_s`` (start included); stops after a
     success or failure transition, when a state repeats (a deterministic loop), or after
     ``max_steps`` steps."""

@@ -21,7 +21,7 @@ from armtwin.errors import ArmtwinError
 from armtwin.rl import Grid
 from armtwin.rl.cluster import open_client
 from armtwin.rl.uncertainty import collision_probabilities
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params
 
 pytest.importorskip("distributed")
 
@@ -88,7 +88,7 @@ def scheduler(tmp_path_factory):
 
 def _ps(robot="makeblock-rrp"):
     """The other family than tests/test_rl_cluster.py's (its fill is the generic one)."""
-    return load_robot(robot, ["uncertainty.std.l2=0.002", "uncertainty.std.l3=0.002"])
+    return load_params(robot, ["uncertainty.std.l2=0.002", "uncertainty.std.l3=0.002"])
 
 
 def test_fills_on_a_running_cluster_equal_the_serial_ones(scheduler):

@@ -8,9 +8,12 @@ into the points to fit.
 
 from __future__ import annotations
 
+from typing import Any
+
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 #: degrees: twin.render's vertical field of view
 FOV_DEG = 45.0
@@ -18,14 +21,14 @@ FOV_DEG = 45.0
 VIEW = {"yaw": 50.0, "pitch": -28.0}
 
 
-def box_corners(bounds) -> np.ndarray:
+def box_corners(bounds: ArrayLike) -> np.ndarray:
     """The 8 corners (N * 8, 3) of every axis-aligned box in ``bounds`` (N, 2, 3): (min, max)."""
     b = np.asarray(bounds, dtype=float).reshape(-1, 2, 3)
     pick = np.array([[i >> k & 1 for k in range(3)] for i in range(8)])            # (8, 3) of 0/1
     return np.where(pick[None] == 0, b[:, None, 0, :], b[:, None, 1, :]).reshape(-1, 3)
 
 
-def fit_camera(points, width: int, height: int, yaw: float = VIEW["yaw"], pitch: float = VIEW["pitch"],
+def fit_camera(points: Any, width: int, height: int, yaw: float = VIEW["yaw"], pitch: float = VIEW["pitch"],
                margin: float = 0.1) -> dict:
     """A camera dict (target, distance, yaw, pitch; PyBullet's yaw-pitch convention) whose view
     holds every point of ``points`` (N, 3), with ``margin`` (a fraction of the distance) around

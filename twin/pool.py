@@ -7,6 +7,8 @@ TOML, the URDF text, the scene and the held-object radius.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -14,8 +16,12 @@ from dataclasses import dataclass, replace
 from multiprocessing import get_context
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .scene import Scene, parse_scene
+
+if TYPE_CHECKING:
+    from .twin import Twin
 
 #: fewer checks than this run in this process only (starting a worker costs ~1.5 s)
 PARALLEL_MIN_CHECKS = 200_000
@@ -33,7 +39,7 @@ class TwinSpec:
     #: pairs the twin does not check (``Twin(unchecked=...)``)
     unchecked: tuple = ()
 
-    def build(self):
+    def build(self) -> "Twin":
         """A new :class:`~armtwin.twin.Twin` (its own DIRECT client) from this description."""
         from armtwin.urdf import parse_robot_toml
 
@@ -85,7 +91,7 @@ def _chunked(twin, Q, bar) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0, dtype=bool)
 
 
-def collides_parallel(twin, Q, workers: int = 2, bar=None) -> np.ndarray:
+def collides_parallel(twin: "Twin", Q: ArrayLike, workers: int = 2, bar: Any = None) -> np.ndarray:
     """Collision flags for joint states ``Q`` (N, 3), limits assumed valid: checked in this
     process, plus one spawned worker for large batches. ``bar``: a tqdm-like progress bar."""
     Q = np.asarray(Q, dtype=float)

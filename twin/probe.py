@@ -4,9 +4,15 @@ from each obstacle and the ground, by PyBullet closest-point queries against a t
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._bullet import pb
+
+if TYPE_CHECKING:
+    from .twin import Twin
 
 #: m: radius of the probe sphere (added back to every distance)
 PROBE_RADIUS = 1e-5
@@ -14,7 +20,7 @@ PROBE_RADIUS = 1e-5
 MAX_DEPTH_M = 200.0
 
 
-def point_distances(twin, xyz, max_distance: float = 1.0) -> dict[str, float]:
+def point_distances(twin: "Twin", xyz: ArrayLike, max_distance: float = 1.0) -> dict[str, float]:
     """Signed distance (m) from the point ``xyz`` (base frame) to every obstacle of ``twin``'s
     scene, the ground included: negative inside (below the ground plane, inside a primitive or a
     closed mesh: minus the distance to its surface), 0 on the surface, ``max_distance`` at or

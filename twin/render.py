@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 from ._bullet import pb
 
@@ -9,11 +11,14 @@ from armtwin.errors import ArmtwinError
 
 from .camera import FOV_DEG, box_corners, fit_camera
 
+if TYPE_CHECKING:
+    from .twin import Twin
+
 
 _RED = (0.9, 0.1, 0.1, 1.0)
 
 
-def default_camera(twin, width: int = 640, height: int = 480) -> dict:
+def default_camera(twin: "Twin", width: int = 640, height: int = 480) -> dict:
     """The family's three-quarter view that frames the arm's reach; for a URDF robot the same
     view fitted to the arm's links at the current state and the scene's obstacles."""
     cam = twin.params.camera()
@@ -23,8 +28,8 @@ def default_camera(twin, width: int = 640, height: int = 480) -> dict:
     return fit_camera(points, width, height)
 
 
-def render_rgb(twin, width: int = 640, height: int = 480, highlight: bool = True, camera: dict | None = None,
-               points=()) -> np.ndarray:
+def render_rgb(twin: "Twin", width: int = 640, height: int = 480, highlight: bool = True, camera: dict | None = None,
+               points: Any = ()) -> np.ndarray:
     """The picture; ``points`` ``(xyz, radius_m, rgb)`` are drawn over it as discs that stay
     visible behind the arm or an obstacle (a filled disc where the point is in sight, a ring
     where something hides it)."""

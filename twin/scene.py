@@ -37,9 +37,10 @@ import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 from armtwin.io import builtin_names, file_sha256, read_builtin_or_file
@@ -80,7 +81,7 @@ class Obstacle:
                 d[key] = list(val) if isinstance(val, tuple) else val
         return d
 
-    def load_mesh(self):
+    def load_mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """The mesh as ``(vertices (V, 3), faces (F, 3))``, scaled, via trimesh, checked: at least
         one face, at most ``MAX_MESH_FACES`` faces and ``MAX_MESH_VERTICES`` vertices, every
         vertex finite (a NaN must not make the obstacle vanish), every face index in range."""
@@ -98,7 +99,7 @@ class Obstacle:
         return check_mesh(np.asarray(tri.vertices), np.asarray(tri.faces), where, scale=self.scale)
 
 
-def check_mesh(vertices, faces, where: str, *, scale: float = 1.0):
+def check_mesh(vertices: ArrayLike, faces: ArrayLike, where: str, *, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """``(vertices * scale, faces)`` as float (V, 3) and int (F, 3) arrays, or one ArmtwinError
     line saying what is wrong (see :meth:`Obstacle.load_mesh`)."""
     v = np.asarray(vertices, dtype=float)
@@ -181,7 +182,7 @@ def load_scene(spec: "str | Path | Scene | None", family: str | None = None) -> 
     return parse_scene(text, source, base_dir=base_dir)
 
 
-def robot_scene(spec: "str | Path | Scene | None", robot) -> Scene:
+def robot_scene(spec: "str | Path | Scene | None", robot: Any) -> Scene:
     """:func:`load_scene` for ``robot``: ``"default"`` is the robot's default scene
     (``robot.default_scene``: a family's, ``"none"`` for a URDF robot)."""
     if isinstance(spec, str) and spec == "default":

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import itertools
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .twin import Twin
 
 PRIMITIVES = {"box", "cylinder", "sphere"}
 
@@ -18,7 +23,7 @@ class CheckResult:
     detail: str
 
 
-def self_test(twin, samples: int = 2000, seed: int = 0) -> list[CheckResult]:
+def self_test(twin: "Twin", samples: int = 2000, seed: int = 0) -> list[CheckResult]:
     """Checks that the twin's collision model is sound; each result says what it found."""
     ps = twin.params
     results = []
@@ -26,7 +31,7 @@ def self_test(twin, samples: int = 2000, seed: int = 0) -> list[CheckResult]:
     hits = twin.contacts(home)
     results.append(CheckResult("home pose is collision-free", not hits,
                                f"q = {home.tolist()}" + (f"; contacts: {hits}" if hits else "")))
-    links = sorted(twin.link_index, key=twin.link_index.get)
+    links = sorted(twin.link_index, key=lambda name: twin.link_index[name])
     all_pairs = {tuple(sorted(p)) for p in itertools.combinations(links, 2)}
     all_pairs |= {tuple(sorted((l, o))) for l in links for o in twin.obstacle_ids}
     checked = set(twin.checked_pairs)

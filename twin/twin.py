@@ -18,11 +18,14 @@ contacts: PyBullet otherwise reports the previous state's contacts.
 
 from __future__ import annotations
 
+from typing import Any, Sequence
+
 import itertools
 import os
 import tempfile
 
 import numpy as np
+from numpy.typing import ArrayLike
 from ._bullet import pb, quiet_output
 
 from armtwin.errors import ArmtwinError
@@ -44,7 +47,7 @@ GROUND_DEPTH_M = 100.0
 _GROUND_DRAWN_HALF_M, _GROUND_DRAWN_THICK_M = 1.5, 0.01
 
 
-def confirmed(pt, client: int) -> bool:
+def confirmed(pt: Sequence[Any], client: int) -> bool:
     """Whether a contact point from ``getContactPoints`` is a real penetration now.
 
     PyBullet keeps persistent contact manifolds: after a joint reset, a point found at an earlier
@@ -75,8 +78,8 @@ class Twin:
     arm stands in a state this parameter set puts them in contact); ``unchecked_pairs`` keeps them.
     """
 
-    def __init__(self, robot, scene=None, *, client: int | None = None, urdf_path: str | os.PathLike | None = None,
-                 unchecked=()):
+    def __init__(self, robot: Any, scene: Any = None, *, client: int | None = None, urdf_path: str | os.PathLike | None = None,
+                 unchecked: Any = ()):
         self.params: Robot = robot if isinstance(robot, (ParameterSet, UrdfRobot)) else load_robot(robot)
         #: the robot's kinematic model: joint and link names, the chain base -> tip
         self.model = self.params.model()
@@ -248,7 +251,7 @@ class Twin:
                 pb.setCollisionFilterPair(rid, self.obstacle_ids[body], self.link_index[link], -1, 0, physicsClientId=c)
 
     # ------------------------------------------------------------------ solids
-    def solid_depth(self, Q) -> np.ndarray:
+    def solid_depth(self, Q: ArrayLike) -> np.ndarray:
         """(N,) for joint states ``Q`` (N, nq) the caller validated: where a shape of the arm (or
         the held object) has its centre inside a solid mesh, minus the largest inscribed radius of
         such a shape (the signed distance is at most that: the state is at least that deep in the
@@ -290,12 +293,12 @@ class Twin:
     def q(self) -> np.ndarray:
         return self._q.copy()
 
-    def set_q(self, q) -> None:
+    def set_q(self, q: ArrayLike) -> None:
         """Set the joints (validated against the parameter set's limits)."""
         q = self.params.check_q(q)
         self.set_q_unchecked(q)
 
-    def set_q_unchecked(self, q) -> None:
+    def set_q_unchecked(self, q: Sequence[float] | np.ndarray) -> None:
         """Set the joints without validating them (batch code that validated already)."""
         pb.resetJointStatesMultiDof(
             self.robot_id, self.movable, [[float(v)] for v in q], physicsClientId=self.client
@@ -313,19 +316,19 @@ class Twin:
     def _tcp_now(self) -> tuple:
         return pb.getLinkState(self.robot_id, self.tcp_index, computeForwardKinematics=1, physicsClientId=self.client)[4]
 
-    def tcp(self, q=None) -> np.ndarray:
+    def tcp(self, q: ArrayLike | None = None) -> np.ndarray:
         """World (= base frame) position of the chain's tip link (a family's ``tcp``)."""
         self._maybe_set(q)
         return np.array(self._tcp_now(), dtype=float)
 
-    def link_bounds(self, q=None) -> np.ndarray:
+    def link_bounds(self, q: ArrayLike | None = None) -> np.ndarray:
         """(L, 2, 3): the world-frame axis-aligned box (min, max) of every robot link's collision
         shapes, the base first (what a picture of the arm must hold)."""
         self._maybe_set(q)
         c, rid = self.client, self.robot_id
         return np.array([pb.getAABB(rid, i, physicsClientId=c) for i in sorted(self.link_name)], dtype=float)
 
-    def link_poses(self, q=None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    def link_poses(self, q: ArrayLike | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """World (= base frame) pose of every link's URDF frame, base first: name -> (xyz (3,),
         quaternion x, y, z, w (4,)). The chain's base is the world frame (the root too, unless the
         chain starts above it); ``parent_of`` gives the tree
@@ -413,15 +416,15 @@ class Twin:
                 hits.append(name)
         return hits
 
-    def contacts(self, q=None) -> list[tuple[str, str]]:
+    def contacts(self, q: ArrayLike | None = None) -> list[tuple[str, str]]:
         """Colliding pairs (link or obstacle names, sorted) at ``q`` (or the current state)."""
         self._maybe_set(q)
         return self._contacts_now()
 
-    def in_collision(self, q=None) -> bool:
+    def in_collision(self, q: ArrayLike | None = None) -> bool:
         return bool(self.contacts(q))
 
-    def check_batch(self, Q) -> tuple[np.ndarray, np.ndarray]:
+    def check_batch(self, Q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Collision flags (N,) and TCP positions (N, 3) for joint states ``Q`` (N, nq).
 
         Every row is validated against the joint limits first.
@@ -466,7 +469,7 @@ class Twin:
             self._q = Q[-1].copy()
         return collides, tcp
 
-    def collides_unchecked(self, Q) -> np.ndarray:
+    def collides_unchecked(self, Q: ArrayLike) -> np.ndarray:
         """Collision flags (N,) for joint states ``Q`` (N, nq) whose limits the caller has
         validated: the shortest loop (reset, ``performCollisionDetection``,
         ``getContactPoints``, each contact :func:`confirmed`). The same verdicts as
@@ -499,7 +502,7 @@ class Twin:
             self._q = Q[-1].copy()
         return out
 
-    def spec(self):
+    def spec(self) -> Any:
         """A picklable description of this twin (:class:`~armtwin.twin.pool.TwinSpec`) from
         which a worker process builds an identical one."""
         from .pool import TwinSpec
@@ -507,12 +510,12 @@ class Twin:
         return TwinSpec(self.params.to_toml(), self.urdf_text, self.scene, self.held_radius,
                         tuple(sorted(self.unchecked_pairs)))
 
-    def clearance(self, q=None, max_distance: float = 1.0) -> float:
+    def clearance(self, q: ArrayLike | None = None, max_distance: float = 1.0) -> float:
         """Smallest signed distance (m) over all checked pairs; <= 0 when in contact."""
         self._maybe_set(q)
         return self._clearance_now(max_distance)
 
-    def clearance_batch(self, Q, max_distance: float = 1.0) -> np.ndarray:
+    def clearance_batch(self, Q: ArrayLike, max_distance: float = 1.0) -> np.ndarray:
         """:meth:`clearance` (N,) at joint states ``Q`` (N, nq) whose limits the caller has
         validated (distances at or above ``max_distance`` read as it)."""
         Q = np.asarray(Q, dtype=float).reshape(-1, self.model.nq)
@@ -550,7 +553,7 @@ class Twin:
         return float(best)
 
     # ------------------------------------------------------------------ pictures
-    def add_marker(self, xyz, radius: float = 0.01, rgba=(0.1, 0.8, 0.2, 1.0)) -> int:
+    def add_marker(self, xyz: Sequence[float] | np.ndarray, radius: float = 0.01, rgba: Sequence[float] = (0.1, 0.8, 0.2, 1.0)) -> int:
         """A visual-only sphere (no collision shape: it never affects collision queries)."""
         vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=float(radius), rgbaColor=rgba, physicsClientId=self.client)
         return pb.createMultiBody(0.0, -1, vis, basePosition=[float(v) for v in xyz], physicsClientId=self.client)
@@ -558,8 +561,8 @@ class Twin:
     def remove_marker(self, marker_id: int) -> None:
         pb.removeBody(marker_id, physicsClientId=self.client)
 
-    def render(self, q=None, width: int = 640, height: int = 480, highlight: bool = True,
-               camera: dict | None = None, points=()) -> np.ndarray:
+    def render(self, q: ArrayLike | None = None, width: int = 640, height: int = 480, highlight: bool = True,
+               camera: dict | None = None, points: Any = ()) -> np.ndarray:
         """An RGB image (height, width, 3) uint8 of the twin, rendered headless (TinyRenderer).
 
         Links in collision are drawn red when ``highlight`` is set; ``points`` ``(xyz, radius_m,
