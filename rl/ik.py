@@ -138,17 +138,14 @@ class IKBranches:
 
 
 def distinct_solutions(model, Q, err, *, distinct: float = DISTINCT_RAD) -> np.ndarray:
-    """Indices of the rows of ``Q`` that are distinct branches, in order: a row is kept when it
-    differs from every kept row by more than ``distinct`` rad (a prismatic joint: a tenth, m) in
-    some joint; of close rows the one with the smaller error wins its place."""
+    """Indices of the rows of ``Q`` that are distinct branches, the smallest error first (ties: row
+    order): a row is kept when it differs from every kept row by more than ``distinct`` rad (a
+    prismatic joint: a tenth, m) in some joint."""
     scale = _distinct_scale(model) * float(distinct)
     kept: list[int] = []
-    for i in range(len(Q)):
-        close = [k for k, j in enumerate(kept) if np.all(joint_gap(model, Q[i], Q[j]) <= scale)]
-        if not close:
+    for i in np.argsort(np.asarray(err), kind="stable").tolist():
+        if all(np.any(joint_gap(model, Q[i], Q[j]) > scale) for j in kept):
             kept.append(i)
-        elif err[i] < err[kept[close[0]]]:
-            kept[close[0]] = i
     return np.array(kept, dtype=np.int64)
 
 

@@ -25,6 +25,10 @@ def models(tmp_path_factory):
     return out
 
 
+def _scale(model):
+    return np.where(np.array([t == "prismatic" for t in model.joint_types]), 0.1, 1.0)
+
+
 def reachable_targets(model, n, seed):
     rng = np.random.default_rng(seed)
     Q = rng.uniform(model.lower, model.upper, (n, model.nq))
@@ -51,15 +55,22 @@ def test_every_branch_reaches_the_target_within_the_limits(name, models):
         assert b.nearest_error <= b.error.min() + 1e-15
 
 
-def test_three_joint_arms_find_their_elbow_branches(models):
-    """hebi-rrr's default goal: elbow up and elbow down (and the shoulder turned round where joint 1's
-    limits allow it); every one of them reaches the point exactly."""
-    model = models["hebi-rrr"]
-    b = ik_branches(model, [0.3, 0.0, 0.2])
-    assert len(b) >= 2
-    elbows = np.sign(b.q[:, 2])
-    assert {-1.0, 1.0} <= set(elbows.tolist())
-    assert np.all(b.error < 1e-6)
+@pytest.mark.parametrize("name", ["hebi-rrr", "makeblock-rrp"])
+def test_three_joint_arms_find_every_branch(name, models):
+    """Against brute force: every joint state of a dense random sample whose TCP lies within 1 cm of
+    the target, refined onto the target within the limits, is one of the branches (a 3-joint arm has
+    a few isolated ones)."""
+    model = models[name]
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(model.lower, model.upper, (300_000, 3))
+    T = model.tcp(Q)
+    for x in model.tcp(rng.uniform(model.lower, model.upper, (3, 3))):
+        b = ik_branches(model, x)
+        near, err = solve_ik(model, x, Q[np.linalg.norm(T - x, axis=1) < 0.01])
+        near = near[err <= IK_TOLERANCE_M]
+        assert len(near) >= 3
+        gaps = np.array([(joint_gap(model, b.q, qn) / _scale(model)).max(axis=1).min() for qn in near])
+        assert np.all(gaps < DISTINCT_RAD), gaps.max()
 
 
 def test_redundant_arm_branches_are_many_and_nearest_home_first(models):

@@ -8,7 +8,8 @@ pairs that touch in every sampled joint state (real meshes often touch a grandpa
 pose: an SRDF's "disable_collisions" list, found here by sampling and listed in
 :attr:`ModelCollision.allowed`). A contact counts when it is deeper than
 :data:`~armtwin.twin.twin.CONTACT_TOLERANCE` and a fresh closest-point query confirms it (the
-twin's rule: no verdict depends on the state checked before).
+twin's rule: no verdict depends on the state checked before). Bodies of the client that are not
+this arm or its obstacles are ignored (a shared client may hold others).
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ class ModelCollision:
         pb.performCollisionDetection(physicsClientId=c)
         found = set()
         for pt in pb.getContactPoints(bodyA=rid, physicsClientId=c):
-            if pt[8] < -CONTACT_TOLERANCE and confirmed(pt, c):
+            if (pt[2] == rid or pt[2] in self.name_of) and pt[8] < -CONTACT_TOLERANCE and confirmed(pt, c):
                 a = self.link_name[pt[3]]
                 b = self.link_name[pt[4]] if pt[2] == rid else self.name_of.get(pt[2], "?")
                 found.add((min(a, b), max(a, b)))
@@ -93,7 +94,8 @@ class ModelCollision:
         c, rid = self.client, self.robot
         self.body.set_q(q)
         pb.performCollisionDetection(physicsClientId=c)
-        return any(pt[8] < -CONTACT_TOLERANCE and confirmed(pt, c)
+        mine = self.name_of
+        return any((pt[2] == rid or pt[2] in mine) and pt[8] < -CONTACT_TOLERANCE and confirmed(pt, c)
                    for pt in pb.getContactPoints(bodyA=rid, physicsClientId=c))
 
     def remove(self) -> None:

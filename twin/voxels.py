@@ -120,7 +120,7 @@ def _mesh_contains(ob, C: np.ndarray) -> np.ndarray:
     import trimesh
 
     verts, faces = ob.load_mesh()
-    mesh = trimesh.Trimesh(verts, faces, process=False)
+    mesh = trimesh.Trimesh(verts, faces, process=True)      # merged vertices: an STL's faces share none
     if not mesh.is_watertight:
         return np.zeros(len(C), dtype=bool)
     R = np.array(pb.getMatrixFromQuaternion(pb.getQuaternionFromEuler(ob.rpy))).reshape(3, 3)
