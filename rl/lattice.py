@@ -44,21 +44,26 @@ every ``progress_every`` expansions with a :class:`SearchStats`.
 
 Heuristics that know the scene (a breadth-first distance over a voxel grid of the free
 workspace) are in :mod:`armtwin.rl.lattice_heuristics`; :func:`shortcut` straightens a path
-with the same ``move_free``.
+with the same ``move_free``; :func:`exact_approach` is the exact final approach for a planner
+that ends on the grid (a table's).
 """
 
 from __future__ import annotations
 
 import heapq
-import itertools
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Hashable, Sequence
+from typing import Callable, Hashable
 
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+
+from .lattice_grid import Lattice
+
+__all__ = ["DEFAULT_EPSILON", "DEFAULT_MAX_EXPANSIONS", "JointGoals", "Lattice", "LatticePath", "LazyChecks",
+           "SearchStats", "TcpGoal", "exact_approach", "joint_distance", "path_length", "plan_lattice", "shortcut"]
 
 StateFree = Callable[[np.ndarray], bool]
 MoveFree = Callable[[np.ndarray, np.ndarray], bool]
@@ -75,114 +80,6 @@ _TINY = 1e-12
 #: f values are compared to this many decimals: sums of the same steps in another order differ in
 #: the last bits, and those bits must not break the ties (the smaller h, then the state index)
 _F_DIGITS = 9
-
-
-class Lattice:
-    """A regular joint grid of any dimension: ``bins[j]`` values per joint from ``lower[j]`` to
-    ``upper[j]`` (both included). Joint values equal :class:`armtwin.rl.Grid`'s for the same
-    limits and bins, and so do flat state indices (C order)."""
-
-    def __init__(self, lower, upper, bins) -> None:
-        lower = np.asarray(lower, dtype=np.float64).reshape(-1)
-        upper = np.asarray(upper, dtype=np.float64).reshape(-1)
-        n = lower.size
-        if n < 1 or upper.size != n:
-            raise ArmtwinError(f"lattice limits must have the same number (>= 1) of values per side; "
-                               f"got {lower.size} and {upper.size}")
-        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
-            raise ArmtwinError("lattice limits must be finite numbers")
-        bad = np.flatnonzero(~(lower < upper))
-        if bad.size:
-            j = int(bad[0])
-            raise ArmtwinError(f"lattice lower limit must be below the upper one; got {lower[j]} >= {upper[j]} "
-                               f"for joint {j + 1}")
-        raw = np.asarray(bins)
-        if raw.dtype.kind not in "iuf":
-            raise ArmtwinError(f"bins is {bins!r}; expected one whole number >= 2 or {n} of them")
-        b = np.broadcast_to(raw, (n,)) if raw.ndim == 0 else raw.reshape(-1)
-        if b.shape != (n,):
-            raise ArmtwinError(f"bins must be one int or {n} ints; got {list(np.ravel(raw))}")
-        if not np.all(np.mod(b, 1) == 0) or np.any(b < 2):
-            raise ArmtwinError(f"bins must be whole numbers >= 2 per joint; got {list(np.ravel(b))}")
-        self.n = int(n)
-        self.lower = lower
-        self.upper = upper
-        self.bins = b.astype(np.int64)
-        self.shape = tuple(int(v) for v in self.bins)
-        self.step_size = (upper - lower) / (self.bins - 1)
-        self.n_states = math.prod(self.shape)
-        self.strides = tuple(math.prod(self.shape[j + 1:]) for j in range(self.n))
-
-    @classmethod
-    def of(cls, grid) -> "Lattice":
-        """The lattice of a grid (anything with ``lower``, ``upper`` and ``bins``, e.g. a Grid)."""
-        return cls(grid.lower, grid.upper, grid.bins)
-
-    def encode(self, idx: Sequence[int]) -> int:
-        """Per-joint bin indices -> flat state."""
-        if len(idx) != self.n or any(not 0 <= int(i) < b for i, b in zip(idx, self.shape)):
-            raise ArmtwinError(f"bin index {list(idx)} outside the lattice; expected {self.n} indices "
-                               f"0 <= idx < {self.shape}")
-        return sum(int(i) * s for i, s in zip(idx, self.strides))
-
-    def decode(self, s: int) -> tuple[int, ...]:
-        """Flat state -> per-joint bin indices."""
-        s = int(s)
-        if not 0 <= s < self.n_states:
-            raise ArmtwinError(f"state {s} outside the lattice; expected 0 <= s < {self.n_states}")
-        out = []
-        for st in self.strides:
-            i, s = divmod(s, st)
-            out.append(i)
-        return tuple(out)
-
-    def q(self, s: int) -> np.ndarray:
-        """Joint values (n,) of flat state ``s`` (never beyond ``upper``)."""
-        return self.q_of_index(self.decode(s))
-
-    def q_of_index(self, idx) -> np.ndarray:
-        """Joint values (..., n) of bin indices (..., n)."""
-        return np.minimum(self.lower + np.asarray(idx, dtype=np.float64) * self.step_size, self.upper)
-
-    def nearest(self, q) -> int:
-        """The flat state nearest (per joint) to joint values ``q`` (clipped to the lattice)."""
-        q = self._as_q(q, "joint state")
-        idx = np.clip(np.rint((q - self.lower) / self.step_size), 0, self.bins - 1).astype(np.int64)
-        return self.encode(tuple(int(i) for i in idx))
-
-    def corners(self, q) -> list[int]:
-        """The flat states less than one bin from ``q`` in every joint (its cell's corners: one state
-        if ``q`` is a grid point, at most ``2**n``), ascending."""
-        q = self._as_q(q, "joint state")
-        t = (q - self.lower) / self.step_size
-        per = []
-        for j in range(self.n):
-            lo, hi = max(0, math.floor(t[j]) - 1), min(self.shape[j] - 1, math.ceil(t[j]) + 1)
-            cand = [b for b in range(lo, hi + 1)
-                    if abs(min(self.lower[j] + b * self.step_size[j], self.upper[j]) - q[j])
-                    < self.step_size[j] * (1.0 - 1e-9)]
-            per.append(cand)
-        return sorted(self.encode(c) for c in itertools.product(*per))
-
-    def _as_q(self, q, what: str) -> np.ndarray:
-        arr = np.asarray(q, dtype=np.float64)
-        if arr.shape != (self.n,):
-            raise ArmtwinError(f"{what} must have {self.n} values; got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ArmtwinError(f"{what} must be finite; got {arr.tolist()}")
-        if np.any(arr < self.lower - 1e-9) or np.any(arr > self.upper + 1e-9):
-            j = int(np.flatnonzero((arr < self.lower - 1e-9) | (arr > self.upper + 1e-9))[0])
-            raise ArmtwinError(f"{what}: joint {j + 1} = {arr[j]:.6g} is outside the lattice's range "
-                               f"[{self.lower[j]:.6g}, {self.upper[j]:.6g}]")
-        return arr
-
-    def key(self) -> dict:
-        """A JSON-able description (for hashes and files)."""
-        return {"lower": [float(v) for v in self.lower], "upper": [float(v) for v in self.upper],
-                "bins": [int(b) for b in self.bins]}
-
-    def __repr__(self) -> str:
-        return f"Lattice(lower={self.lower.tolist()}, upper={self.upper.tolist()}, bins={self.shape})"
 
 
 class LazyChecks:
@@ -318,7 +215,7 @@ class _Search:
                  max_expansions, timeout, progress, progress_every) -> None:
         self.L = lattice
         n = lattice.n
-        self.start = lattice._as_q(start, "start")
+        self.start = lattice.check_q(start, "start")
         self.checks = checks
         eps = float(epsilon)
         if not (math.isfinite(eps) and eps >= 1.0):
@@ -326,7 +223,7 @@ class _Search:
         self.eps = eps
         self.w = np.ones(n) if weights is None else np.asarray(weights, dtype=float).reshape(-1)
         if self.w.shape != (n,) or not np.all(np.isfinite(self.w)) or np.any(self.w <= 0):
-            raise ArmtwinError(f"weights must be {n} positive finite numbers; got {np.ravel(weights).tolist()}")
+            raise ArmtwinError(f"weights must be {n} positive finite numbers; got {np.ravel(self.w).tolist()}")
         self.dist = joint_distance(self.w)
         if int(max_expansions) < 1:
             raise ArmtwinError(f"max_expansions must be >= 1; got {max_expansions}")
@@ -339,6 +236,7 @@ class _Search:
         self.move_cost = self.w * lattice.step_size
         self.stats = SearchStats()
         self.node_q: dict[int, np.ndarray] = {}
+        self.node_idx: dict[int, np.ndarray] = {}
 
     def _goal(self, goal, heuristic) -> None:
         n = self.L.n
@@ -353,7 +251,7 @@ class _Search:
             if G.ndim != 2 or G.shape[1] != n or len(G) == 0:
                 raise ArmtwinError(f"joint goals must be a (k, {n}) array with k >= 1; got shape {np.shape(goal.q)}")
             for i, g in enumerate(G):
-                self.L._as_q(g, f"goal {i + 1}")
+                self.L.check_q(g, f"goal {i + 1}")
             if not float(goal.snap) >= 1.0:
                 raise ArmtwinError(f"snap must be >= 1 bin (the goal's cell); got {goal.snap}")
             self.joint_goals, self.snap = G, float(goal.snap) * self.L.step_size * (1.0 - 1e-9)
@@ -366,7 +264,7 @@ class _Search:
             if not float(goal.radius) > 0:
                 raise ArmtwinError(f"the TCP goal's radius must be > 0 m; got {goal.radius}")
         elif callable(goal):
-            self.region = goal
+            self.region = lambda q: bool(goal(q))
         else:
             raise ArmtwinError(f"goal must be JointGoals, a (k, {n}) array, a TcpGoal or a callable; got {type(goal).__name__}")
         self.h_fn = heuristic if heuristic is not None else (lambda Q: np.zeros(len(Q)))
@@ -403,8 +301,8 @@ class _Search:
         self.dead: set[int] = set()
         self.failed: set[tuple[int, int]] = set()
         self.hcache: dict[int, float] = {}
-        self.node_q: dict[int, np.ndarray] = {}
-        self.node_idx: dict[int, np.ndarray] = {}
+        self.node_q.clear()
+        self.node_idx.clear()
         self.seen: set[int] = set()
         self.heap: list[tuple[float, float, int, int, float]] = []
         # the 2n moves: row 2j lowers joint j by one bin, row 2j + 1 raises it
@@ -572,6 +470,39 @@ class _Search:
         return LatticePath(q=Q,
                            states=np.array([v for v in nodes if v >= 0], dtype=np.int64),
                            cost=self.g[s], goal=self.goal_row.get(s, -1), epsilon=self.eps, stats=st)
+
+
+# --------------------------------------------------------------------------------- exact ends on a table
+def exact_approach(lattice: Lattice, goals, state_free: StateFree, move_free: MoveFree,
+                   usable: Callable[[int], bool] | None = None) -> tuple[int, int]:
+    """The exact final approach for a planner that ends on the grid (a table's): ``(state, k)`` —
+    the first goal row ``goals[k]`` (e.g. IK branches, in the caller's order of preference) with a
+    grid state of its cell (nearest first, ties by index) that is free, accepted by ``usable``
+    (e.g. "the table reaches the goal from here") and joined to it by a free straight segment.
+    ArmtwinError naming what failed when none is."""
+    G = np.atleast_2d(np.asarray(goals, dtype=float))
+    if G.ndim != 2 or G.shape[1] != lattice.n or len(G) == 0:
+        raise ArmtwinError(f"goals must be a (k, {lattice.n}) array with k >= 1; got shape {np.shape(goals)}")
+    tried = blocked = 0
+    for k, g in enumerate(G):
+        if not state_free(g):
+            continue
+        cells = lattice.corners(g)
+        cells.sort(key=lambda c: (float(np.abs(lattice.q(c) - g).sum()), c))
+        for c in cells:
+            q_c = lattice.q(c)
+            if not state_free(q_c) or (usable is not None and not usable(c)):
+                continue
+            tried += 1
+            if move_free(q_c, g):
+                return c, k
+            blocked += 1
+    free_goals = sum(bool(state_free(g)) for g in G)
+    if free_goals == 0:
+        raise ArmtwinError(f"none of the {len(G)} goal states is collision-free; expected a free IK branch")
+    raise ArmtwinError(f"no grid state next to the {free_goals} free goal states joins one on a free straight segment "
+                       f"({tried} free grid states tried, {blocked} segments blocked); expected a goal clear of the "
+                       "obstacles by about a grid step (try more bins)")
 
 
 # --------------------------------------------------------------------------------- after the search

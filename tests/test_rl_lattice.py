@@ -19,7 +19,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from armtwin.errors import ArmtwinError
 from armtwin.rl.grid import Grid
-from armtwin.rl.lattice import (JointGoals, Lattice, LazyChecks, TcpGoal, path_length, plan_lattice, shortcut)
+from armtwin.rl.lattice import (JointGoals, Lattice, LazyChecks, TcpGoal, exact_approach, path_length, plan_lattice,
+                                shortcut)
 from armtwin.rl.lattice_heuristics import VoxelField, joint_heuristic, workspace_heuristic
 
 
@@ -78,12 +79,18 @@ def reference_cost(L: Lattice, field: Field, start, goal) -> float:
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     for c in L.corners(start):
         if free[c] and field.move_free(start, Q[c]):
-            rows.append(START), cols.append(c), w.append(max(np.abs(start - Q[c]).sum(), 1e-15))
+            rows.append(START)
+            cols.append(c)
+            w.append(max(np.abs(start - Q[c]).sum(), 1e-15))
     for c in L.corners(goal):
         if free[c] and field.move_free(Q[c], goal):
-            rows.append(c), cols.append(GOAL), w.append(max(np.abs(goal - Q[c]).sum(), 1e-15))
+            rows.append(c)
+            cols.append(GOAL)
+            w.append(max(np.abs(goal - Q[c]).sum(), 1e-15))
     if np.all(np.abs(start - goal) < L.step_size) and field.move_free(start, goal):   # one cell: straight there
-        rows.append(START), cols.append(GOAL), w.append(max(np.abs(goal - start).sum(), 1e-15))
+        rows.append(START)
+        cols.append(GOAL)
+        w.append(max(np.abs(goal - start).sum(), 1e-15))
     G = coo_matrix((w, (rows, cols)), shape=(S + 2, S + 2)).tocsr()
     return float(dijkstra(G, indices=START)[GOAL])
 
@@ -397,3 +404,21 @@ def test_joint_heuristic_takes_the_nearest_goal():
     res = plan_lattice(L, [0.85, 0.9], JointGoals(np.array([[0.0, 0.0], [1.0, 1.0]])), lambda q: True,
                        lambda a, b: True)
     assert res.goal == 1 and np.array_equal(res.q[-1], [1.0, 1.0])
+
+
+def test_exact_approach_picks_the_first_goal_a_free_segment_joins():
+    L = Lattice([0, 0], [1, 1], 11)                     # step 0.1
+    goals = np.array([[0.55, 0.55], [0.22, 0.33], [0.83, 0.17]])
+    wall = lambda q: not (0.5 <= q[0] <= 0.6 and 0.5 <= q[1] <= 0.6 and not np.allclose(q, goals[0]))  # noqa: E731
+
+    def seg(a, b):
+        return all(wall(a + t * (b - a)) for t in np.linspace(0, 1, 21)[1:-1])
+
+    s, k = exact_approach(L, goals, wall, seg)
+    assert k == 1 and s == L.nearest(goals[1])          # goal 0 is walled in; goal 1's nearest corner
+    s, k = exact_approach(L, goals, wall, seg, usable=lambda c: c != L.nearest(goals[1]))
+    assert k == 1 and s != L.nearest(goals[1]) and np.all(np.abs(L.q(s) - goals[1]) < L.step_size)
+    with pytest.raises(ArmtwinError, match=r"no grid state next to the 1 free goal states .* segments blocked"):
+        exact_approach(L, goals[:1], wall, seg)
+    with pytest.raises(ArmtwinError, match="none of the 1 goal states is collision-free"):
+        exact_approach(L, goals[:1], lambda q: False, seg)
