@@ -267,6 +267,7 @@ class _Search:
             self.region = lambda q: bool(goal(q))
         else:
             raise ArmtwinError(f"goal must be JointGoals, a (k, {n}) array, a TcpGoal or a callable; got {type(goal).__name__}")
+        self.informed = heuristic is not None
         self.h_fn = heuristic if heuristic is not None else (lambda Q: np.zeros(len(Q)))
         self.goal_q: dict[int, np.ndarray] = {}        # virtual goal node -> its exact joint state
         self.goal_row: dict[int, int] = {}
@@ -354,8 +355,9 @@ class _Search:
             return
         st = self.snapshot()
         near = np.round(self.q_of(self.best_node), 3).tolist()
-        raise ArmtwinError(f"lattice search stopped at {why} without reaching the goal: {st.line()}; the state nearest "
-                           f"the goal by the heuristic is {st.nearest:.4g} from it (joint state {near}); expected a "
+        where = (f"; the state nearest the goal by the heuristic is {st.nearest:.4g} from it (joint state {near})"
+                 if self.informed else "")
+        raise ArmtwinError(f"lattice search stopped at {why} without reaching the goal: {st.line()}{where}; expected a "
                            "reachable goal (raise the limit, or a larger epsilon)")
 
     def snapshot(self) -> SearchStats:
