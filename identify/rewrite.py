@@ -7,7 +7,8 @@ it was. Given the parameter set's collision ``geometry``, every link shape armtw
 the old lengths (recognised by its kind, size and pose; the old lengths are read back from the
 joint origins) is replaced by the shape for the new lengths, with its mass properties — so the
 corrected twin does not collide with links sized for the wrong lengths — while shapes the user
-added are kept as they are, like names and limits. ``write_params`` writes the updated
+added are kept as they are, like names and limits, and so is a ``<mujoco>`` element (the
+compiler options armtwin's writer emits so that MuJoCo keeps the ``tcp`` frame). ``write_params`` writes the updated
 parameter-set TOML. Both write atomically and refuse to overwrite an existing file (in
 particular the input) unless ``force``.
 """
@@ -101,9 +102,30 @@ def urdf_with_lengths(urdf_text_or_path, family, lengths, *, geometry=None, name
         changes += _resize_shapes(robot, family, old_lengths, vals, geometry, dens)
     if name:
         robot.robot.name = str(name)
-    xml = etree.tostring(robot.write_xml(), xml_declaration=True, pretty_print=True,
-                         encoding="utf-8").decode("utf-8")
+    tree = robot.write_xml()
+    for k, element in enumerate(_mujoco_elements(urdf_text_or_path)):   # yourdfpy drops them
+        tree.getroot().insert(k, element)
+    xml = etree.tostring(tree, xml_declaration=True, pretty_print=True, encoding="utf-8").decode("utf-8")
     return xml, changes
+
+
+def _mujoco_elements(urdf_text_or_path) -> list:
+    """The ``<mujoco>`` children of the source URDF's ``<robot>`` (lxml elements; [] if none)."""
+    from lxml import etree
+
+    src = os.fspath(urdf_text_or_path) if isinstance(urdf_text_or_path, os.PathLike) else urdf_text_or_path
+    if isinstance(src, str):
+        src = src.encode("utf-8") if src.lstrip().startswith("<") else open(src, "rb").read()
+    try:
+        root = etree.fromstring(src, etree.XMLParser(resolve_entities=False, no_network=True))
+    except etree.XMLSyntaxError:        # _load parsed it already; nothing to carry over otherwise
+        return []
+    found = [el for el in root if el.tag == "mujoco"]
+    for el in found:
+        for node in el.iter():                  # whitespace would switch lxml's pretty-printing off
+            node.tail = None if node is el or not (node.tail or "").strip() else node.tail
+            node.text = node.text if (node.text or "").strip() else None
+    return found
 
 
 def _lengths_from_origins(robot, family, comps) -> dict[str, float] | None:

@@ -61,3 +61,18 @@ def test_check_urdf_accepts_it(name, tmp_path):
     assert out.returncode == 0, out.stderr
     assert "Successfully Parsed XML" in out.stdout
     assert "child(1):  tcp" in out.stdout
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_mujoco_keeps_the_tcp_frame_and_a_rewrite_keeps_the_element(name):
+    """MuJoCo fuses bodies on fixed joints into their parent unless told not to: the writer emits
+    ``<mujoco><compiler fusestatic="false"/></mujoco>`` in ``<robot>``, and the identifier's
+    rewrite (yourdfpy, which drops unknown elements) carries it over."""
+    from armtwin.identify.rewrite import urdf_with_lengths
+
+    ps = load_robot(name)
+    for text in (ps.urdf(), urdf_with_lengths(ps.urdf(), ps.family, dict(ps.lengths), geometry=ps.geometry)[0]):
+        root = ET.fromstring(text.encode())
+        compilers = root.findall("mujoco/compiler")
+        assert len(compilers) == 1 and compilers[0].get("fusestatic") == "false"
+        assert root.find("link[@name='tcp']") is not None
