@@ -47,6 +47,32 @@ def test_emulate_prints_its_port_first_and_stops_on_sigterm():
             proc.wait()
 
 
+def test_emulate_hands_its_port_over_in_a_port_file(tmp_path):
+    """``--port-file F``: F appears whole once the board answers (a script waits for it instead of
+    sleeping), a second emulator refuses the same F, and F is gone when the emulator stops."""
+    from armtwin.bridge import SerialGripper
+
+    port_file = tmp_path / "board.port"
+    proc, port = _start_emulator("--gripper", "--port-file", str(port_file))
+    try:
+        deadline = time.monotonic() + 60
+        while not port_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert port_file.read_text() == port + "\n"
+        with SerialGripper(port_file.read_text().strip(), timeout_s=0.2, ready_timeout_s=2.0) as g:
+            assert g.open_grip() == "OPEN"
+        again = subprocess.run([sys.executable, "-m", "armtwin", "emulate", "makeblock", "--port-file",
+                                str(port_file)], capture_output=True, text=True, timeout=30)
+        assert again.returncode == 2 and "exists" in again.stderr and "--force" in again.stderr
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=5) == 0
+        assert not port_file.exists()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def test_emulate_rejects_a_bad_fault_time():
     proc = subprocess.run([sys.executable, "-m", "armtwin", "emulate", "makeblock", "--fault", "silent", "--after",
                            "-1"], capture_output=True, text=True, timeout=30)

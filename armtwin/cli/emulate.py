@@ -1,8 +1,9 @@
 """``armtwin emulate makeblock``: the Makeblock firmware emulator on a pseudo-terminal, so every
 Makeblock command can be tried without a board (:class:`armtwin.bridge.FirmwareEmulator`).
 
-The first line on stdout is the port to pass as ``--port``; the emulator runs until Ctrl-C or
-SIGTERM. ``--fault KIND --after S`` injects a fault S seconds after start: ``garble`` (the next
+The first line on stdout is the port to pass as ``--port``; ``--port-file F`` also writes it to F,
+atomically, once the pseudo-terminal answers (a script waits for F to appear instead of sleeping;
+F is removed when the emulator stops). The emulator runs until Ctrl-C or SIGTERM. ``--fault KIND --after S`` injects a fault S seconds after start: ``garble`` (the next
 replies fail their checksum), ``silent`` (no more answers), ``reboot`` (READY again, as after a
 brown-out) or ``unplug`` (the port disappears).
 """
@@ -15,7 +16,7 @@ import threading
 import time
 
 
-from .common import add_command, int_range, nonnegative_float
+from .common import add_command, add_force_arg, check_output, int_range, nonnegative_float
 
 FAULTS = ("garble", "silent", "reboot", "unplug")
 #: replies corrupted by --fault garble
@@ -33,6 +34,10 @@ def register(sub) -> None:
     p.add_argument("--fault", choices=FAULTS, help="inject a fault after --after seconds")
     p.add_argument("--after", type=nonnegative_float, default=5.0, metavar="S",
                    help="seconds from start until --fault (default 5)")
+    p.add_argument("--port-file", metavar="FILE",
+                   help="also write the port to FILE (atomically, once the board answers; removed when the "
+                   "emulator stops): a script waits for FILE instead of sleeping")
+    add_force_arg(p, "an existing --port-file (a stale one of an emulator killed hard)")
     p.add_argument("--watchdog-ms", type=int_range(0, 60000, "watchdog-ms"), default=500, metavar="MS",
                    help="the firmware's default watchdog (the host sets its own at connect; default 500)")
 
@@ -48,9 +53,20 @@ def _inject(emu, kind: str) -> None:
         emu.unplug()
 
 
+def _remove(path: str) -> None:
+    import os
+
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
 def cmd_emulate(args) -> int:
     from armtwin.bridge import FirmwareEmulator
+    from armtwin.io import atomic_write
 
+    check_output(args, args.port_file, what="port file")
     stop = threading.Event()
 
     def on_signal(signum, frame):
@@ -58,8 +74,12 @@ def cmd_emulate(args) -> int:
 
     previous = signal.signal(signal.SIGTERM, on_signal)
     emu = FirmwareEmulator(watchdog_ms=args.watchdog_ms, gripper=args.gripper).start()
+    wrote_port_file = False
     try:
         print(emu.port, flush=True)
+        if args.port_file:
+            atomic_write(args.port_file, emu.port + "\n")     # appears whole, after the pty is up
+            wrote_port_file = True
         sys.stderr.write(f"armtwin: emulating a Makeblock board{' with a gripper' if args.gripper else ''} on "
                          f"{emu.port}; Ctrl-C stops\n")
         t0 = time.monotonic()
@@ -74,5 +94,7 @@ def cmd_emulate(args) -> int:
     finally:
         emu.stop()
         signal.signal(signal.SIGTERM, previous)
+        if wrote_port_file:
+            _remove(args.port_file)
     sys.stderr.write(f"armtwin: emulator stopped ({len(emu.received)} commands received)\n")
     return 0
