@@ -71,6 +71,10 @@ class BaseBackend:
     #: prismatic joint); None: finer than any tolerance asked of it. The safety layer never waits
     #: for a joint to settle closer to its target than this allows.
     resolution: "np.ndarray | None" = None
+    #: how fast the device moves each model joint at most (rad/s, or m/s for a prismatic joint);
+    #: None: at least as fast as the safety layer's ramp (the velocity limits). The safety layer
+    #: budgets a motion's time from the slower of the two, per joint.
+    speed: "np.ndarray | None" = None
 
     def clock(self) -> float:
         return time.monotonic()

@@ -202,6 +202,13 @@ class MakeblockBackend(BaseBackend):
         """Whole servo degrees through the mapping (model units per joint)."""
         return np.radians(1.0) * np.abs(np.asarray(self.mapping.scale, dtype=float))
 
+    @property
+    def speed(self) -> np.ndarray:
+        """The slowest MOVE speed of each servo (``speed_rpm``, else the rpm of the velocity
+        limits) through the mapping (model units per second): a lead-screw axis is slow."""
+        rpm = self.speed_rpm if self.speed_rpm is not None else min(self.ramp_rpm, MAX_SERVO_RPM)
+        return rpm * 2.0 * np.pi / 60.0 * np.abs(np.asarray(self.mapping.scale, dtype=float))
+
     def __init__(self, ps=None, port: str = "", *, mapping: JointMapping | None = None,
                  speed_rpm: float | None = None, watchdog_ms: int = 500, **link_options):
         if mapping is None:

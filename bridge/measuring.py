@@ -290,7 +290,7 @@ class ManualArm:
         raise ArmtwinError("no valid joint feedback from the arm; check the connection")
 
 
-def measure(arm, poses_q, out_csv, *, tcp_source, settle_tol: "float | np.ndarray" = 0.005, timeout_s: float = 20.0,
+def measure(arm, poses_q, out_csv, *, tcp_source, settle_tol: "float | np.ndarray" = 0.005, timeout_s: float | None = None,
             average: int = 5, on_row=None) -> dict:
     """Measure ``poses_q`` (N, 3) with ``arm`` (a :class:`SafeArm` or :class:`ManualArm`),
     appending rows to ``out_csv`` (a path, or a :class:`MeasurementFile` the caller holds). An

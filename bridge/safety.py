@@ -268,7 +268,28 @@ class SafeArm:
                                     f"(tolerance {self.tracking_tol[j]:.4g}); motion aborted")
 
     # --- motions -----------------------------------------------------------------------------
-    def _drive(self, waypoints, settle_tol, timeout_s: float) -> JointState:
+    def motion_seconds(self, start, waypoints) -> float:
+        """How long the arm takes from ``start`` through ``waypoints``: per segment, the slowest
+        joint at the slower of the ramp (``max_step`` per cycle) and the device's own speed
+        (``backend.speed``, e.g. a Makeblock lead-screw axis)."""
+        speed = self.max_step / self.period
+        device = getattr(self.backend, "speed", None)
+        if device is not None:
+            speed = np.minimum(speed, np.broadcast_to(np.abs(np.asarray(device, dtype=float)), speed.shape))
+        pts = np.vstack([np.asarray(start, dtype=float).reshape(1, -1), np.asarray(waypoints, dtype=float)])
+        return float(np.sum(np.max(np.abs(np.diff(pts, axis=0)) / np.maximum(speed, 1e-12), axis=1)))
+
+    def motion_budget(self, start, waypoints) -> float:
+        """The settling deadline of a motion: twice :meth:`motion_seconds` plus 5 s."""
+        return 2.0 * self.motion_seconds(start, waypoints) + 5.0
+
+    def _joints_text(self, v) -> str:
+        """Joint values with units: rad to 4 decimals, a prismatic joint in mm to 0.1 mm."""
+        fam = self.ps.family
+        return "(" + ", ".join(f"{1000 * x:.1f} mm" if fam.joint_unit(j) == "m" else f"{x:.4f} rad"
+                               for j, x in enumerate(np.asarray(v, dtype=float))) + ")"
+
+    def _drive(self, waypoints, settle_tol, timeout_s: float | None) -> JointState:
         waypoints = [self.sanitize(w) for w in waypoints]
         if not waypoints:
             raise BridgeFault("command", "a path needs at least one joint state")
@@ -280,12 +301,15 @@ class SafeArm:
         self._moving = True
         try:
             state = self._fresh_state()
+            if timeout_s is None:       # from where the arm really is, at the speed it really moves
+                timeout_s = self.motion_budget(state.q, waypoints)
             while True:
                 t0 = clock()
                 if t0 - t_start > timeout_s:
                     err = np.abs(state.q - waypoints[-1])
-                    self._fault("settle", f"did not reach {waypoints[-1].round(4).tolist()} within "
-                                          f"{timeout_s:.3g} s (error {err.round(4).tolist()}, tolerance {tol.tolist()})")
+                    self._fault("settle", f"did not reach {self._joints_text(waypoints[-1])} within "
+                                          f"{timeout_s:.1f} s (error {self._joints_text(err)}, tolerance "
+                                          f"{self._joints_text(tol)})")
                 q_sent = self.command(waypoints[i])
                 if i < len(waypoints) - 1 and np.allclose(q_sent, waypoints[i]):
                     i += 1
@@ -318,23 +342,21 @@ class SafeArm:
         res = getattr(self.backend, "resolution", None)
         return tol if res is None else np.maximum(tol, 0.6 * np.asarray(res, dtype=float))
 
-    def move_to(self, q, *, settle_tol=0.01, timeout_s: float = 10.0) -> JointState:
+    def move_to(self, q, *, settle_tol=0.01, timeout_s: float | None = None) -> JointState:
         """Move to ``q`` (ramped at ``max_step`` per cycle) and wait until every joint is within
-        ``settle_tol`` for two samples. Returns the settled joint state."""
+        ``settle_tol`` for two samples. Returns the settled joint state. ``timeout_s`` defaults
+        to :meth:`motion_budget` from the arm's state when the motion starts."""
         return self._drive([q], settle_tol, timeout_s)
 
     def follow(self, path_q, *, settle_tol=0.01, timeout_s: float | None = None) -> JointState:
         """Stream a joint path (N, 3) through the ramp without stopping at the waypoints, then
-        settle at the last one. ``timeout_s`` defaults to twice the path's duration at the
-        ramp speed plus 5 s."""
+        settle at the last one. ``timeout_s`` defaults to :meth:`motion_budget`: twice the
+        path's duration from the arm's state when the motion starts (not the path's first point:
+        the arm may stand elsewhere), each joint at the slower of the ramp and the device's own
+        speed, plus 5 s."""
         path = np.asarray(path_q, dtype=float)
         if path.ndim != 2 or path.shape[1] != 3:
             raise BridgeFault("command", f"a joint path must have shape (N, 3); got {path.shape}")
-        if timeout_s is None:
-            start = self.last.q if self.last is not None else path[0]
-            pts = np.vstack([start, path])
-            steps = np.sum(np.max(np.abs(np.diff(pts, axis=0)) / self.max_step, axis=1))
-            timeout_s = 2.0 * steps * self.period + 5.0
         return self._drive(list(path), settle_tol, timeout_s)
 
     def __enter__(self):
