@@ -67,14 +67,28 @@ class BaseBackend:
 
     n_joints = 3
     connected = False
+
+    def connect(self) -> None:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
     #: the finest joint step the device commands and reports, per model joint (rad, or m for a
     #: prismatic joint); None: finer than any tolerance asked of it. The safety layer never waits
     #: for a joint to settle closer to its target than this allows.
-    resolution: "np.ndarray | None" = None
-    #: how fast the device moves each model joint at most (rad/s, or m/s for a prismatic joint);
-    #: None: at least as fast as the safety layer's ramp (the velocity limits). The safety layer
-    #: budgets a motion's time from the slower of the two, per joint.
-    speed: "np.ndarray | None" = None
+    @property
+    def resolution(self) -> "np.ndarray | None":
+        return None
+
+    @property
+    def speed(self) -> "np.ndarray | None":
+        """How fast the device moves each model joint at most (rad/s, or m/s for a prismatic
+        joint); None: at least as fast as the safety layer's ramp (the velocity limits). The
+        safety layer budgets a motion's time from the slower of the two, per joint."""
+        return None
 
     def clock(self) -> float:
         return time.monotonic()

@@ -342,13 +342,13 @@ class SafeArm:
         res = getattr(self.backend, "resolution", None)
         return tol if res is None else np.maximum(tol, 0.6 * np.asarray(res, dtype=float))
 
-    def move_to(self, q, *, settle_tol=0.01, timeout_s: float | None = None) -> JointState:
+    def move_to(self, q, *, settle_tol: "float | np.ndarray" = 0.01, timeout_s: float | None = None) -> JointState:
         """Move to ``q`` (ramped at ``max_step`` per cycle) and wait until every joint is within
         ``settle_tol`` for two samples. Returns the settled joint state. ``timeout_s`` defaults
         to :meth:`motion_budget` from the arm's state when the motion starts."""
         return self._drive([q], settle_tol, timeout_s)
 
-    def follow(self, path_q, *, settle_tol=0.01, timeout_s: float | None = None) -> JointState:
+    def follow(self, path_q, *, settle_tol: "float | np.ndarray" = 0.01, timeout_s: float | None = None) -> JointState:
         """Stream a joint path (N, 3) through the ramp without stopping at the waypoints, then
         settle at the last one. ``timeout_s`` defaults to :meth:`motion_budget`: twice the
         path's duration from the arm's state when the motion starts (not the path's first point:

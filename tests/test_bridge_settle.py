@@ -23,11 +23,22 @@ MB = load_robot("makeblock-rrp")
 PATH = np.array([[0.0, 0.0, 0.0], [-0.2262, 0.997, -0.0075]])
 
 
+class _SlowSim(SimBackend):
+    """The simulated arm, declaring a device speed per joint (``speed``)."""
+
+    device_speed: "np.ndarray | None" = None
+
+    @property
+    def speed(self):
+        return self.device_speed
+
+
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
 def test_the_budget_counts_from_the_arm_at_the_slower_of_ramp_and_device(robot, make_twin):
     ps = load_robot(robot)
     twin = make_twin(ps, None)
-    arm = SafeArm(SimBackend(ps, None, realtime=False), twin)
+    backend = _SlowSim(ps, None, realtime=False)
+    arm = SafeArm(backend, twin)
     ramp = ps.velocity                          # the ramp: max_step per cycle = velocity * period
     start, path = ps.home, np.array([ps.home, np.clip(ps.home + 0.4 * (ps.upper - ps.home), ps.lower, ps.upper)])
     expected = float(np.max(np.abs(path[1] - path[0]) / ramp))
@@ -35,7 +46,7 @@ def test_the_budget_counts_from_the_arm_at_the_slower_of_ramp_and_device(robot, 
     elsewhere = ps.lower + 0.1 * (ps.upper - ps.lower)       # the arm stands away from the path's start
     assert arm.motion_seconds(elsewhere, path) == pytest.approx(
         float(np.max(np.abs(path[0] - elsewhere) / ramp)) + expected)
-    arm.backend.speed = 0.5 * ramp                           # a device slower than the ramp on every joint
+    backend.device_speed = 0.5 * ramp                          # a device slower than the ramp on every joint
     assert arm.motion_seconds(start, path) == pytest.approx(2 * expected)
     assert arm.motion_budget(start, path) == pytest.approx(4 * expected + 5.0)
 
