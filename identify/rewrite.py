@@ -111,7 +111,7 @@ def urdf_with_lengths(urdf_text_or_path, family, lengths, *, geometry=None, name
 
 def _mujoco_elements(urdf_text_or_path) -> list:
     """The ``<mujoco>`` children of the source URDF's ``<robot>`` (lxml elements; [] if none)."""
-    from lxml import etree
+    import lxml.etree as etree
 
     src = os.fspath(urdf_text_or_path) if isinstance(urdf_text_or_path, os.PathLike) else urdf_text_or_path
     if isinstance(src, str):
