@@ -225,6 +225,38 @@ def test_pick_place_reset_options_are_honoured():
     env.close()
 
 
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_solvable_starts_are_exactly_those_that_reach_the_target(robot, env_id):
+    """``solvable=True`` (keyword, or reset option for one reset) draws only starts from which the
+    planner reaches the target; hebi-rrr at its defaults has starts walled in by the obstacles."""
+    kw = {"bins": 16} if (robot, env_id) == ("hebi-rrr", "armtwin/Reach-v0") else {}
+    env = make(env_id, robot, **kw)
+    base = env.unwrapped
+    value = shortest_path(*base.transition_arrays()).value
+    solvable = base.solvable_starts
+    starts = np.flatnonzero(base.start_states)
+    assert solvable.any() and not (solvable & ~base.start_states).any()
+    assert np.array_equal(solvable[starts], value[starts] > 0)
+    if kw:
+        assert 0.03 < 1 - solvable.sum() / len(starts) < 0.15          # 6.5 % cannot reach the goal
+        drawn = [env.reset(seed=k)[1]["state"] for k in range(200)]
+        assert base.start_states[drawn].all() and not solvable[drawn].all()   # the default draws from all
+    picked = [env.reset(seed=k, options={"solvable": True})[1]["state"] for k in range(200)]
+    assert solvable[picked].all() and len(set(picked)) > 50
+    fixed = make(env_id, robot, solvable=True, **kw)
+    assert [fixed.reset(seed=k)[1]["state"] for k in range(200)] == picked
+    assert not solvable[[fixed.reset(seed=k, options={"solvable": False})[1]["state"] for k in range(200)]].all() \
+        or not kw
+    for bad in ("yes", 1):
+        with pytest.raises(ArmtwinError, match="solvable must be True or False"):
+            env.reset(options={"solvable": bad})
+    with pytest.raises(ArmtwinError, match="solvable must be True or False"):
+        make(env_id, robot, solvable="true", **kw)
+    env.close()
+    fixed.close()
+
+
 def test_seeded_resets_are_reproducible_and_free():
     env = make("armtwin/Reach-v0")
     base = env.unwrapped

@@ -48,6 +48,13 @@ def as_xyz(value, what: str) -> np.ndarray:
     return arr
 
 
+def _flag(value, what: str) -> bool:
+    """``value`` as a bool, or ArmtwinError (a string "False" is not a flag)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ArmtwinError(f"{what} must be True or False; got {value!r}")
+    return bool(value)
+
+
 def _positive(value, what: str, unit: str = "m", zero_ok: bool = False) -> float:
     try:
         v = float(value)
@@ -73,8 +80,9 @@ class TableEnv(gym.Env):
 
     # ------------------------------------------------------------------ construction
     def _configure(self, robot, scene, bins, *, observation, reward, rewards, gamma, distance, render_mode,
-                   width, height):
+                   width, height, solvable=False):
         """Validate the common keywords, then build the twin and the grid (the only PyBullet part)."""
+        self.solvable = _flag(solvable, "solvable")
         if observation not in OBSERVATIONS:
             raise ArmtwinError(f"observation must be one of {', '.join(map(repr, OBSERVATIONS))}; got {observation!r}")
         if reward not in REWARD_MODES:
@@ -127,7 +135,8 @@ class TableEnv(gym.Env):
             raise ArmtwinError(f"{unreachable}: every free state is inside the target region; "
                                "expected free states to start from (move the target or lower tolerance)")
         value = shortest_path(ns, oc).value
-        if not np.any(value[start_mask] > 0):
+        solvable = start_mask & (value > 0)
+        if not solvable.any():
             raise ArmtwinError(f"{unreachable}: no collision-free start state reaches it without a collision "
                                "(move the target, or raise tolerance or bins)")
         terminal = oc != NEUTRAL
@@ -141,6 +150,7 @@ class TableEnv(gym.Env):
             R += self.gamma * np.where(terminal, 0.0, potential[ns]) - potential[:, None]
         self._ns, self._oc, self._terminal, self._R = ns, oc, terminal, R
         self._start_mask, self.potential, self.shaping, self._P = start_mask, potential, shaping, None
+        self._solvable_mask = solvable
 
     def _make_observation_space(self, layout: tuple[str, ...]):
         """The space of the observation mode; ``layout`` names the "joints" entries after the
@@ -164,6 +174,19 @@ class TableEnv(gym.Env):
     def n_states(self) -> int:
         """Number of environment states (the rows of ``P``)."""
         return int(self._ns.shape[0])
+
+    @property
+    def start_states(self) -> np.ndarray:
+        """``(n,)`` bool: the states a reset draws its start from by default (collision-free,
+        outside the target region)."""
+        return self._start_mask.copy()
+
+    @property
+    def solvable_starts(self) -> np.ndarray:
+        """``(n,)`` bool: the :attr:`start_states` from which the target can be reached without a
+        collision (what ``solvable=True`` draws from; the rest are walled in by obstacles or
+        collisions on every route)."""
+        return self._solvable_mask.copy()
 
     @property
     def state(self) -> int | None:
@@ -227,16 +250,18 @@ class TableEnv(gym.Env):
         if options is not None and not isinstance(options, dict):
             raise ArmtwinError(f"reset options must be a dict; got {type(options).__name__}")
         opts = dict(options or {})
-        unknown = sorted(set(opts) - set(self._OPTION_KEYS))
+        keys = (*self._OPTION_KEYS, "solvable")
+        unknown = sorted(set(opts) - set(keys))
         if unknown:
-            raise ArmtwinError(f"unknown reset option {unknown[0]!r}; expected {', '.join(self._OPTION_KEYS)}")
+            raise ArmtwinError(f"unknown reset option {unknown[0]!r}; expected {', '.join(keys)}")
+        solvable = self.solvable if opts.get("solvable") is None else _flag(opts["solvable"], "reset option solvable")
         self._apply_targets(opts)
         if opts.get("start") is not None:
             s = self._parse_start(opts["start"])
         elif self.start is not None:
             s = self.start
         else:
-            candidates = np.flatnonzero(self._start_mask)
+            candidates = np.flatnonzero(self._solvable_mask if solvable else self._start_mask)
             s = int(candidates[self.np_random.integers(candidates.size)])
         self._s = s
         self._trail_epoch += 1

@@ -63,7 +63,8 @@ class PickPlaceEnv(TableEnv):
     seeded generator; ``start`` fixes it. ``reset(options=...)`` takes ``"start"`` (an
     environment state ``phase * S + s`` or joint values for phase 0; for this reset), ``"pick"``
     and ``"place"`` (x, y, z; ``"goal"`` is a synonym of ``"place"``), which replace the points
-    and ``P`` from this reset on.
+    and ``P`` from this reset on, and ``"solvable"``: ``solvable=True`` (keyword, or option for
+    one reset) draws only starts from which the whole task can be completed.
 
     ## Episode End
     - Termination: the success (placing) or a failure.
@@ -78,7 +79,7 @@ class PickPlaceEnv(TableEnv):
              place=None, tolerance=None, held_radius=None, start=None, observation="index",
              reward="sparse", rewards=(1.0, -1.0, 0.0), pick_reward=0.0, gamma=0.99,
              shaping=None, distance="route", render_mode=None, width=160, height=120,
-             cache_dir=None)
+             cache_dir=None, solvable=False)
     ```
     ``pick``, ``place``, ``tolerance`` and ``held_radius`` (m) default per robot family
     (``FAMILY_DEFAULTS``); targets that cannot be reached raise ArmtwinError at construction.
@@ -87,7 +88,7 @@ class PickPlaceEnv(TableEnv):
 
     ## Version History
     - v0: initial version. Added later without changing v0's defaults: ``observation``,
-      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height``, reset options, per-family
+      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height``, ``solvable``, reset options, per-family
       defaults, ``info["state"]``/``info["is_success"]``, and the step limit on the registration.
     """
 
@@ -96,9 +97,10 @@ class PickPlaceEnv(TableEnv):
     def __init__(self, robot="hebi-rrr", scene="default", bins=DEFAULT_BINS, pick=None, place=None,
                  tolerance=None, held_radius=None, start=None, observation="index", reward="sparse",
                  rewards=(1.0, -1.0, 0.0), pick_reward=0.0, gamma=0.99, shaping=None, distance="route",
-                 render_mode=None, width=160, height=120, cache_dir=None):
+                 render_mode=None, width=160, height=120, cache_dir=None, solvable=False):
         self._configure(robot, scene, bins, observation=observation, reward=reward, rewards=rewards,
-                        gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height)
+                        gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height,
+                        solvable=solvable)
         try:
             from ..table import build_table
 

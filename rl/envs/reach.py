@@ -82,9 +82,13 @@ class ReachEnv(TableEnv):
 
     ## Starting State
     A collision-free grid state outside the goal region, drawn uniformly with the env's seeded
-    generator (``reset(seed=...)``); ``start`` fixes it for every reset. ``reset(options=...)``
-    takes ``"start"`` (a state index or joint values, the nearest grid state is used; for this
-    reset) and ``"goal"`` (x, y, z: replaces the goal and ``P`` from this reset on).
+    generator (``reset(seed=...)``); ``start`` fixes it for every reset. Some free states cannot
+    reach the goal at all (walled in by obstacles: 6.5 % of hebi-rrr's at the default goal and 16
+    bins); ``solvable=True`` draws only from the states that can
+    (``env.unwrapped.solvable_starts``), which a learner's success rate is fairly measured on.
+    ``reset(options=...)`` takes ``"start"`` (a state index or joint values, the nearest grid
+    state is used; for this reset), ``"goal"`` (x, y, z: replaces the goal and ``P`` from this
+    reset on) and ``"solvable"`` (True or False: overrides the keyword for this reset).
 
     ## Episode End
     - Termination: a success or a failure transition.
@@ -100,7 +104,7 @@ class ReachEnv(TableEnv):
     gym.make("armtwin/Reach-v0", robot="hebi-rrr", scene="default", bins=16, goal=None,
              tolerance=None, start=None, observation="index", reward="sparse",
              rewards=(1.0, -1.0, 0.0), gamma=0.99, shaping=None, distance="route",
-             render_mode=None, width=160, height=120, cache_dir=None)
+             render_mode=None, width=160, height=120, cache_dir=None, solvable=False)
     ```
     - ``robot``: a built-in robot name (``hebi-rrr``, ``makeblock-rrp``), a robot TOML path or a
       ParameterSet. ``scene``: a scene name (``"default"``: the family's default scene,
@@ -113,10 +117,11 @@ class ReachEnv(TableEnv):
       the twin: the arm, the goal (green sphere) and the TCP trail of the episode (magenta dots),
       from a fixed camera that keeps every reachable TCP in the picture.
     - ``cache_dir``: where transition tables are cached (None: the default cache, False: none).
+    - ``solvable``: draw random starts only where the goal can be reached (see above).
 
     ## Version History
     - v0: initial version. Added later without changing v0's defaults: the ``observation``,
-      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width`` and ``height`` keywords, reset options,
+      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height`` and ``solvable`` keywords, reset options,
       per-family default goals, ``info["state"]``/``info["is_success"]``, and the step limit
       moved from the class onto the registration.
     """
@@ -125,9 +130,10 @@ class ReachEnv(TableEnv):
 
     def __init__(self, robot="hebi-rrr", scene="default", bins=DEFAULT_BINS, goal=None, tolerance=None,
                  start=None, observation="index", reward="sparse", rewards=(1.0, -1.0, 0.0), gamma=0.99,
-                 shaping=None, distance="route", render_mode=None, width=160, height=120, cache_dir=None):
+                 shaping=None, distance="route", render_mode=None, width=160, height=120, cache_dir=None, solvable=False):
         self._configure(robot, scene, bins, observation=observation, reward=reward, rewards=rewards,
-                        gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height)
+                        gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height,
+                        solvable=solvable)
         try:
             from ..table import build_table
 
