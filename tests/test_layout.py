@@ -145,6 +145,23 @@ def test_light_entry_points_do_not_start_heavy_libraries():
     assert out.stdout.strip() == "[]"
 
 
+def test_importing_identify_loads_no_heavy_library():
+    """``import armtwin.identify`` (and reading measurements) once cost 5-14 s, mostly yourdfpy that
+    only a URDF rewrite needs: sympy, scipy, yourdfpy, trimesh and PyBullet load where used."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import armtwin.identify\n"
+            "from armtwin.identify import read_measurements, rewrite_urdf\n"
+            "print(sorted(m for m in ('pybullet', 'sympy', 'scipy', 'yourdfpy', 'trimesh', 'lxml') if m in sys.modules))\n"
+            "from armtwin.identify import identify\n"
+            "print(callable(identify), 'scipy' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[:2] == ["[]", "True True"]
+
+
 def test_dask_is_imported_only_inside_functions():
     """The optional extra ``armtwin[cluster]`` (dask, distributed) loads where a cluster is used,
     never at a module's top level (``import armtwin.rl.uncertainty`` works without it)."""
