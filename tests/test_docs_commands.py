@@ -23,12 +23,18 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 HARDWARE, BROWSER, INSTALL = "needs a real arm", "serves the view until Ctrl-C (a person at a browser)", \
     "installs software (network, changes this environment)"
 SKIP = {
-    # README.md
+    # README.md: the quick start (its pieces between '&&')
+    "python3 -m venv .venv || { apt-get update": INSTALL,
+    "apt-get install -y python3-venv": INSTALL,
+    "python3 -m venv .venv; }": INSTALL,
+    "python3 -m venv .venv": INSTALL,
+    ". .venv/bin/activate": "the virtual environment of the quick start (this suite runs in its own)",
     "pip install .": INSTALL,
     "apt-get update": INSTALL,
-    "apt-get install -y liburdfdom-tools chromium g++": INSTALL,
-    "pip install -e '.[test]'": INSTALL,
+    "apt-get install -y liburdfdom-tools chromium g++ python3-venv": INSTALL,
+    "pip install -e '.[test]' --config-settings editable_mode=compat": INSTALL,
     "pytest": "the whole test suite (this test is part of it)",
+    'pytest -m "not slow"': "the test suite again (this test is part of it)",
     "basedpyright": "the type check that CI runs right before this suite (.ci/run)",
     "armtwin view hebi-rrr --policy reach.npz": BROWSER,
     "armtwin mirror hebi-rrr --backend hebi --family Arm --names J1,J2,J3 --log run.csv --view": HARDWARE,
@@ -121,6 +127,15 @@ def test_commands_are_in_bash_blocks_and_every_skip_is_still_documented():
     assert len(documented) > 40
 
 
+def test_ci_runs_the_readme_test_command_as_written():
+    """``.ci/run`` runs exactly the README's quick-start command 2 (the one line after its comment)."""
+    readme = bash_blocks((ROOT / "README.md").read_text(encoding="utf-8"))[0].splitlines()
+    command_2 = readme[[k for k, ln in enumerate(readme) if ln.startswith("# 2.")][0] + 1]
+    ci = [ln for ln in (ROOT / ".ci" / "run").read_text().splitlines() if ln.strip() and not ln.startswith(("#", " "))]
+    assert ci[-1] == command_2
+    assert "python3 -m venv .venv" in command_2 and ". .venv/bin/activate" in command_2
+
+
 RUNNABLE = [d for d in DOCS if any(runnable(b) for b in bash_blocks(d.read_text(encoding="utf-8")))]
 
 
@@ -129,6 +144,7 @@ def test_the_documents_with_commands():
     assert {d.name for d in RUNNABLE} >= {"README.md", "bridge.md", "identify.md", "planning.md", "view.md"}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("doc", RUNNABLE, ids=lambda p: p.name)
 def test_every_documented_command_runs_as_written(doc, tmp_path):
     blocks = bash_blocks(doc.read_text(encoding="utf-8"))
