@@ -80,7 +80,7 @@ def test_pruned_fill_equals_the_twin_on_random_scenes(make_twin, ps, seed):
     lines = ['name = "random"', "[ground]", "z = 0.0"]
     for k in range(4):
         r, phi, z = rng.uniform(0.1, 0.45), rng.uniform(-np.pi, np.pi), rng.uniform(0.02, 0.4)
-        pos = [r * np.cos(phi), r * np.sin(phi), z]
+        pos = [float(r * np.cos(phi)), float(r * np.sin(phi)), float(z)]
         if k % 2:
             lines += ["[[obstacle]]", f'name = "o{k}"', 'shape = "sphere"', f"radius = {rng.uniform(0.02, 0.06)}",
                       f"position = {pos}"]
@@ -233,7 +233,7 @@ def _random_scene(rng):
     lines = ['name = "random"', "[ground]", "z = 0.0"]
     for k in range(4):
         r, phi, z = rng.uniform(0.12, 0.45), rng.uniform(-np.pi, np.pi), rng.uniform(0.02, 0.4)
-        pos = [r * np.cos(phi), r * np.sin(phi), z]
+        pos = [float(r * np.cos(phi)), float(r * np.sin(phi)), float(z)]
         rpy = rng.uniform(-1, 1, 3).tolist()
         kind = ("box", "sphere", "cylinder", "box")[k]
         lines += ["[[obstacle]]", f'name = "o{k}"', f'shape = "{kind}"', f"position = {pos}", f"rpy = {rpy}"]

@@ -21,8 +21,8 @@ name = "one-box"
 [[obstacle]]
 name = "box"
 shape = "box"
-size = {list(size)}
-position = {list(position)}
+size = {[float(v) for v in size]}
+position = {[float(v) for v in position]}
 """
     return parse_scene(text)
 

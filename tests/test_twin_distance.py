@@ -18,7 +18,7 @@ def _scene(rng, reach):
     lines = ['name = "solids"']
     for k in range(3):
         r, phi, z = rng.uniform(0.3, 0.9) * reach, rng.uniform(-np.pi, np.pi), rng.uniform(-0.3, 0.6) * reach
-        pos = [r * np.cos(phi), r * np.sin(phi), z]
+        pos = [float(r * np.cos(phi)), float(r * np.sin(phi)), float(z)]
         rpy = rng.uniform(-1.0, 1.0, 3).tolist()
         shape = ("box", "cylinder", "sphere")[k]
         lines += ["[[obstacle]]", f'name = "{shape}"', f'shape = "{shape}"', f"position = {pos}", f"rpy = {rpy}"]

@@ -157,3 +157,37 @@ def require_file(path: str, what: str) -> None:
     from armtwin.io import check_regular_file
 
     check_regular_file(Path(path), what, limit=1 << 62)
+
+
+# --- one way to give joint states, one JSON style ----------------------------------------------
+def add_q_arg(parser: argparse.ArgumentParser, flag: str = "--q", *, what: str = "joint state", dest: str | None = None,
+              required: bool = False, default_text: str = "") -> None:
+    """``--q Q [Q ...]`` (or ``--start``, ``--home``): one value per joint of the robot, base to
+    tip; :func:`joint_state` checks the count and the limits against the robot."""
+    kw = {"dest": dest} if dest else {}
+    parser.add_argument(flag, nargs="+", type=finite_float, metavar="Q", required=required, **kw,
+                        help=f"{what}: one value per joint, base to tip (rad, or m for a linear axis)"
+                        + (f"; default: {default_text}" if default_text else ""))
+
+
+def joint_state(ps, values, flag: str):
+    """``values`` from :func:`add_q_arg` checked against ``ps`` (count and limits), or None."""
+    return None if values is None else ps.check_q(values, what=flag)
+
+
+def add_json_arg(parser: argparse.ArgumentParser, what: str = "the result") -> None:
+    parser.add_argument("--json", action="store_true",
+                        help=f"print {what} as one JSON object on stdout (see README, 'Commands'; messages go to stderr)")
+
+
+def json_report(command: str, ps=None, **fields) -> dict:
+    """The one JSON style of every ``--json`` output: ``command``, ``robot`` (when there is one),
+    the robot's ``joint_names`` and ``joint_units`` (joint vectors are lists base to tip in those
+    units), then the command's fields; SI units, lengths in m with ``_m`` in the key, times ``_s``."""
+    out: dict = {"command": command}
+    if ps is not None:
+        n = ps.family.n_joints
+        out.update(robot=ps.name, joint_names=list(ps.family.joint_names),
+                   joint_units=[ps.family.joint_unit(j) for j in range(n)])
+    out.update(fields)
+    return out

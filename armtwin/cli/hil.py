@@ -5,9 +5,10 @@ import sys
 
 import numpy as np
 
-from armtwin.cli.common import (add_force_arg, add_robot_args, add_scene_arg, check_output, finite_float,
-                                interrupted_status, nonnegative_float, positive_float, positive_int, require_file,
-                                robot_from_args, scene_from_args, seed_int)
+from armtwin.cli.common import (add_force_arg, add_json_arg, add_q_arg, add_robot_args, add_scene_arg, check_output,
+                                finite_float, interrupted_status, json_report, nonnegative_float, port_int,
+                                positive_float, positive_int, print_json, require_file, robot_from_args,
+                                scene_from_args, seed_int)
 from armtwin.values import fmt_vec
 from armtwin.errors import ArmtwinError
 from armtwin.urdf import apply_overrides, load_robot
@@ -47,7 +48,9 @@ def register(sub) -> None:
     add_force_arg(p, "an existing log (it is started afresh)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     p.add_argument("--view", action="store_true", help="open a live 3D view (needs armtwin[view])")
+    _add_view_port(p)
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    add_json_arg(p, "the summary")
     p.add_argument("--motion", choices=("sweep", "none"), default="sweep",
                    help="sim: what the simulated arm does while nothing commands it: sweep (a scripted, "
                    "collision-free swing about home; the default) or none (hold still)")
@@ -65,6 +68,7 @@ def register(sub) -> None:
     p.add_argument("--manual", action="store_true", help="the operator moves the arm by hand to each pose")
     p.add_argument("--settle-tol", type=positive_float, default=0.005, metavar="RAD", help="settling tolerance")
     _add_plan_args(p)
+    add_json_arg(p, "the summary (the per-pose lines go to stderr)")
     p.set_defaults(func=cmd_measure)
 
     p = sub.add_parser("execute", help="run a planned path on the arm through the safety layer")
@@ -72,8 +76,7 @@ def register(sub) -> None:
                    help="a policy file from 'armtwin train' (its path is rolled out from --start), a task file "
                    "from 'armtwin pick-place -o' (the path with its gripper actions), or an .npz with a joint path "
                    "'path_q' (N, 3) and the robot")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar="Q",
-                   help="start joint state of the policy's rollout (default: the home pose)")
+    add_q_arg(p, "--start", what="start joint state of the policy's rollout", default_text="the home pose")
     p.add_argument("--robot", metavar="ROBOT", help="parameter set (default: the one stored in the file)")
     add_robot_args(p, positional=False)
     add_scene_arg(p)
@@ -88,6 +91,8 @@ def register(sub) -> None:
     p.add_argument("--settle-tol", type=positive_float, default=0.01, metavar="RAD", help="settling tolerance")
     p.add_argument("--view", action="store_true",
                    help="follow the arm in the live 3D view, with a ghost of the commanded target (armtwin[view])")
+    _add_view_port(p)
+    add_json_arg(p, "the outcome (final joints, TCP, errors, faults)")
     p.set_defaults(func=cmd_execute)
 
 
@@ -126,10 +131,34 @@ def _backend(args, ps, scene):
     return open_backend("makeblock", ps, port=args.port)
 
 
-def _view(ps, scene):
+def _add_view_port(p) -> None:
+    p.add_argument("--view-port", type=port_int, default=0, metavar="N",
+                   help="with --view: the view's TCP port on 127.0.0.1 (default 0: a free one; --port is the "
+                   "serial device)")
+
+
+def _view(ps, scene, port: int = 0):
     from armtwin.view import TwinView   # a missing viser is an ArmtwinError naming the extra
 
-    return TwinView(ps, scene)
+    return TwinView(ps, scene, port=port)
+
+
+def check_arm(backend, what: str, timeout_s: float = 3.0) -> None:
+    """Connect ``backend`` and read one valid joint sample before any planning: a wrong port, an
+    arm that is off or a board without firmware is one error in seconds, not after a table fill."""
+    import time
+
+    if not backend.connected:
+        backend.connect()
+    deadline = time.monotonic() + timeout_s
+    while True:
+        state = backend.read()
+        if state.valid:
+            return
+        if time.monotonic() > deadline:
+            raise ArmtwinError(f"the arm ({what}) gave no valid joint feedback within {timeout_s:g} s of connecting; "
+                               "expected a powered arm on the given port or names")
+        backend.sleep(0.01)
 
 
 def _view_feed(view):
@@ -163,9 +192,9 @@ def cmd_mirror(args) -> int:
     check_output(args, args.log, what="log", stream=True)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
-    view = _view(ps, scene) if args.view else None
+    view = _view(ps, scene, args.view_port) if args.view else None
     backend = _backend(args, ps, scene)
-    status = None if args.quiet else _status_printer()
+    status = None if args.quiet or args.json else _status_printer()
     on_sample = _view_feed(view) if view is not None else None
     stats = None
     try:
@@ -184,6 +213,9 @@ def cmd_mirror(args) -> int:
     s = stats.summary()
     if status is not None and sys.stderr.isatty():
         sys.stderr.write("\n")
+    if args.json:
+        print_json(json_report("mirror", ps, backend=args.backend, log=args.log, **s))
+        return 0
     print(f"mirrored {s['samples']} samples in {s['duration_s']:.2f} s ({s['rate_hz']:.1f} Hz); "
           f"invalid {s['invalid']}, overruns {s['overruns']}, log drops {s['dropped']}; "
           f"cycle p50 {s['cycle_p50_ms']:.3f} ms, p99 {s['cycle_p99_ms']:.3f} ms")
@@ -205,14 +237,21 @@ def cmd_measure(args) -> int:
     backend = _backend(args, ps, scene)
 
     def on_row(i, q, xyz):
-        print(f"pose {i + 1}/{len(poses)}: q={fmt_vec(q)}  tcp={fmt_vec(xyz)} m", flush=True)
+        print(f"pose {i + 1}/{len(poses)}: q={fmt_vec(q)}  tcp={fmt_vec(xyz)} m", flush=True,
+              file=sys.stderr if args.json else sys.stdout)
 
+    if args.backend != "sim" and not args.manual:
+        check_arm(backend, args.backend)          # before the table: a wrong port fails at once
     with Twin(ps, scene) as twin:
         table = None if args.manual else _plan_table(args, twin)
         result = run_campaign(backend, twin, poses, args.output, manual=args.manual, settle_tol=args.settle_tol,
                               table=table,
                               tcp_source=lambda done: tcp_source_for(args.tcp, args.backend, backend, done),
                               on_row=on_row, log=lambda text: sys.stderr.write(text + "\n"))
+    if args.json:
+        print_json(json_report("measure", ps, backend=args.backend, output=args.output, poses=len(poses),
+                               rows_before=result["done"], rows_new=result["new"], rows_total=result["total"]))
+        return 0
     if result["new"] == 0 and result["done"] >= len(poses):
         print(f"{args.output} already holds {result['done']} rows for {len(poses)} poses; nothing to do")
     else:
@@ -221,7 +260,7 @@ def cmd_measure(args) -> int:
 
 
 def cmd_execute(args) -> int:
-    from armtwin.bridge import SafeArm, execute_path
+    from armtwin.bridge import BridgeFault, SafeArm, execute_path
     from armtwin.bridge.log import SampleLog
     from armtwin.bridge.mirroring import Sampler
     from armtwin.twin import Twin
@@ -247,7 +286,7 @@ def cmd_execute(args) -> int:
         return _execute_task(args, ps, scene, loaded, goal)
     backend = _backend(args, ps, scene)
     log = SampleLog(args.log, truncate=args.force) if args.log else None
-    view = _view(ps, scene) if args.view else None
+    view = _view(ps, scene, args.view_port) if args.view else None
     if view is not None and goal is not None:
         view.add_point("goal", goal, 0.0)
     try:
@@ -257,8 +296,17 @@ def cmd_execute(args) -> int:
                 sampler = Sampler(view_twin, log=log, on_sample=_view_feed(view) if view is not None else None)
                 arm = SafeArm(backend, twin)
                 measure_tcp = backend.measure_tcp if args.backend == "sim" else None
-                report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
-                                      on_sample=lambda s, q: sampler(s, age=s.age(backend.clock()), q_cmd=q))
+                try:
+                    report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
+                                          on_sample=lambda s, q: sampler(s, age=s.age(backend.clock()), q_cmd=q))
+                except BridgeFault as exc:
+                    if args.json:       # a script still gets one object: what stopped the arm, and where
+                        last = arm.last
+                        print_json(json_report("execute", ps, backend=args.backend, ok=False, path_points=len(path_q),
+                                               fault=exc.kind, error=str(exc), faults=list(arm.stats.faults),
+                                               final_q=None if last is None else last.q,
+                                               max_tracking_error=arm.stats.max_tracking_error))
+                    raise
             finally:
                 view_twin.close()
     finally:
@@ -266,6 +314,17 @@ def cmd_execute(args) -> int:
             log.close()
         if view is not None:
             view.close()
+    if args.json:
+        got = report.measured_tcp if report.measured_tcp is not None else report.final_tcp_twin
+        print_json(json_report(
+            "execute", ps, backend=args.backend, ok=True, path_points=len(path_q), duration_s=report.duration_s,
+            cycles=report.cycles, final_q=report.final_q, planned_q=report.planned_q,
+            final_tcp_twin_m=report.final_tcp_twin, planned_tcp_m=report.planned_tcp, tcp_error_m=report.tcp_error,
+            measured_tcp_m=report.measured_tcp, measured_tcp_error_m=report.measured_tcp_error,
+            goal_m=goal, goal_distance_m=None if goal is None else float(np.linalg.norm(got - goal)),
+            max_tracking_error=report.max_tracking_error, rms_tracking_error=report.rms_tracking_error,
+            fault=None, faults=list(arm.stats.faults)))
+        return 0
     print(f"executed {len(path_q)} path points in {report.duration_s:.2f} s ({report.cycles} cycles)")
     print(f"final joints   {fmt_vec(report.final_q)}   planned {fmt_vec(report.planned_q)}")
     print(f"final TCP twin {fmt_vec(report.final_tcp_twin)} m   planned {fmt_vec(report.planned_tcp)} m   "
@@ -288,7 +347,7 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
     from .arm_task import run_on_arm
 
     log = SampleLog(args.log) if args.log else None
-    view = _view(ps, scene) if args.view else None
+    view = _view(ps, scene, args.view_port) if args.view else None
     if view is not None:
         for name, xyz in (("pick", loaded.pick), ("place", loaded.place)):
             if xyz is not None:
@@ -307,6 +366,9 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
             log_twin.close()
         if view is not None:
             view.close()
+    if args.json:
+        print_json(json_report("execute", ps, path_points=len(loaded.path_q), fault=None, **r))
+        return 0 if r["ok"] else 1
     print(f"executed {len(loaded.path_q)} path points and {len(r['gripper'])} gripper actions in {r['seconds']:.2f} s")
     for e in r["gripper"]:
         print(f"gripper {e['action']:5s} at {e['t']:.2f} s: {e['state']}, TCP {fmt_vec(e['tcp'])} m")

@@ -12,11 +12,16 @@ from armtwin.io import atomic_write
 from .common import (
     add_command,
     add_force_arg,
+    add_json_arg,
+    add_q_arg,
     check_output,
     finite_float,
     fmt_vec,
     int_range,
+    joint_state,
+    json_report,
     print_json,
+    require_file,
     robot_from_args,
     scene_from_args,
 )
@@ -30,36 +35,56 @@ def register(sub) -> None:
                     "Write the URDF generated from a parameter set (deterministic text).")
     p.add_argument("-o", "--output", metavar="FILE", help="output file (default: stdout); written atomically")
     add_force_arg(p)
+    add_json_arg(p, "what was written (needs -o)")
 
-    p = add_command(sub, "fk", cmd_fk, "TCP of a joint state: symbolic model and twin side by side",
+    p = add_command(sub, "fk", cmd_fk, "TCP of joint states: symbolic model and twin side by side",
                     "Print the TCP position (m, base frame) of joint state Q1 Q2 Q3 from the symbolic model "
-                    "(docs/kinematics.md) and from the PyBullet twin.")
-    p.add_argument("q", nargs=3, type=finite_float, metavar="Q", help="joint values, base to tip (rad, or m for a linear axis)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+                    "(docs/kinematics.md) and from the PyBullet twin. With --states, of many joint states at "
+                    "once: a CSV file or '-' for lines on stdin (one state per line, values separated by commas "
+                    "or spaces, an optional header line, '#' comments); prints a CSV q1,q2,q3,x,y,z,twin_x,"
+                    "twin_y,twin_z,collides.")
+    p.add_argument("q", nargs="*", type=finite_float, metavar="Q",
+                   help="joint values, one per joint, base to tip (rad, or m for a linear axis)")
+    p.add_argument("--states", metavar="FILE",
+                   help="many joint states: a CSV file, or '-' for lines on stdin (instead of Q ...)")
+    add_json_arg(p)
 
     p = add_command(sub, "check", cmd_check, "collision self-test of the twin",
                     "Load the twin in headless PyBullet and run its collision self-test: the home pose is free, "
                     "every link pair is checked or allowed to touch, shapes are primitives.", scene=True)
     p.add_argument("--samples", type=int_range(1, 1_000_000), default=2000,
                    help="random states to sample (default 2000, at most 1000000)")
+    add_json_arg(p, "the checks")
 
     p = add_command(sub, "render", cmd_render, "render the twin to a PNG (headless)",
                     "Render the twin at a joint state with PyBullet's TinyRenderer; links in collision are red.",
                     scene=True)
-    p.add_argument("--q", nargs=3, type=finite_float, metavar="Q", help="joint state (default: home)")
+    add_q_arg(p, "--q", what="joint state", default_text="home")
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="PNG file to write")
     add_force_arg(p)
     p.add_argument("--size", default="640x480", metavar="WxH",
                    help=f"image size in pixels (default 640x480, at most {MAX_RENDER_SIDE} per side)")
+    add_json_arg(p, "what was rendered")
 
 
 def cmd_urdf(args) -> int:
+    if args.json and not args.output:
+        raise ArmtwinError("urdf --json reports the file it wrote; expected -o FILE (without -o the URDF "
+                           "itself goes to stdout)")
     check_output(args, args.output, what="URDF")
     ps = robot_from_args(args)
     text = ps.urdf()
     if args.output:
         atomic_write(args.output, text)
         print(f"wrote {args.output} ({ps.name}, {len(text)} bytes)", file=sys.stderr)
+        if args.json:
+            import xml.etree.ElementTree as ET
+
+            root = ET.fromstring(text.encode())
+            print_json(json_report("urdf", ps, output=args.output, bytes=len(text.encode()),
+                                   urdf_sha256=ps.urdf_hash(),
+                                   links=[el.get("name") for el in root.findall("link")],
+                                   joints=[el.get("name") for el in root.findall("joint")], tcp_link="tcp"))
     else:
         sys.stdout.write(text)
     return 0
@@ -69,20 +94,89 @@ def cmd_fk(args) -> int:
     from armtwin.twin import Twin
 
     ps = robot_from_args(args)
+    if args.states is not None:
+        if args.q:
+            raise ArmtwinError("fk takes joint values Q ... or --states FILE, not both")
+        return _fk_many(args, ps)
+    if not args.q:
+        raise ArmtwinError(f"fk needs a joint state: {ps.family.n_joints} values Q ... (base to tip), or "
+                           "--states FILE for many")
     q = ps.check_q(args.q)
     sym = ps.tcp(q)
     with Twin(ps, None) as twin:
         bullet = twin.tcp(q)
     diff = float(np.abs(bullet - sym).max())
     if args.json:
-        print_json({"robot": ps.name, "q": q, "tcp_symbolic_m": sym, "tcp_twin_m": bullet, "max_abs_difference_m": diff})
+        print_json(json_report("fk", ps, q=q, tcp_symbolic_m=sym, tcp_twin_m=bullet, max_abs_difference_m=diff))
         return 0
-    units = [ps.family.joint_unit(j) for j in range(3)]
+    units = [ps.family.joint_unit(j) for j in range(ps.family.n_joints)]
     print(f"{ps.name} ({ps.family.name}) at q = " + ", ".join(f"{v:g} {u}" for v, u in zip(q, units)))
     print(f"{'':10s}{'x [m]':>12s}{'y [m]':>12s}{'z [m]':>12s}")
     for label, v in (("symbolic", sym), ("twin", bullet)):
         print(f"{label:10s}" + "".join(f"{c:12.6f}" for c in v))
     print(f"max |difference| {diff:.2e} m")
+    return 0
+
+
+#: the most joint states ``fk --states`` reads (one twin query each)
+MAX_FK_STATES = 10_000_000
+
+
+def read_states(source: str, ps) -> np.ndarray:
+    """Joint states from a CSV file or ``-`` (stdin): one per line, values separated by commas or
+    spaces, an optional header line, ``#`` comments; each checked against ``ps`` (count, limits)."""
+    import re
+
+    if source == "-":
+        lines, where = sys.stdin.read().splitlines(), "stdin"
+    else:
+        require_file(source, "joint-states file")
+        with open(source, encoding="utf-8", errors="replace") as f:
+            lines, where = f.read().splitlines(), source
+    n = ps.family.n_joints
+    rows: list[np.ndarray] = []
+    first = True
+    for k, line in enumerate(lines, start=1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        parts = [t for t in re.split(r"[,\s]+", text) if t]
+        try:
+            values = [float(t) for t in parts]
+        except ValueError:
+            if first:                       # a header line (q1,q2,q3 or the joint names)
+                first = False
+                continue
+            raise ArmtwinError(f"{where} line {k}: expected {n} numbers (base to tip); got {text[:80]!r}") from None
+        first = False
+        rows.append(ps.check_q(values, what=f"{where} line {k}"))
+        if len(rows) > MAX_FK_STATES:
+            raise ArmtwinError(f"{where}: more than {MAX_FK_STATES} joint states; expected at most that many")
+    if not rows:
+        raise ArmtwinError(f"{where} holds no joint state; expected lines of {n} numbers (base to tip)")
+    return np.vstack(rows)
+
+
+def _fk_many(args, ps) -> int:
+    """``fk --states``: every state's TCP from the model and the twin, as CSV (or JSON)."""
+    from armtwin.twin import Twin
+
+    Q = read_states(args.states, ps)
+    sym = ps.tcp(Q)
+    with Twin(ps, None) as twin:
+        collides, bullet = twin.check_batch(Q)
+    diff = float(np.abs(bullet - sym).max())
+    if args.json:
+        print_json(json_report("fk", ps, states=len(Q), q=Q, tcp_symbolic_m=sym, tcp_twin_m=bullet,
+                               collides=collides, max_abs_difference_m=diff))
+        return 0
+    names = [f"q{j + 1}" for j in range(ps.family.n_joints)]
+    out = [",".join(names + ["x", "y", "z", "twin_x", "twin_y", "twin_z", "collides"])]
+    out += [",".join([*(f"{v:.9g}" for v in q), *(f"{v:.9g}" for v in a), *(f"{v:.9g}" for v in b), str(int(c))])
+            for q, a, b, c in zip(Q, sym, bullet, collides)]
+    sys.stdout.write("\n".join(out) + "\n")
+    sys.stderr.write(f"{len(Q)} joint states of {ps.name} (m, base frame; collides: in the robot's own "
+                     f"geometry, no scene); max |model - twin| {diff:.2e} m\n")
     return 0
 
 
@@ -94,11 +188,16 @@ def cmd_check(args) -> int:
     scene = scene_from_args(args, ps)
     with Twin(ps, scene) as twin:
         results = self_test(twin, samples=args.samples)
+    failed = [r for r in results if not r.ok]
+    if args.json:
+        print_json(json_report("check", ps, scene=scene.name, obstacles=len(scene.obstacles),
+                               ground_z_m=scene.ground_z, samples=args.samples, ok=not failed,
+                               checks=[{"name": r.name, "ok": bool(r.ok), "detail": r.detail} for r in results]))
+        return 1 if failed else 0
     print(f"{ps.name} ({ps.family.name}) in scene {scene.name}: {len(scene.obstacles)} obstacles"
           + (f" + ground at z = {scene.ground_z:g} m" if scene.ground_z is not None else ""))
     for r in results:
         print(f"  [{'ok' if r.ok else 'FAIL'}] {r.name}: {r.detail}")
-    failed = [r for r in results if not r.ok]
     print("check passed" if not failed else f"check FAILED ({len(failed)} of {len(results)})")
     return 1 if failed else 0
 
@@ -115,11 +214,16 @@ def cmd_render(args) -> int:
         raise ArmtwinError(f"--size must be 1..{MAX_RENDER_SIDE} pixels per side; got {args.size!r}")
     check_output(args, args.output, what="PNG")
     ps = robot_from_args(args)
-    q = ps.check_q(args.q, what="--q") if args.q else ps.home
-    with Twin(ps, scene_from_args(args, ps)) as twin:
+    q = joint_state(ps, args.q, "--q")
+    q = ps.home if q is None else q
+    scene = scene_from_args(args, ps)
+    with Twin(ps, scene) as twin:
         rgb = twin.render(q, width=w, height=h)
         hits = twin.contacts()
     save_png(rgb, args.output)
+    if args.json:
+        print_json(json_report("render", ps, output=args.output, width=w, height=h, scene=scene.name, q=q,
+                               tcp_m=ps.tcp(q), collision=bool(hits), contacts=[list(map(str, c)) for c in hits]))
     print(f"wrote {args.output} ({w}x{h}); TCP {fmt_vec(ps.tcp(q))} m; "
           + (f"in collision: {hits}" if hits else "collision-free"), file=sys.stderr)
     return 0

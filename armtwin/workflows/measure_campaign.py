@@ -6,6 +6,7 @@ and appends one row per pose to a resumable CSV (:func:`armtwin.bridge.measuring
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 
@@ -95,38 +96,54 @@ def run_campaign(backend, twin, poses, out_csv, *, tcp_source, manual: bool = Fa
     once the rows already in the file are known. Returns ``{"done", "new", "total"}`` as
     :func:`~armtwin.bridge.measuring.measure` does.
     """
-    from armtwin.bridge import SafeArm, execute_path
-    from armtwin.bridge.measuring import ManualArm, MeasurementFile, measure, resume_tolerance
-
-    from .travel import path_to_pose
+    from armtwin.bridge.measuring import MeasurementFile
 
     ps = twin.params
     poses = np.asarray(poses, dtype=float)
     for i, q in enumerate(poses):
         ps.check_q(q, f"pose {i + 1}")
+    fresh = not os.path.exists(out_csv) or os.path.getsize(out_csv) == 0
     with MeasurementFile(out_csv) as out:      # locked for the run; its rows are the first poses
-        done = out.check_poses(poses, resume_tolerance(ps, settle_tol))
-        if done >= len(poses):
-            return {"done": done, "new": 0, "total": done}
-        if done and log is not None:
-            log(f"continuing {out_csv}: {done} of {len(poses)} poses done")
-        source = tcp_source(done)
-        with backend:
-            if manual or table is None:
-                arm = ManualArm(backend) if manual else SafeArm(backend, twin)
-                return measure(arm, poses, out, tcp_source=source, settle_tol=settle_tol, on_row=on_row)
-            arm = SafeArm(backend, twin)
-            legs, q = [], arm.read().q
-            for i in range(done, len(poses)):
-                try:
-                    legs.append(path_to_pose(table, twin, q, poses[i], planner=planner))
-                except ArmtwinError as exc:
-                    raise ArmtwinError(f"pose {i + 1} {np.round(poses[i], 4).tolist()}: {exc}") from None
-                q = poses[i]
-            new = 0
-            for i, leg in zip(range(done, len(poses)), legs):
-                execute_path(arm, leg, settle_tol=settle_tol)
-                backend.sleep(dwell_s)
-                new += measure(arm, poses[: i + 1], out, tcp_source=source, settle_tol=settle_tol,
-                               on_row=on_row)["new"]
-            return {"done": done, "new": new, "total": done + new}
+        try:
+            return _campaign(out, backend, twin, poses, out_csv, tcp_source, manual, settle_tol, on_row, log, table,
+                             planner, dwell_s)
+        except BaseException:
+            if fresh and out.done == 0:        # a failed first run leaves no header-only file behind
+                with contextlib.suppress(OSError):
+                    os.unlink(out_csv)
+            raise
+
+
+def _campaign(out, backend, twin, poses, out_csv, tcp_source, manual, settle_tol, on_row, log, table, planner,
+              dwell_s) -> dict:
+    from armtwin.bridge import SafeArm, execute_path
+    from armtwin.bridge.measuring import ManualArm, measure, resume_tolerance
+
+    from .travel import path_to_pose
+
+    ps = twin.params
+    done = out.check_poses(poses, resume_tolerance(ps, settle_tol))
+    if done >= len(poses):
+        return {"done": done, "new": 0, "total": done}
+    if done and log is not None:
+        log(f"continuing {out_csv}: {done} of {len(poses)} poses done")
+    source = tcp_source(done)
+    with backend:
+        if manual or table is None:
+            arm = ManualArm(backend) if manual else SafeArm(backend, twin)
+            return measure(arm, poses, out, tcp_source=source, settle_tol=settle_tol, on_row=on_row)
+        arm = SafeArm(backend, twin)
+        legs, q = [], arm.read().q
+        for i in range(done, len(poses)):
+            try:
+                legs.append(path_to_pose(table, twin, q, poses[i], planner=planner))
+            except ArmtwinError as exc:
+                raise ArmtwinError(f"pose {i + 1} {np.round(poses[i], 4).tolist()}: {exc}") from None
+            q = poses[i]
+        new = 0
+        for i, leg in zip(range(done, len(poses)), legs):
+            execute_path(arm, leg, settle_tol=settle_tol)
+            backend.sleep(dwell_s)
+            new += measure(arm, poses[: i + 1], out, tcp_source=source, settle_tol=settle_tol,
+                           on_row=on_row)["new"]
+        return {"done": done, "new": new, "total": done + new}
