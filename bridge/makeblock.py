@@ -239,7 +239,8 @@ class MakeblockBackend(BaseBackend):
     def _check_reboot(self) -> None:
         if self.link.rebooted:
             raise BridgeFault("rehome", f"the board on {self.link.port} restarted (READY mid-session); "
-                                        "its servo targets are lost; bring the arm home and call rehome()")
+                                        "its servo targets are lost; bring the arm home (armtwin rehome; in Python "
+                                        "backend.rehome()) before moving it again")
 
     def rehome(self, zero: bool = False) -> None:
         """Acknowledge a firmware restart; with ``zero`` also set the servos' zero here (the arm

@@ -14,12 +14,13 @@ def add_gripper_arg(p) -> None:
                    "backend simulates its gripper, a Makeblock board without this option is asked itself")
 
 
-def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, sampler=None) -> dict:
+def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, sampler=None,
+               backend=None) -> dict:
     """Open the backend of ``args`` and its gripper, drive ``path_q`` with the gripper ``events``
     through the safety layer (every cycle handed to ``sampler``, a mirror
     :class:`~armtwin.bridge.mirroring.Sampler`, when given); the report of
     :func:`~armtwin.workflows.pick_place.run_task` plus the backend's name (and, on the simulated
-    arm, where the object ended up)."""
+    arm, where the object ended up). ``backend``: one opened (and checked) already, else one from ``args``."""
     from armtwin.bridge import SafeArm, SimGripper, open_gripper
     from armtwin.twin import Twin
     from armtwin.workflows.pick_place import run_task, split_at_events
@@ -27,7 +28,8 @@ def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place
 
     from .hil import backend_from_args
 
-    backend = backend_from_args(args, ps, scene)
+    if backend is None:
+        backend = backend_from_args(args, ps, scene)
     sim = args.backend == "sim"
     with Twin(ps, scene) as twin, backend:
         gripper = open_gripper(backend, port=getattr(args, "gripper_port", None),

@@ -45,8 +45,9 @@ def register(sub) -> None:
                    help="joint feedback noise sigma of the simulated arm (default 0.0005)")
     p.add_argument("--planner", default="shortest", choices=("shortest", "value", "policy"))
     p.add_argument("--seed", type=seed_int, default=0, help="seed of the simulated arm's noise (default 0)")
-    p.add_argument("--out", default="armtwin-demo", metavar="DIR", help="output folder (default ./armtwin-demo)")
-    add_force_arg(p, "the results in an --out folder that holds some already")
+    p.add_argument("-o", "--output", "--out", dest="out", default="armtwin-demo", metavar="DIR",
+                   help="output folder (default ./armtwin-demo; --out is the older spelling)")
+    add_force_arg(p, "the results in an output folder that holds some already")
     p.add_argument("--no-cache", action="store_true", help="do not use the transition-table cache")
     p.add_argument("--json", action="store_true", help="print report.json to stdout instead of the text report")
     p.add_argument("--view", action="store_true",
@@ -54,8 +55,9 @@ def register(sub) -> None:
                    "(blue) correction drawn over it (needs armtwin[view])")
     p.add_argument("--view-hold", type=nonnegative_float, default=None, metavar="S",
                    help="with --view: keep the view open S seconds at the end (default: until Ctrl-C)")
-    p.add_argument("--host", default="127.0.0.1", help="with --view: address to serve on (default 127.0.0.1)")
-    p.add_argument("--port", type=port_int, default=0, help="with --view: port (default 0: a free one)")
+    from .view import add_view_address_args
+
+    add_view_address_args(p)
     p.set_defaults(func=cmd_demo)
 
 
@@ -63,9 +65,9 @@ def _check_out_folder(out, force: bool) -> None:
     """Refuse, before any work, an --out that is a file, or a folder holding files unless --force."""
     folder = Path(out)
     if folder.exists() and not folder.is_dir():
-        raise ArmtwinError(f"--out {folder} is a file; expected a folder for the demo's results")
+        raise ArmtwinError(f"--output {folder} is a file; expected a folder for the demo's results")
     if folder.is_dir() and any(folder.iterdir()) and not force:
-        raise ArmtwinError(f"--out {folder} already holds files (earlier results?); refusing to overwrite them "
+        raise ArmtwinError(f"--output {folder} already holds files (earlier results?); refusing to overwrite them "
                            "(expected an empty or new folder, or --force)")
 
 
@@ -87,7 +89,7 @@ def cmd_demo(args) -> int:
     def make_view(loop):
         from armtwin.view import DemoView
 
-        views.append(DemoView(true_ps, loop.scene, targets, lambda: loop.tolerance, host=args.host, port=args.port))
+        views.append(DemoView(true_ps, loop.scene, targets, lambda: loop.tolerance, host=args.view_host, port=args.view_port))
         return views[-1]
 
     try:

@@ -11,8 +11,9 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
 
-from .common import (add_command, add_force_arg, check_grid_cost, check_output, finite_float, int_range,
-                     positive_int, print_json, require_file, robot_from_args, scene_from_args, seed_int)
+from .common import (add_command, add_force_arg, add_json_arg, check_grid_cost, check_output, finite_float,
+                     int_range, json_report, positive_int, print_json, require_file, robot_from_args,
+                     scene_from_args, seed_int)
 
 
 def register(sub) -> None:
@@ -54,6 +55,7 @@ def register(sub) -> None:
     p.add_argument("--no-cache", action="store_true", help="do not read or write the table cache")
     p.add_argument("-o", "--output", metavar="FILE", help="output CSV (default: stdout)")
     add_force_arg(p, "an existing output")
+    add_json_arg(p, "the poses and where they came from (with -o, the CSV is written too)")
 
     p = add_command(
         sub, "explain", cmd_explain, "derive the lengths from the learned policy's operation (Table 1)",
@@ -181,7 +183,11 @@ def cmd_suggest_poses(args) -> int:
         atomic_write(args.output, text)
         sys.stderr.write(f"wrote {len(idx)} poses to {args.output} (from {len(cand)} "
                          f"collision-free and reachable from home of {len(Q)} grid states)\n")
-    else:
+    if args.json:
+        print_json(json_report("suggest-poses", ps, scene=scene.name, output=args.output, poses=cand[idx],
+                               tcp_m=ps.tcp(cand[idx]), candidates=len(cand), grid_states=len(Q),
+                               offsets=bool(args.offsets), given=0 if given is None else len(given)))
+    elif not args.output:
         sys.stdout.write(text)
     return 0
 

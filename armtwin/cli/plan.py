@@ -8,7 +8,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-from .common import (_Number, add_force_arg, add_robot_args, add_scene_arg, check_grid_cost, check_output,
+from .common import (_Number, add_force_arg, add_q_arg, add_robot_args, add_scene_arg, check_grid_cost, check_output,
                      finite_float, fmt_vec, int_range, open_unit_float, positive_float, positive_int, print_json,
                      require_file, robot_from_args, scene_from_args, seed_int)
 
@@ -32,8 +32,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("run", help="roll a trained policy out in the twin")
     p.add_argument("policy", metavar="POLICY.npz")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
-                   help="start joint state (default: the robot's zero pose, clipped to its limits)")
+    add_q_arg(p, "--start", what="start joint state", default_text="the robot's home pose")
     p.add_argument("--max-steps", type=int_range(1, 10_000_000), default=10_000)
     _out_args(p)
     p.set_defaults(func=cmd_run)
@@ -46,7 +45,7 @@ def register(sub) -> None:
     add_scene_arg(p)
     p.add_argument("--pick", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
     p.add_argument("--place", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
-    p.add_argument("--home", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"))
+    add_q_arg(p, "--home", what="the task's home joint state (start and end)", default_text="the robot's home pose")
     p.add_argument("--held-radius", type=positive_float, default=None,
                    help="held sphere radius (m) (default: the robot family's, 0.02 for rrr, 0.01 for rrp)")
     p.add_argument("--approach", type=positive_float, default=0.04, metavar="M",
@@ -302,6 +301,13 @@ def cmd_pick_place(args) -> int:
     grid = _grid(ps, args.bins)
     if args.output:
         check_output_path(args.output, force=getattr(args, "force", False), what="task file")
+    backend = None
+    if args.backend is not None:
+        from .hil import backend_from_args, check_arm
+
+        backend = backend_from_args(args, ps, scene)
+        if args.backend != "sim":
+            check_arm(backend, args.backend)      # before the tables: a wrong port or a dead arm fails at once
     t0 = time.perf_counter()
     with Twin(ps, scene) as twin:
         plan = plan_pick_place(twin, args.pick, args.place, home=args.home, bins=grid, tolerance=args.tolerance,
@@ -325,7 +331,7 @@ def cmd_pick_place(args) -> int:
         from .arm_task import run_on_arm
 
         result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
-                            place=plan.place)
+                            place=plan.place, backend=backend)
     _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
         print_json(dict(result, stops=stops, path_length=len(path_q)))

@@ -1,7 +1,7 @@
 """``armtwin view``: the live 3D view of a robot's twin in the browser (viser).
 
-    armtwin view ROBOT [--set NAME=VALUE] [--scene FILE] [--policy P.npz] [--start Q1 Q2 Q3]
-                       [--host H] [--port N] [--duration S]
+    armtwin view ROBOT [--set NAME=VALUE] [--scene FILE] [--policy P.npz] [--start Q ...]
+                       [--view-host H] [--view-port N] [--duration S]
 
 Serves the view (127.0.0.1 and a free port unless told otherwise), prints the URL to open and
 runs until Ctrl-C (or for ``--duration`` seconds). Joint sliders move the twin; the read-out
@@ -22,7 +22,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 from armtwin.values import fmt_vec
 
-from .common import (add_robot_args, add_scene_arg, finite_float, port_int, positive_float, positive_int,
+from .common import (add_q_arg, add_robot_args, add_scene_arg, port_int, positive_float, positive_int,
                      require_file, robot_from_args, scene_from_args)
 
 
@@ -38,17 +38,25 @@ def register(sub) -> None:
             action.help = ("scene TOML file, a built-in scene name, 'default' or 'none' (default: the policy's "
                            "scene with --policy, else the robot family's default scene)")
     p.add_argument("--policy", metavar="P.npz", help="a policy file from 'armtwin train': draw and play its plan")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
-                   help="initial joint state (rad, or m for a prismatic joint; default: zeros within the limits)")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to listen on (default 127.0.0.1; anything else is reachable from the network)")
-    p.add_argument("--port", type=port_int, default=0,
-                   help="TCP port 0..65535 (default 0: any free port; a busy port is an error)")
+    add_q_arg(p, "--start", what="initial joint state", default_text="the robot's home pose")
+    add_view_address_args(p)
     p.add_argument("--duration", type=positive_float, metavar="S",
                    help="close the view after S seconds (for scripts and tests; default: run until Ctrl-C)")
     p.add_argument("--max-steps", type=positive_int, default=500, help="longest plan to draw (default 500 steps)")
     p.add_argument("--dt", type=positive_float, default=0.05, help="seconds per plan step when playing (default 0.05)")
     p.set_defaults(func=cmd_view)
+
+
+def add_view_address_args(p) -> None:
+    """``--view-host`` and ``--view-port``: where the live view listens (``--host``/``--port`` are
+    older spellings, kept working; ``--port`` elsewhere is a serial device)."""
+    import argparse as ap
+
+    p.add_argument("--view-host", "--host", dest="view_host", default="127.0.0.1", metavar="HOST",
+                   help="address the view listens on (default 127.0.0.1; anything else is reachable from the network)")
+    p.add_argument("--view-port", dest="view_port", type=port_int, default=0, metavar="N",
+                   help="the view's TCP port 0..65535 (default 0: any free port; a busy port is an error)")
+    p.add_argument("--port", dest="view_port", type=port_int, help=ap.SUPPRESS)
 
 
 def policy_planner(path: str, ps, scene, max_steps: int = 500):
@@ -87,8 +95,8 @@ def cmd_view(args) -> int:
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps) if args.scene is not None else None
     start = ps.check_q(args.start, "--start") if args.start is not None else None
-    if not 0 <= args.port <= 65535:
-        raise ArmtwinError(f"--port must be 0..65535 (0 = any free port); got {args.port}")
+    if not 0 <= args.view_port <= 65535:
+        raise ArmtwinError(f"--view-port must be 0..65535 (0 = any free port); got {args.view_port}")
     planner = goal = None
     tolerance = 0.0
     if args.policy:
@@ -96,7 +104,7 @@ def cmd_view(args) -> int:
         planner, goal, tolerance, scene = policy_planner(args.policy, ps, scene, args.max_steps)
     elif scene is None:
         scene = scene_from_args(argparse.Namespace(scene="default"), ps)
-    with TwinView(ps, scene, host=args.host, port=args.port) as view:
+    with TwinView(ps, scene, host=args.view_host, port=args.view_port) as view:
         if goal is not None:
             view.add_point("goal", goal, tolerance)
         controls = JointControls(view, q0=start, planner=planner, dt=args.dt)
