@@ -31,6 +31,31 @@ from .transitions import Table
 __all__ = ["MOTION_RESOLUTION", "build_table", "default_cache_dir", "table_key"]
 
 
+class FillBar:
+    """The fill's tqdm bar over the grid's states: a total and an ETA from the start, up until the
+    fill is done. The fill reports its PyBullet checks (at most one per state: the bounds decide
+    the rest without one), so the bar never reaches its end before the fill does, and the ETA is
+    an upper bound; :meth:`finish` completes it."""
+
+    def __init__(self, states: int, *, disable: bool = False):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=int(states), unit="state", desc=f"filling the table ({states} states)",
+                        file=sys.stderr, leave=False, disable=disable, dynamic_ncols=True)
+
+    def update(self, n: int) -> None:
+        total = self.bar.total or 0
+        room = total - 1 - self.bar.n            # the last state counts when the fill is done
+        if room > 0:
+            self.bar.update(max(0, min(int(n), room)))
+
+    def finish(self) -> None:
+        self.bar.update((self.bar.total or 0) - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int = 2,
                 motion_resolution: float = MOTION_RESOLUTION, motions: bool = True) -> Table:
     """The goal-independent :class:`Table` of ``grid`` for ``twin`` (scene and held object
@@ -63,10 +88,7 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
     bar = None
     show = (sys.stderr.isatty() and S >= 50_000) if progress is None else bool(progress)
     if show:
-        from tqdm import tqdm
-
-        bar = tqdm(unit="check", desc="twin checks", file=sys.stderr, leave=False,
-                   disable=not sys.stderr.isatty() and progress is None)
+        bar = FillBar(S, disable=not sys.stderr.isatty() and progress is None)
     try:
         symmetric = rotational_structure(twin)
         if symmetric:
@@ -75,6 +97,8 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
             result = fill_generic(twin, grid, states_q(grid), motions, motion_resolution, workers, bar)
         collides, motion_up, checks, n = result[:4]
         need = result[4] if len(result) > 4 else None     # the clearance each joint's motions needed
+        if bar is not None:
+            bar.finish()
     finally:
         if bar is not None:
             bar.close()
