@@ -31,7 +31,35 @@ def pytest_addoption(parser):
                      help="run tests marked 'hardware' (a real arm must be attached)")
 
 
+#: the slowest tests of other files (tens of seconds each on 2 cores), marked ``slow`` here in one
+#: place: ``pytest -m "not slow"`` leaves them out, CI runs them. ``file::test`` (every
+#: parametrisation); tests/test_layout.py checks that each still names a test.
+SLOW_TESTS = (
+    "test_cli_uncertainty.py::test_explain_counts_uncertain_path_states",
+    "test_cli_uncertainty.py::test_two_local_workers_write_the_serial_file",
+    "test_demo_defaults.py::test_the_default_demo_corrects_the_twin",
+    "test_demo.py::test_after_correction_every_target_is_hit_within_the_grid_resolution",
+    "test_demo.py::test_identified_lengths_are_within_2mm_of_the_true_ones",
+    "test_demo.py::test_report_and_files",
+    "test_demo.py::test_the_corrected_set_carries_the_identified_uncertainty",
+    "test_demo.py::test_demo_view_draws_the_twin_over_the_true_arm",
+    "test_workflows_pick_place.py::test_pick_place_in_the_twin_and_on_the_simulated_arm",
+    "test_workflows_calibration.py::test_explain_warns_when_zero_x_contradicts_the_poses",
+    "test_cli_cluster.py::test_train_with_samples_on_the_cluster_writes_the_serial_file",
+    "test_cli_cluster.py::test_one_large_fill_is_spread_over_the_cluster_in_slabs",
+    "test_rl_cluster.py::test_a_worker_killed_mid_fill_is_retried",
+    "test_rl_cluster.py::test_two_local_workers_give_the_serial_arrays",
+    "test_rl_uncertainty.py::test_a_fill_in_slabs_equals_the_whole_fill",
+    "test_rl_uncertainty.py::test_far_states_are_0_deep_ones_1_and_one_sigma_between",
+    "test_fill_generic.py::test_free_states_next_to_the_makeblock_block_keep_their_free_moves",   # 200 examples
+)
+
+
 def pytest_collection_modifyitems(config, items):
+    slow = pytest.mark.slow
+    for item in items:
+        if f"{item.path.name}::{getattr(item, 'originalname', item.name)}" in SLOW_TESTS:
+            item.add_marker(slow)
     if config.getoption("--hardware"):
         return
     skip = pytest.mark.skip(reason="needs a real arm: run with pytest --hardware")

@@ -221,3 +221,21 @@ def test_every_python_file_is_type_checked_exactly_once():
              and not any(part.startswith(".") for part in p.relative_to(ROOT).parts)}
     missing = sorted(str(p.relative_to(ROOT)) for p in every - set(checked))
     assert not missing, f"never type-checked: {missing}"
+
+
+def test_every_slow_entry_names_a_test():
+    """``tests/conftest.py``'s SLOW_TESTS (tests marked slow in one place) name existing tests."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    try:
+        from conftest import SLOW_TESTS
+    finally:
+        sys.path.pop(0)
+    missing = []
+    for entry in SLOW_TESTS:
+        file, name = entry.split("::")
+        defined = {n.name for n in ast.walk(_tree(ROOT / "tests" / file)) if isinstance(n, ast.FunctionDef)}
+        if name not in defined:
+            missing.append(entry)
+    assert not missing, f"SLOW_TESTS names tests that no longer exist: {missing}"
