@@ -91,7 +91,7 @@ def test_fk_on_many_joint_states_from_a_file_and_stdin(tmp_path, capsys, monkeyp
     Q = np.array([[1.06, 0.59, -0.88], [0.0, 0.0, 0.0], [0.1, 0.2, 0.3]])
     text = "q1,q2,q3\n" + "\n".join(" ".join(map(repr, q)) for q in Q) + "\n# a comment\n\n"
     (tmp_path / "q.csv").write_text(text)
-    assert main(["fk", "hebi-rrr", "--states", str(tmp_path / "q.csv")]) == 0
+    assert main(["fk", "hebi-rrr", str(tmp_path / "q.csv")]) == 0
     rows = capsys.readouterr().out.splitlines()
     assert rows[0] == "q1,q2,q3,x,y,z,twin_x,twin_y,twin_z,collides" and len(rows) == 4
     got = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
@@ -99,15 +99,15 @@ def test_fk_on_many_joint_states_from_a_file_and_stdin(tmp_path, capsys, monkeyp
     np.testing.assert_allclose(got[:, 3:6], ps.tcp(Q), atol=1e-9)
     np.testing.assert_allclose(got[:, 6:9], ps.tcp(Q), atol=1e-6)
     monkeypatch.setattr("sys.stdin", io.StringIO(text))
-    doc = _json(capsys, ["fk", "hebi-rrr", "--states", "-", "--json"])
+    doc = _json(capsys, ["fk", "hebi-rrr", "-", "--json"])
     assert doc["states"] == 3 and np.allclose(doc["tcp_symbolic_m"], got[:, 3:6], atol=1e-8)
     for bad, needle in (("1,2\n", "line 1 must be 3 numbers"), ("0,0,0\n0,x,0\n", "line 2: expected 3 numbers"),
                         ("0,0,9\n", "line 1: joint 3"), ("# nothing\n", "holds no joint state")):
         monkeypatch.setattr("sys.stdin", io.StringIO(bad))
-        assert main(["fk", "hebi-rrr", "--states", "-"]) == 2
+        assert main(["fk", "hebi-rrr", "-"]) == 2
         assert needle in capsys.readouterr().err
-    assert main(["fk", "hebi-rrr", "0", "0", "0", "--states", "-"]) == 2
-    assert "not both" in capsys.readouterr().err
+    assert main(["fk", "hebi-rrr", "--set", "l3=0.27", "0", "0", "0"]) == 0     # options before the values
+    assert "twin" in capsys.readouterr().out
 
 
 def test_one_name_per_meaning():

@@ -15,7 +15,6 @@ from .common import (
     add_json_arg,
     add_q_arg,
     check_output,
-    finite_float,
     fmt_vec,
     int_range,
     joint_state,
@@ -39,14 +38,13 @@ def register(sub) -> None:
 
     p = add_command(sub, "fk", cmd_fk, "TCP of joint states: symbolic model and twin side by side",
                     "Print the TCP position (m, base frame) of joint state Q1 Q2 Q3 from the symbolic model "
-                    "(docs/kinematics.md) and from the PyBullet twin. With --states, of many joint states at "
-                    "once: a CSV file or '-' for lines on stdin (one state per line, values separated by commas "
-                    "or spaces, an optional header line, '#' comments); prints a CSV q1,q2,q3,x,y,z,twin_x,"
-                    "twin_y,twin_z,collides.")
-    p.add_argument("q", nargs="*", type=finite_float, metavar="Q",
-                   help="joint values, one per joint, base to tip (rad, or m for a linear axis)")
-    p.add_argument("--states", metavar="FILE",
-                   help="many joint states: a CSV file, or '-' for lines on stdin (instead of Q ...)")
+                    "(docs/kinematics.md) and from the PyBullet twin. Given one FILE (or '-' for stdin) instead, "
+                    "of many joint states at once: one per line, values separated by commas or spaces, an "
+                    "optional header line, '#' comments; it prints a CSV q1,q2,q3,x,y,z,twin_x,twin_y,twin_z,"
+                    "collides (collides: the robot's own links, no scene).")
+    p.add_argument("q", nargs="+", metavar="Q",
+                   help="joint values, one per joint, base to tip (rad, or m for a linear axis); or one FILE or "
+                   "'-' of many joint states")
     add_json_arg(p)
 
     p = add_command(sub, "check", cmd_check, "collision self-test of the twin",
@@ -94,14 +92,13 @@ def cmd_fk(args) -> int:
     from armtwin.twin import Twin
 
     ps = robot_from_args(args)
-    if args.states is not None:
-        if args.q:
-            raise ArmtwinError("fk takes joint values Q ... or --states FILE, not both")
-        return _fk_many(args, ps)
-    if not args.q:
-        raise ArmtwinError(f"fk needs a joint state: {ps.family.n_joints} values Q ... (base to tip), or "
-                           "--states FILE for many")
-    q = ps.check_q(args.q)
+    values = _numbers(args.q)
+    if values is None:
+        if len(args.q) != 1:
+            raise ArmtwinError(f"fk takes {ps.family.n_joints} joint values Q ... or one file (or '-') of joint "
+                               f"states; got {' '.join(args.q)[:80]!r}")
+        return _fk_many(args, ps, args.q[0])
+    q = ps.check_q(values)
     sym = ps.tcp(q)
     with Twin(ps, None) as twin:
         bullet = twin.tcp(q)
@@ -118,7 +115,7 @@ def cmd_fk(args) -> int:
     return 0
 
 
-#: the most joint states ``fk --states`` reads (one twin query each)
+#: the most joint states ``fk ROBOT FILE`` reads (one twin query each)
 MAX_FK_STATES = 10_000_000
 
 
@@ -157,11 +154,19 @@ def read_states(source: str, ps) -> np.ndarray:
     return np.vstack(rows)
 
 
-def _fk_many(args, ps) -> int:
-    """``fk --states``: every state's TCP from the model and the twin, as CSV (or JSON)."""
+def _numbers(texts: list[str]) -> list[float] | None:
+    """``texts`` as numbers (non-finite ones included: check_q names them), or None if one is not."""
+    try:
+        return [float(t) for t in texts]
+    except ValueError:
+        return None
+
+
+def _fk_many(args, ps, source: str) -> int:
+    """``fk ROBOT FILE``: every state's TCP from the model and the twin, as CSV (or JSON)."""
     from armtwin.twin import Twin
 
-    Q = read_states(args.states, ps)
+    Q = read_states(source, ps)
     sym = ps.tcp(Q)
     with Twin(ps, None) as twin:
         collides, bullet = twin.check_batch(Q)
