@@ -34,6 +34,11 @@ SKIP = {
     "apt-get install -y liburdfdom-tools chromium g++ python3-venv": INSTALL,
     "pip install -e '.[test]' --config-settings editable_mode=compat": INSTALL,
     "pytest": "the whole test suite (this test is part of it)",
+    "python examples/twin_from_python.py --robot makeblock-rrp": "runs from the repository root (tests/test_examples.py "
+                                                                 "runs it)",
+    "pip install stable-baselines3": INSTALL,
+    "python examples/sb3_reach.py": "trains for minutes with stable-baselines3 (tests/test_examples.py runs it on a "
+                                    "tiny budget)",
     'pytest -m "not slow"': "the test suite again (this test is part of it)",
     "basedpyright": "the type check that CI runs right before this suite (.ci/run)",
     "armtwin view hebi-rrr --policy reach.npz": BROWSER,
