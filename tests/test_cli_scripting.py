@@ -190,3 +190,39 @@ def test_rehome_on_the_emulated_board(zero, capsys):
     np.testing.assert_allclose(doc["final_q"], ps.home, atol=0.011)
     assert np.allclose(angles, 0.0, atol=0.6)
     assert bool(moves) is not zero                               # --zero moves nothing
+
+
+def test_execute_json_reports_the_fault_that_stopped_the_arm(tmp_path, capsys):
+    """A board that falls silent mid-path: one JSON object (ok false, the fault's kind, the last
+    feedback) on stdout, then the one-line error, exit 2."""
+    import threading
+    import time
+
+    from armtwin.bridge import FirmwareEmulator
+
+    ps = load_robot("makeblock-rrp")
+    np.savez(tmp_path / "path.npz", path_q=np.array([ps.home, [0.6, 0.9, -0.02]]), robot="makeblock-rrp")
+    emu = FirmwareEmulator(watchdog_ms=500).start()
+    done = threading.Event()
+
+    def silence_after_some_moves():
+        while not done.is_set():
+            if sum(getattr(c, "verb", None) == "MOVE" for c in list(emu.received)) >= 20:
+                emu.silent = True
+                return
+            time.sleep(0.01)
+
+    watcher = threading.Thread(target=silence_after_some_moves, daemon=True)
+    watcher.start()
+    try:
+        code = main(["execute", str(tmp_path / "path.npz"), "--backend", "makeblock", "--port", emu.port,
+                     "--scene", "none", "--json"])
+    finally:
+        done.set()
+        watcher.join()
+        emu.stop()
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert code == 2 and err.startswith("armtwin: error: ") and len(err.splitlines()) == 1
+    assert doc["command"] == "execute" and doc["ok"] is False and doc["fault"] in ("timeout", "stale", "frozen")
+    assert doc["fault"] in err and len(doc["final_q"]) == 3 and doc["faults"]
