@@ -225,13 +225,10 @@ def test_every_python_file_is_type_checked_exactly_once():
 
 def test_every_slow_entry_names_a_test():
     """``tests/conftest.py``'s SLOW_TESTS (tests marked slow in one place) name existing tests."""
-    import sys
-
-    sys.path.insert(0, str(ROOT / "tests"))
-    try:
-        from conftest import SLOW_TESTS
-    finally:
-        sys.path.pop(0)
+    tree = _tree(ROOT / "tests" / "conftest.py")
+    [SLOW_TESTS] = [ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+                    and any(isinstance(t, ast.Name) and t.id == "SLOW_TESTS" for t in n.targets)]
+    assert SLOW_TESTS
     missing = []
     for entry in SLOW_TESTS:
         file, name = entry.split("::")

@@ -98,6 +98,9 @@ def cmd_fk(args) -> int:
             raise ArmtwinError(f"fk takes {ps.family.n_joints} joint values Q ... or one file (or '-') of joint "
                                f"states; got {' '.join(args.q)[:80]!r}")
         return _fk_many(args, ps, args.q[0])
+    for text, v in zip(args.q, values):
+        if not np.isfinite(v):
+            raise ArmtwinError(f"argument Q: expected a finite number; got {text!r}")
     q = ps.check_q(values)
     sym = ps.tcp(q)
     with Twin(ps, None) as twin:

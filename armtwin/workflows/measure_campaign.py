@@ -107,7 +107,7 @@ def run_campaign(backend, twin, poses, out_csv, *, tcp_source, manual: bool = Fa
         try:
             return _campaign(out, backend, twin, poses, out_csv, tcp_source, manual, settle_tol, on_row, log, table,
                              planner, dwell_s)
-        except BaseException:
+        except Exception:       # an error (not Ctrl-C: an interrupted run keeps its file as it is)
             if fresh and out.done == 0:        # a failed first run leaves no header-only file behind
                 with contextlib.suppress(OSError):
                     os.unlink(out_csv)
