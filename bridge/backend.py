@@ -84,7 +84,7 @@ class BaseBackend:
         return None
 
     @property
-    def speed(self) -> "np.ndarray | None":
+    def joint_speed(self) -> "np.ndarray | None":
         """How fast the device moves each model joint at most (rad/s, or m/s for a prismatic
         joint); None: at least as fast as the safety layer's ramp (the velocity limits). The
         safety layer budgets a motion's time from the slower of the two, per joint."""

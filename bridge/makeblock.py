@@ -205,7 +205,7 @@ class MakeblockBackend(BaseBackend):
         return np.radians(1.0) * np.abs(np.asarray(self.mapping.scale, dtype=float))
 
     @property
-    def speed(self) -> np.ndarray:
+    def joint_speed(self) -> np.ndarray:
         """The slowest MOVE speed of each servo (``speed_rpm``, else the rpm of the velocity
         limits) through the mapping (model units per second): a lead-screw axis is slow."""
         rpm = self.speed_rpm if self.speed_rpm is not None else min(self.ramp_rpm, MAX_SERVO_RPM)

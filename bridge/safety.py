@@ -271,9 +271,9 @@ class SafeArm:
     def motion_seconds(self, start, waypoints) -> float:
         """How long the arm takes from ``start`` through ``waypoints``: per segment, the slowest
         joint at the slower of the ramp (``max_step`` per cycle) and the device's own speed
-        (``backend.speed``, e.g. a Makeblock lead-screw axis)."""
+        (``backend.joint_speed``, e.g. a Makeblock lead-screw axis)."""
         speed = self.max_step / self.period
-        device = getattr(self.backend, "speed", None)
+        device = getattr(self.backend, "joint_speed", None)
         if device is not None:
             speed = np.minimum(speed, np.broadcast_to(np.abs(np.asarray(device, dtype=float)), speed.shape))
         pts = np.vstack([np.asarray(start, dtype=float).reshape(1, -1), np.asarray(waypoints, dtype=float)])

@@ -24,12 +24,12 @@ PATH = np.array([[0.0, 0.0, 0.0], [-0.2262, 0.997, -0.0075]])
 
 
 class _SlowSim(SimBackend):
-    """The simulated arm, declaring a device speed per joint (``speed``)."""
+    """The simulated arm, declaring a device speed per joint (``joint_speed``)."""
 
     device_speed: "np.ndarray | None" = None
 
     @property
-    def speed(self):
+    def joint_speed(self):
         return self.device_speed
 
 
@@ -53,11 +53,11 @@ def test_the_budget_counts_from_the_arm_at_the_slower_of_ramp_and_device(robot, 
 
 def test_the_makeblock_speed_is_its_servos_rpm_through_the_lead_screw():
     ramp = MakeblockBackend(MB, "/dev/null")
-    assert ramp.speed[2] == pytest.approx(MB.velocity[2])    # the fastest joint sets the MOVE rpm
-    assert np.all(ramp.speed[:2] >= MB.velocity[:2])
+    assert ramp.joint_speed[2] == pytest.approx(MB.velocity[2])    # the fastest joint sets the MOVE rpm
+    assert np.all(ramp.joint_speed[:2] >= MB.velocity[:2])
     slow = MakeblockBackend(MB, "/dev/null", speed_rpm=5.0)
-    assert slow.speed == pytest.approx(5.0 * 2 * np.pi / 60 * np.abs(MB.mapping_scale))
-    assert slow.speed[2] < MB.velocity[2] / 5            # 0.67 mm/s: the budget must wait for it
+    assert slow.joint_speed == pytest.approx(5.0 * 2 * np.pi / 60 * np.abs(MB.mapping_scale))
+    assert slow.joint_speed[2] < MB.velocity[2] / 5            # 0.67 mm/s: the budget must wait for it
 
 
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
