@@ -348,8 +348,7 @@ def cmd_mirror(args) -> int:
     if status is not None and sys.stderr.isatty():
         sys.stderr.write("\n")
     if args.json:
-        print_json(json_report("mirror", ps, backend=args.backend, outputs=stream_outputs(args), **s,
-                               collisions=stats.collisions, collision_onsets=len(stats.collision_onsets)))
+        print_json(json_report("mirror", ps, backend=args.backend, outputs=stream_outputs(args), **s))
         return 0
     print(f"mirrored {s['samples']} samples in {s['duration_s']:.2f} s ({s['rate_hz']:.1f} Hz); "
           f"invalid {s['invalid']}, overruns {s['overruns']}, log drops {s['dropped']}; "
