@@ -296,7 +296,7 @@ class SafeArm:
         tol = self.settle_floor(_per_joint(settle_tol, 3, "settle_tol"))
         clock, sleep = self.backend.clock, self.backend.sleep
         t_start = clock()
-        i, settled = 0, 0
+        i, settled, cycles = 0, 0, 0
         self._deadline = None          # a motion starts from fresh feedback, whatever came before
         self._moving = True
         try:
@@ -305,7 +305,9 @@ class SafeArm:
                 timeout_s = self.motion_budget(state.q, waypoints)
             while True:
                 t0 = clock()
-                if t0 - t_start > timeout_s:
+                # the budget in time (the device moves in real time) and in cycles (the ramp moves
+                # max_step per cycle: a loaded machine's slower cycles must not eat the budget)
+                if t0 - t_start > timeout_s and cycles * self.period > timeout_s:
                     err = np.abs(state.q - waypoints[-1])
                     self._fault("settle", f"did not reach {self._joints_text(waypoints[-1])} within "
                                           f"{timeout_s:.1f} s (error {self._joints_text(err)}, tolerance "
@@ -324,6 +326,7 @@ class SafeArm:
                         return state
                 else:
                     settled = 0
+                cycles += 1
                 sleep(self.period - (clock() - t0))
         except BridgeFault:
             raise
