@@ -36,7 +36,7 @@ SKIP = {
     "pytest": "the whole test suite (this test is part of it)",
     "python examples/twin_from_python.py --robot makeblock-rrp": "runs from the repository root (tests/test_examples.py "
                                                                  "runs it)",
-    "pip install stable-baselines3": INSTALL,
+    "pip install 'armtwin[rl]'": INSTALL,
     "python examples/sb3_reach.py": "trains for minutes with stable-baselines3 (tests/test_examples.py runs it on a "
                                     "tiny budget)",
     'pytest -m "not slow"': "the test suite again (this test is part of it)",
