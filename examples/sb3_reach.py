@@ -23,13 +23,17 @@ The script trains on ``--steps`` environment steps (one torch thread), then runs
 policy greedily on ``--episodes`` seeded episodes (seeds 10000 + i, solvable starts) next to the
 exact planner on the same episodes, and prints the success rate and the mean steps to the goal.
 
-Measured by benchmarks/bench_gym.py with these settings (2 shared cores, stable-baselines3 2.9.2,
-torch 2.13 CPU; 16 bins, default goals, 100k steps, 200 episodes from all free starts; success
-as a fraction of the planner's): PPO 0.85, 0.80, 0.80 on makeblock-rrp and 0, 0, 0.96 on
-hebi-rrr for training seeds 0, 1, 2; DQN 0.57, 0.82, 0.52 on makeblock-rrp.
+Measured with this script (100k steps, 16 bins, default goals, 200 seeded episodes from solvable
+starts; stable-baselines3 2.9.2, torch 2.13 CPU, one torch thread, 2 busy shared cores; success
+as a fraction of the episodes, the planner reaches the goal in all of them):
 
-The outcome depends on the training seed at this budget (hebi-rrr's seed 0 parks next to the
-obstacle); more steps (``--steps 200000``) or another seed help. ``--save FILE.zip`` keeps the
+    robot          algo  seed 0  seed 1  seed 2  mean steps to the goal (planner 8.8 / 14.1)
+    makeblock-rrp  ppo   0.93    0.87    0.82    11.5, 11.4, 12.3
+    hebi-rrr       ppo   0.84    0.00    0.06    14.0, -, 7.8
+    makeblock-rrp  dqn   0.82    0.91    0.95    8.7, 9.1, 9.5
+
+The outcome depends on the training seed at this budget (hebi-rrr's seeds 1 and 2 rarely
+reach the goal): try more steps (``--steps 200000``) or another seed. ``--save FILE.zip`` keeps the
 model (``stable_baselines3.PPO.load(FILE)``).
 """
 
