@@ -5,7 +5,12 @@ drives the task through the safety layer and returns the report
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from armtwin.rl import Grid
 
 
 def add_gripper_arg(p) -> None:
@@ -15,16 +20,18 @@ def add_gripper_arg(p) -> None:
 
 
 def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, view=None,
-               command: str = "pick-place", backend=None) -> dict:
+               command: str = "pick-place", bins: "int | tuple | Grid" = 24, backend=None) -> dict:
     """Open the backend of ``args`` and its gripper, drive ``path_q`` with the gripper ``events``
-    through the safety layer (every cycle on the stream of ``args``' outputs, live server and
-    ``view``, when any); the report of :func:`~armtwin.workflows.pick_place.run_task` plus the
-    backend's name (and, on the simulated arm, where the object ended up). ``backend``: one opened
-    (and checked) already, else one from ``args``."""
+    from where the arm stands (joined by :func:`armtwin.workflows.travel.path_from`, on a table of
+    ``bins`` per joint when a straight segment is not proven free) through the safety layer (every
+    cycle on the stream of ``args``' outputs, live server and ``view``, when any); the report of
+    :func:`~armtwin.workflows.pick_place.run_task` plus the backend's name (and, on the simulated
+    arm, where the object ended up). ``backend``: one opened (and checked) already, else one from
+    ``args``."""
     from armtwin.bridge import SafeArm, SimGripper, open_gripper
     from armtwin.twin import Twin
     from armtwin.workflows.pick_place import run_task, split_at_events
-    from armtwin.workflows.travel import settle_tolerance
+    from armtwin.workflows.travel import arm_q, path_from, settle_tolerance
 
     from .hil import backend_from_args, stream_feed, stream_outputs
 
@@ -41,9 +48,13 @@ def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place
             feed = stream_feed(args, ps, scene, backend, command, view) if streaming else None
             on_sample = None if feed is None else feed.on_state
             arm = SafeArm(backend, twin)
+            path_q, lead = path_from(twin, arm_q(arm), path_q, bins=bins,
+                                     cache_dir=False if getattr(args, "no_cache", False) else None)
+            events = [(i + lead, action) for i, action in events]
             report = run_task(arm, gripper, split_at_events(path_q, events), held_radius=held_radius, pick=pick,
                               place=place, measure_tcp=backend.true_tcp if sim else None,
                               settle_tol=settle_tolerance(ps, 0.0005), on_sample=on_sample)
+            report["lead_in_points"] = lead
             if isinstance(gripper, SimGripper) and pick is not None:
                 report["object_final_m"] = [float(v) for v in np.asarray(gripper.object_positions()[0])]
         finally:
