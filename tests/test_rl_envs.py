@@ -195,7 +195,7 @@ def test_reach_reset_options_are_honoured():
     collides = int(np.flatnonzero(base.table.collides)[0])
     for options, match in (({"start": collides}, "collides"), ({"begin": 0}, "unknown reset option 'begin'"),
                            ({"start": base.n_states}, "outside"), ({"start": [0.0, 9.0, 0.0]}, "outside"),
-                           ({"goal": (2.0, 0.0, 0.0)}, "out of reach"), ({"goal": (1, 2)}, "three finite")):
+                           ({"goal": (2.0, 0.0, 0.2)}, "out of reach"), ({"goal": (1, 2)}, "three finite")):
         with pytest.raises(ArmtwinError, match=match):
             env.reset(options=options)
     assert np.allclose(base.goal, new_goal)           # a rejected goal changes nothing
