@@ -83,6 +83,13 @@ class BaseBackend:
     def resolution(self) -> "np.ndarray | None":
         return None
 
+    @property
+    def joint_speed(self) -> "np.ndarray | None":
+        """How fast the device moves each model joint at most (rad/s, or m/s for a prismatic
+        joint); None: at least as fast as the safety layer's ramp (the velocity limits). The
+        safety layer budgets a motion's time from the slower of the two, per joint."""
+        return None
+
     def clock(self) -> float:
         return time.monotonic()
 

@@ -20,13 +20,14 @@ def add_gripper_arg(p) -> None:
 
 
 def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place=None, view=None,
-               command: str = "pick-place", bins: "int | tuple | Grid" = 24) -> dict:
+               command: str = "pick-place", bins: "int | tuple | Grid" = 24, backend=None) -> dict:
     """Open the backend of ``args`` and its gripper, drive ``path_q`` with the gripper ``events``
     from where the arm stands (joined by :func:`armtwin.workflows.travel.path_from`, on a table of
     ``bins`` per joint when a straight segment is not proven free) through the safety layer (every
     cycle on the stream of ``args``' outputs, live server and ``view``, when any); the report of
     :func:`~armtwin.workflows.pick_place.run_task` plus the backend's name (and, on the simulated
-    arm, where the object ended up)."""
+    arm, where the object ended up). ``backend``: one opened (and checked) already, else one from
+    ``args``."""
     from armtwin.bridge import SafeArm, SimGripper, open_gripper
     from armtwin.twin import Twin
     from armtwin.workflows.pick_place import run_task, split_at_events
@@ -34,7 +35,8 @@ def run_on_arm(args, ps, scene, path_q, events, *, held_radius, pick=None, place
 
     from .hil import backend_from_args, stream_feed, stream_outputs
 
-    backend = backend_from_args(args, ps, scene)
+    if backend is None:
+        backend = backend_from_args(args, ps, scene)
     sim = args.backend == "sim"
     streaming = bool(stream_outputs(args)) or getattr(args, "foxglove", None) is not None or view is not None
     feed = None
