@@ -91,7 +91,7 @@ def test_after_identification_a_target_out_of_reach_is_the_error(make_twin):
 
 
 @pytest.mark.parametrize("robot, overrides, pair", [
-    ("hebi-rrr", [], ("ground", "link3")),                      # the rotational fill (the ground turns with the arm)
+    ("hebi-rrr", [], ("ground", "tcp")),                        # the rotational fill (the ground turns with the arm)
     ("makeblock-rrp", ["l4=-0.0268"], ("link2", "tcp")),        # the generic fill: the gripper inside link 2 at home
 ])
 def test_a_twin_with_unchecked_pairs_fills_its_own_verdicts(robot, overrides, pair, make_twin):
