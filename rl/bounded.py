@@ -19,7 +19,7 @@ import numpy as np
 
 from armtwin.twin.clearance import Clearance
 from armtwin.twin.distance import ABOVE, BELOW, Solids
-from armtwin.twin.geometry import POSE_TOL, Body, check_margins, scene_bodies
+from armtwin.twin.geometry import POSE_TOL, Body, scene_bodies
 from armtwin.twin.pool import collides_parallel
 
 from .derive import axis_values, states_q
@@ -44,7 +44,6 @@ class BoundedClearance:
         self.tight = float(tight)
         self.clear = Clearance(twin)
         bodies = scene_bodies(twin, ground=True)
-        check_margins(twin, model, bodies)          # the bounds model PyBullet's rounding
         self.pairs = PairField(model, self.clear, bodies)
         self.queries = 0
 
@@ -123,7 +122,6 @@ def grid_states(twin, model, grid, dmax: float, workers: int = 1, bar=None):
     plane_q[:, 0] = q1_ref
     clear = Clearance(twin)
     bodies = scene_bodies(twin, ground=True)
-    check_margins(twin, model, bodies)
     # the queries that turn with the arm, bounded per plane state; the others through the field
     turns = []
     for k, ((_, _, la, lb, _), name) in enumerate(zip(clear.queries, clear.names)):
@@ -142,7 +140,7 @@ def grid_states(twin, model, grid, dmax: float, workers: int = 1, bar=None):
                   if name == "self" and -1 in (la, lb)}
     for n, B in enumerate(model.base):
         lo, hi = _aabb(B)
-        fixed.append(Body(f"base solid {n}", -1, B, (lo, hi), np.inf))
+        fixed.append(Body(f"base solid {n}", -1, B, (lo, hi), np.inf, bool(model.base_exact[n])))
         solids_for.append(np.array([k for k in arm if int(model.solid_link[k]) in base_links], dtype=int))
     field = ObstacleField(model, fixed, solids_for=solids_for)
     cells = field.cells(plane_q, q1_abs - q1_ref, dmax + SLACK, [0.0, dmax],

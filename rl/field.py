@@ -79,8 +79,8 @@ def _prune_shapes(body, pivot) -> list:
             return [ring(c[0], c[1], c[2], c[2], h[0], sphere=True)]
         if S.kind == "cylinder" and upright:
             return [ring(c[0], c[1], c[2] - h[2], c[2] + h[2], h[0])]
-        if S.kind == "box" and upright:      # footprint split into near-squares, a disk about each
-            n = np.maximum(1, np.round(h[:2] / h[:2].min())).astype(int)
+        if S.kind == "box" and upright:      # footprint split into near-squares (at most 4 a side), a disk about each
+            n = np.minimum(np.maximum(1, np.round(h[:2] / h[:2].min())), 4).astype(int)
             sub = h[:2] / n
             out = []
             for i in range(n[0]):
@@ -107,11 +107,12 @@ class ObstacleField:
                            for o in range(len(bodies))]
         self.pivot = np.array([model.point[0][0], model.point[0][1], 0.0])
         self.shapes = [_prune_shapes(b, self.pivot) for b in bodies]
-        # a mesh is bounded below by its axis-aligned box and never above
+        # a mesh is bounded below by its axis-aligned box and never above (a thin primitive below
+        # by the solid containing PyBullet's shape, :func:`armtwin.twin.rounding.pybullet_half`)
         self.targets = [b.solid if b.solid is not None else
                         solids("box", (b.aabb[0] + b.aabb[1]) / 2, np.eye(3), (b.aabb[1] - b.aabb[0]) / 2)
                         for b in bodies]
-        self.exact = [b.solid is not None for b in bodies]
+        self.exact = [b.solid is not None and bool(b.exact) for b in bodies]
         self.base = np.array([b.base_distance for b in bodies], dtype=float)
 
     def cells(self, plane_q, angles, margin: float, thresholds, keep=None) -> Cells:
@@ -166,7 +167,7 @@ class ObstacleField:
                                rotate_z_frames(rot[pk, k][:, None], angles[ik])[:, 0], model.solid_half[k],
                                COLLISION_MARGIN)
                     lo, up = bounds(*in_frame_of(A, self.targets[o]), thresholds=thresholds)
-                    if not self.exact[o]:
+                    if not (self.exact[o] and model.solid_exact[k]):
                         up = np.full(len(pk), np.inf)
                     rows = index[pk * nb + ik]
                     if held_lower is not None and held_upper is not None and k == K - 1:

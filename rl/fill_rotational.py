@@ -30,7 +30,7 @@ import numpy as np
 
 from armtwin.twin.clearance import Clearance
 from armtwin.twin.distance import ABOVE, BELOW
-from armtwin.twin.geometry import ArmModel, check_margins, scene_bodies
+from armtwin.twin.geometry import ArmModel, scene_bodies
 from armtwin.twin.pool import collides_parallel
 
 from .field import Cells, ObstacleField, _row_min
@@ -94,7 +94,6 @@ class _Plane:
         self.twin = plane_twin
         self.clear = Clearance(plane_twin)
         bodies = scene_bodies(plane_twin, ground=True)
-        check_margins(plane_twin, model, bodies)
         self.pairs = PairField(model, self.clear, bodies)
         self.queries = 0
 
@@ -143,7 +142,6 @@ def fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
     plane_q[:, 0] = q1_ref
     model = ArmModel(twin)                           # its reference is the home pose: q1 = q1_ref
     bodies = scene_bodies(twin)
-    check_margins(twin, model, bodies)
     field = ObstacleField(model, bodies)
     band = _Band(twin, [b.name for b in bodies])
     plane_twin = twin.spec().ground_only().build()

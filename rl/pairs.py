@@ -40,7 +40,7 @@ class PairField:
         of_link: dict[int, list] = {}
         for k in arm:
             of_link.setdefault(int(model.solid_link[k]), []).append(("arm", k))
-        of_link[-1] = [("base", b) for b in model.base]
+        of_link[-1] = [("base", (b, ex)) for b, ex in zip(model.base, model.base_exact)]
         self.queries = []
         for (_, _, la, lb, skip), name in zip(clear.queries, clear.names):
             if name == "self":
@@ -94,21 +94,22 @@ class PairField:
         return _row_min(L), _row_min(U), L, U
 
     def _pairs(self, pos, rot):
-        """Per query its pairs: (query, A, B, B fixed, B exact, base distance) — A None for the
-        base's own exact distance to a body."""
+        """Per query its pairs: (query, A, B, B fixed, the pair's upper bounds hold, base distance)
+        — A None for the base's own exact distance to a body."""
         model = self.model
 
         def moving(k):
             return solids(model.kinds[k], pos[:, k], rot[:, k], model.solid_half[k], COLLISION_MARGIN)
 
+        ex = model.solid_exact
         for col, q in enumerate(self.queries):
             if q[0] == "self":
                 for x, y in q[1]:
                     if x[0] == "arm" and y[0] == "arm":
-                        yield col, moving(x[1]), moving(y[1]), False, True, None
+                        yield col, moving(x[1]), moving(y[1]), False, bool(ex[x[1]] and ex[y[1]]), None
                     else:
                         mov, fix = (x, y) if x[0] == "arm" else (y, x)
-                        yield col, moving(mov[1]), fix[1], True, True, None
+                        yield col, moving(mov[1]), fix[1][0], True, bool(ex[mov[1]] and fix[1][1]), None
             elif q[0] == "held":
                 B, exact = _target(q[1])
                 yield col, moving(len(model.kinds) - 1), B, True, exact, None
@@ -116,7 +117,7 @@ class PairField:
                 _, body, mine, with_base = q
                 B, exact = _target(body)
                 for _, k in mine:
-                    yield col, moving(k), B, True, exact, None
+                    yield col, moving(k), B, True, bool(exact and ex[k]), None
                 if with_base:
                     yield col, None, None, True, True, body.base_distance
 
@@ -146,6 +147,7 @@ class PairField:
                     up[near] = u
             return lo, up
 
+        ex = model.solid_exact
         for col, q in enumerate(self.queries):
             if only is not None and col not in only:
                 continue
@@ -153,17 +155,17 @@ class PairField:
                 todo = []
                 for x, y in q[1]:
                     if x[0] == "arm" and y[0] == "arm":
-                        todo.append((moving(x[1]), moving(y[1]), False, True))
+                        todo.append((moving(x[1]), moving(y[1]), False, bool(ex[x[1]] and ex[y[1]])))
                     else:
                         mov, fix = (x, y) if x[0] == "arm" else (y, x)
-                        todo.append((moving(mov[1]), fix[1], True, True))
+                        todo.append((moving(mov[1]), fix[1][0], True, bool(ex[mov[1]] and fix[1][1])))
             elif q[0] == "held":
                 B, exact = _target(q[1])
                 todo = [(moving(len(model.kinds) - 1), B, True, exact)]
             else:
                 _, body, mine, with_base = q
                 B, exact = _target(body)
-                todo = [(moving(k), B, True, exact) for _, k in mine]
+                todo = [(moving(k), B, True, bool(exact and ex[k])) for _, k in mine]
                 if with_base:
                     lower[:, col] = body.base_distance
                     upper[:, col] = body.base_distance
@@ -184,8 +186,9 @@ def _gap(A, B, fixed: bool) -> np.ndarray:
 
 
 def _target(body):
-    """A body as a solid (a mesh as its axis-aligned box, bounding it from below only)."""
+    """A body as a solid and whether its upper bounds hold (a mesh as its axis-aligned box,
+    bounding it from below only; a thin primitive by the solid containing PyBullet's shape)."""
     if body.solid is not None:
-        return body.solid, True
+        return body.solid, bool(body.exact)
     lo, hi = body.aabb
     return solids("box", (lo + hi) / 2, np.eye(3), (hi - lo) / 2), False

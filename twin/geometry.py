@@ -17,7 +17,8 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 from ._bullet import pb
-from .distance import Solids, signed_distance, solids
+from .distance import Solids, solids
+from .rounding import PROBE_ABOVE, PROBE_BELOW, Prober, Solid, pybullet_half
 from .scene import GROUND_NAME
 
 
@@ -52,8 +53,6 @@ COLLISION_MARGIN = 1e-3
 _KINDS = {pb.GEOM_BOX: "box", pb.GEOM_CYLINDER: "cylinder", pb.GEOM_SPHERE: "sphere"}
 #: m: the kinematic model's link positions agree with PyBullet's to this (checked on build)
 POSE_TOL = 1e-6
-
-
 def solid_half(kind: str, dims) -> np.ndarray:
     """PyBullet's shape dimensions -> half extents: box (a, b, c); cylinder (r, r, half length);
     sphere (r, r, r)."""
@@ -126,41 +125,57 @@ class ArmModel:
 
     def _solids(self, twin) -> None:
         c, rid = twin.client, twin.robot_id
-        kinds, pos, rot, half, link, joint = [], [], [], [], [], []
-        for i, j in zip(self.links, self.link_joint):
-            st = pb.getLinkState(rid, i, computeForwardKinematics=1, physicsClientId=c)
-            for e in pb.getCollisionShapeData(rid, i, physicsClientId=c):
+        kinds, pos, rot, half, link, joint, exact = [], [], [], [], [], [], []
+        with Prober(c) as prober:
+            for i, j in zip(self.links, self.link_joint):
+                st = pb.getLinkState(rid, i, computeForwardKinematics=1, physicsClientId=c)
+                mine = []
+                for e in pb.getCollisionShapeData(rid, i, physicsClientId=c):
+                    if e[2] not in _KINDS:
+                        raise ArmtwinError(f"link {twin.link_name[i]} has a mesh or capsule collision shape; the "
+                                           "table builder expects primitives (boxes, cylinders, spheres)")
+                    p, o = pb.multiplyTransforms(st[0], st[1], e[5], e[6])
+                    kind = _KINDS[e[2]]
+                    h, ex = pybullet_half(kind, solid_half(kind, e[3]), COLLISION_MARGIN)
+                    mine.append(Solid(kind, np.asarray(p, dtype=float), quat_to_R(np.asarray(o)), h, ex))
+                for m in prober.fit(mine, rid, i, f"link {twin.link_name[i]}", COLLISION_MARGIN):
+                    kinds.append(m.kind)
+                    pos.append(m.pos)
+                    rot.append(m.R)
+                    half.append(m.half)
+                    exact.append(m.exact)
+                    link.append(i)
+                    joint.append(j)
+            base_pos, base_orn = pb.getBasePositionAndOrientation(rid, physicsClientId=c)
+            mine = []
+            for e in pb.getCollisionShapeData(rid, -1, physicsClientId=c):
                 if e[2] not in _KINDS:
-                    raise ArmtwinError(f"link {twin.link_name[i]} has a mesh or capsule collision shape; the "
-                                       "table builder expects primitives (boxes, cylinders, spheres)")
-                p, o = pb.multiplyTransforms(st[0], st[1], e[5], e[6])
-                kinds.append(_KINDS[e[2]])
-                pos.append(p)
-                rot.append(quat_to_R(np.asarray(o)))
-                half.append(solid_half(kinds[-1], e[3]))
-                link.append(i)
-                joint.append(j)
-        base_pos, base_orn = pb.getBasePositionAndOrientation(rid, physicsClientId=c)
-        self.base = []                      # the fixed base link's solids, one Solids each
-        for e in pb.getCollisionShapeData(rid, -1, physicsClientId=c):
-            if e[2] not in _KINDS:
-                raise ArmtwinError("the base link has a mesh or capsule collision shape; the table builder "
-                                   "expects primitives (boxes, cylinders, spheres)")
-            p, o = pb.multiplyTransforms(base_pos, base_orn, e[5], e[6])
-            self.base.append(solids(_KINDS[e[2]], p, quat_to_R(np.asarray(o)), solid_half(_KINDS[e[2]], e[3]),
-                                    COLLISION_MARGIN))
+                    raise ArmtwinError("the base link has a mesh or capsule collision shape; the table builder "
+                                       "expects primitives (boxes, cylinders, spheres)")
+                p, o = pb.multiplyTransforms(base_pos, base_orn, e[5], e[6])
+                kind = _KINDS[e[2]]
+                h, ex = pybullet_half(kind, solid_half(kind, e[3]), COLLISION_MARGIN)
+                mine.append(Solid(kind, np.asarray(p, dtype=float), quat_to_R(np.asarray(o)), h, ex))
+            fitted = prober.fit(mine, rid, -1, "the base link", COLLISION_MARGIN)
+        #: the fixed base link's solids, one Solids each, and whether each is PyBullet's own shape
+        self.base = [solids(m.kind, m.pos, m.R, m.half, COLLISION_MARGIN) for m in fitted]
+        self.base_exact = [m.exact for m in fitted]
         if twin.held_radius is not None:
             st = pb.getLinkState(rid, twin.tcp_index, computeForwardKinematics=1, physicsClientId=c)
             kinds.append("sphere")
             pos.append(st[4])
             rot.append(np.eye(3))
             half.append(np.full(3, twin.held_radius))
+            exact.append(True)
             link.append(twin.tcp_index)
             joint.append(self.joint_of("tcp"))
         self.kinds = kinds
         self.held = twin.held_radius is not None      # the last solid is the held object
         self.solid_pos, self.solid_rot = np.array(pos, dtype=float).reshape(-1, 3), np.array(rot).reshape(-1, 3, 3)
         self.solid_half, self.solid_link = np.array(half).reshape(-1, 3), np.array(link, dtype=int)
+        #: (K,) bool: the solid's model is PyBullet's own shape (else it only bounds it from below:
+        #: :func:`pybullet_half`), so its upper bounds hold
+        self.solid_exact = np.array(exact, dtype=bool)
         self.solid_joint = np.array(joint, dtype=int)
         self.ball_pos, self.ball_radii, self.ball_solid = self._balls(cover_balls)
         self.ball_link = self.solid_link[self.ball_solid]
@@ -367,66 +382,77 @@ def rotate_z_frames(R, angles):
 @dataclass(frozen=True)
 class Body:
     """One scene body as numbers: its PyBullet id, its solid (None for a mesh), its axis-aligned
-    box and the fixed base link's distance to it (inf where the pair is not checked)."""
+    box, the fixed base link's distance to it (inf where the pair is not checked) and whether the
+    solid is PyBullet's own shape (``exact``: its upper bounds hold) or only contains it."""
 
     name: str
     body_id: int
     solid: Solids | None
     aabb: tuple[np.ndarray, np.ndarray]
     base_distance: float
+    exact: bool = True
 
 
 def scene_bodies(twin, ground: bool = False, reach: float = 1.0) -> list[Body]:
     """The scene's bodies (the ground plane too with ``ground``) in ``twin.obstacle_ids`` order."""
     c, rid = twin.client, twin.robot_id
     out = []
-    for name, bid in twin.obstacle_ids.items():
-        if name == GROUND_NAME and not ground:
-            continue
-        e = pb.getCollisionShapeData(bid, -1, physicsClientId=c)[0]
-        solid = None
-        if e[2] in _KINDS:
-            pos, orn = pb.getBasePositionAndOrientation(bid, physicsClientId=c)
-            p, o = pb.multiplyTransforms(pos, orn, e[5], e[6])
-            kind = _KINDS[e[2]]
-            solid = solids(kind, p, quat_to_R(np.asarray(o)), solid_half(kind, e[3]), COLLISION_MARGIN)
-        lo, hi = pb.getAABB(bid, -1, physicsClientId=c)
-        if tuple(sorted(("base_link", name))) in twin.allowed_pairs:
-            base = np.inf
-        else:
-            pts = pb.getClosestPoints(rid, bid, reach, -1, -1, physicsClientId=c)
-            base = min((pt[8] for pt in pts), default=reach)
-        out.append(Body(name, bid, solid, (np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)), float(base)))
+    with Prober(c) as prober:
+        for name, bid in twin.obstacle_ids.items():
+            if name == GROUND_NAME and not ground:
+                continue
+            e = pb.getCollisionShapeData(bid, -1, physicsClientId=c)[0]
+            solid, exact = None, False
+            if e[2] in _KINDS:
+                pos, orn = pb.getBasePositionAndOrientation(bid, physicsClientId=c)
+                p, o = pb.multiplyTransforms(pos, orn, e[5], e[6])
+                kind = _KINDS[e[2]]
+                h, ex = pybullet_half(kind, solid_half(kind, e[3]), COLLISION_MARGIN)
+                m = prober.fit([Solid(kind, np.asarray(p, dtype=float), quat_to_R(np.asarray(o)), h, ex)], bid, -1,
+                               f"obstacle {name!r}", COLLISION_MARGIN)[0]
+                solid, exact = solids(kind, m.pos, m.R, m.half, COLLISION_MARGIN), m.exact
+            lo, hi = pb.getAABB(bid, -1, physicsClientId=c)
+            if tuple(sorted(("base_link", name))) in twin.allowed_pairs:
+                base = np.inf
+            else:
+                pts = pb.getClosestPoints(rid, bid, reach, -1, -1, physicsClientId=c)
+                base = min((pt[8] for pt in pts), default=reach)
+            out.append(Body(name, bid, solid, (np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)), float(base),
+                            exact))
     return out
 
 
-def check_margins(twin, model: ArmModel, bodies: list[Body], tol: float = 5e-5) -> None:
-    """Confirm PyBullet rounds every box and cylinder of the arm and the scene by
-    :data:`COLLISION_MARGIN` (the distance bounds rest on it): a small probe sphere off a corner
-    must be exactly as far as the rounded model says. Raises ArmtwinError otherwise."""
+def check_margins(twin, model: ArmModel, bodies: list[Body], tol: float = PROBE_BELOW) -> None:
+    """Confirm the solids' models against PyBullet at probes around every box and cylinder of
+    the arm and the scene (the distance bounds rest on them): PyBullet's distance never falls
+    more than ``tol`` below a model, nor rises above an exact one by more than
+    :data:`~armtwin.twin.rounding.PROBE_ABOVE`. Raises ArmtwinError otherwise. The models are
+    fitted to the probes when they are built (:class:`ArmModel`, :func:`scene_bodies`), so this
+    fails only where the collision margin they assume (:data:`COLLISION_MARGIN`) is not PyBullet's."""
     c, rid = twin.client, twin.robot_id
-    probe_r = 1e-3
-    probe = pb.createMultiBody(0.0, pb.createCollisionShape(pb.GEOM_SPHERE, radius=probe_r, physicsClientId=c),
-                               -1, [0.0, 0.0, 10.0], physicsClientId=c)
+    saved = twin.q
+    twin.set_q_unchecked(model.ref)
     try:
-        twin.set_q_unchecked(model.ref)
-        cases = [(model.kinds[k], model.solid_pos[k], model.solid_rot[k], model.solid_half[k], rid,
-                  int(model.solid_link[k])) for k in range(len(model.kinds)) if not (model.held and k == len(model.kinds) - 1)]
-        for b in bodies:
-            if b.solid is not None:
-                cases.append((b.solid.kind, b.solid.c[0], b.solid.R[0], b.solid.half[0], b.body_id, -1))
-        for kind, pos, R, half, body, link in cases:
-            if kind == "sphere":
-                continue
-            corner = half if kind == "box" else np.array([half[0] / np.sqrt(2), half[0] / np.sqrt(2), half[2]])
-            x = pos + R @ (corner + 2e-3 * corner / np.linalg.norm(corner))
-            S = solids(kind, pos, R, half, COLLISION_MARGIN)
-            want = float(signed_distance(S.core(), x[None])[0]) - COLLISION_MARGIN - probe_r
-            pb.resetBasePositionAndOrientation(probe, x.tolist(), (0, 0, 0, 1), physicsClientId=c)
-            got = min((pt[8] for pt in pb.getClosestPoints(probe, body, 1.0, -1, link, physicsClientId=c)), default=1.0)
-            if abs(got - want) > tol:
-                raise ArmtwinError(f"PyBullet rounds a {kind}'s corners differently from the {COLLISION_MARGIN} m "
-                                   f"collision margin the table builder assumes ({got:.6f} m from a probe; "
-                                   f"expected {want:.6f} m)")
+        groups = []
+        K = len(model.kinds) - (1 if model.held else 0)
+        for i in sorted({int(v) for v in model.solid_link[:K]}):
+            groups.append(([Solid(model.kinds[k], model.solid_pos[k], model.solid_rot[k], model.solid_half[k],
+                                  bool(model.solid_exact[k])) for k in range(K) if int(model.solid_link[k]) == i], rid, i))
+        groups.append(([Solid(B.kind, B.c[0], B.R[0], B.half[0], ex) for B, ex in zip(model.base, model.base_exact)],
+                       rid, -1))
+        groups += [([Solid(b.solid.kind, b.solid.c[0], b.solid.R[0], b.solid.half[0], b.exact)], b.body_id, -1)
+                   for b in bodies if b.solid is not None]
+        with Prober(c) as prober:
+            for shapes, body, link in groups:
+                for m in shapes:
+                    if m.kind == "sphere":
+                        continue
+                    got, want = prober.compare(shapes, m, body, link, COLLISION_MARGIN)
+                    if float(np.max(want - got)) > tol or (m.exact and float(np.max(got - want)) > PROBE_ABOVE):
+                        k = int(np.argmax(np.abs(got - want)))
+                        raise ArmtwinError(f"PyBullet rounds a {m.kind}'s corners differently from the "
+                                           f"{COLLISION_MARGIN} m collision margin the table builder assumes "
+                                           f"({got[k]:.6f} m from a probe; expected {want[k]:.6f} m)")
     finally:
-        pb.removeBody(probe, physicsClientId=c)
+        if np.all(np.isfinite(saved)):
+            twin.set_q_unchecked(saved)
