@@ -37,13 +37,17 @@ class BoundedClearance:
 
     ``tight`` (m): where the bounds are this close together, the clearance reads as the lower
     bound without asking PyBullet (never more than PyBullet's value: a proof built on it stays
-    sound, and may only be a hair more cautious); 0 asks PyBullet wherever the value matters."""
+    sound, and may only be a hair more cautious); 0 asks PyBullet wherever the value matters.
+    ``self_pairs``/``ground``: include the arm's link-link pairs / the ground plane (as
+    :class:`~armtwin.twin.clearance.Clearance` has them); ``bodies``: the twin's
+    :func:`~armtwin.twin.geometry.scene_bodies` with the ground, if the caller has them."""
 
-    def __init__(self, twin, model, tight: float = 0.0):
+    def __init__(self, twin, model, tight: float = 0.0, *, self_pairs: bool = True, ground: bool = True, bodies=None):
         self.twin = twin
         self.tight = float(tight)
-        self.clear = Clearance(twin)
-        bodies = scene_bodies(twin, ground=True)
+        self.clear = Clearance(twin, self_pairs=self_pairs, ground=ground)
+        if bodies is None:
+            bodies = scene_bodies(twin, ground=True)
         self.pairs = PairField(model, self.clear, bodies)
         self.queries = 0
 
@@ -53,23 +57,25 @@ class BoundedClearance:
             return np.zeros((0, len(self.clear.queries))), np.zeros((0, len(self.clear.queries)))
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
-    def __call__(self, Q, dmax: float) -> np.ndarray:
+    def __call__(self, Q, dmax) -> np.ndarray:
+        """The clearance at joint states Q (N, 3) as far as ``dmax`` (one value, or one per state)."""
         Q = np.asarray(Q, dtype=float).reshape(-1, 3)
-        parts = [self.pairs.closest(Q[a:a + CHUNK], dmax + SLACK) for a in range(0, len(Q), CHUNK)]
+        dmax = np.array(np.broadcast_to(np.asarray(dmax, dtype=float), (len(Q),)))
+        parts = [self.pairs.closest(Q[a:a + CHUNK], dmax[a:a + CHUNK] + SLACK) for a in range(0, len(Q), CHUNK)]
         if not parts:
             return np.zeros(0)
         lo, up, L = (np.concatenate([p[k] for p in parts]) for k in range(3))
-        out = np.full(len(Q), float(dmax))
+        out = dmax.copy()
         pen = up < -BELOW
         out[pen] = up[pen]
         near = ~pen & (lo < dmax + ABOVE)
         if self.tight > 0.0:
             sure = near & (up - lo <= self.tight) & (lo > ABOVE)
-            out[sure] = np.minimum(lo[sure] - POSE_TOL, dmax)   # the kinematic model's checked slack
+            out[sure] = np.minimum(lo[sure] - POSE_TOL, dmax[sure])   # the kinematic model's checked slack
             near &= ~sure
         rows = np.flatnonzero(near)
         if len(rows):
-            out[rows] = self.clear(Q[rows], dmax, lower=L[rows])
+            out[rows] = self.clear(Q[rows], dmax[rows], lower=L[rows])
             self.queries += len(rows)
         return out
 

@@ -27,7 +27,7 @@ from .grid import Grid
 from .motion import MOTION_RESOLUTION
 from .transitions import Table
 
-CACHE_VERSION = "armtwin-table-4"
+CACHE_VERSION = "armtwin-table-5"   # 5: the tight motion proof (bisected, per-move displacement), thin solids
 #: a temporary file older than this (s) belongs to a writer that died
 STALE_TMP_SECONDS = 600.0
 _ARRAYS = ("collides", "motion_up")

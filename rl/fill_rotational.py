@@ -36,7 +36,9 @@ from armtwin.twin.pool import collides_parallel
 from .field import Cells, ObstacleField, _row_min
 from .pairs import PairField
 from .derive import axis_values
-from .motion import interior_fractions, motion_plan, motion_samples, step_displacement
+from .bounded import BoundedClearance
+from .fill_generic import TIGHT_M
+from .motion import CAP, MoveDisplacements, interior_fractions, motion_plan, motion_samples, prove, refine_unproven
 
 #: the prune clears cells this far beyond the largest margin, so its bound decides every margin
 PRUNE_SLACK = 1e-3
@@ -93,8 +95,8 @@ class _Plane:
     def __init__(self, plane_twin, model):
         self.twin = plane_twin
         self.clear = Clearance(plane_twin)
-        bodies = scene_bodies(plane_twin, ground=True)
-        self.pairs = PairField(model, self.clear, bodies)
+        self.bodies = scene_bodies(plane_twin, ground=True)
+        self.pairs = PairField(model, self.clear, self.bodies)
         self.queries = 0
 
     def evaluate(self, Q, thresholds, dmax: float, with_verdicts: bool):
@@ -118,19 +120,10 @@ class _Plane:
         return col, D
 
 
-def _axis_distances(model, plane_q, grid) -> np.ndarray:
-    """The balls' distances from each joint's axis over every plane state, computed where they
-    can differ: joint j's depend only on the joints after it (joint 3's on none)."""
-    b3 = grid.shape[2]
-    out = model.axis_distances(plane_q, joints=(0,))
-    out[:b3, 1] = model.axis_distances(plane_q[:b3], joints=(1,))[:, 1]      # q2 fixed, every q3
-    out[:1, 2] = model.axis_distances(plane_q[:1], joints=(2,))[:, 2]
-    return out
-
-
 def fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
-    """(collides (S,), motion_up (S, 3), PyBullet queries, interior samples per joint, the
-    clearance (m) each joint's motion samples need); ``Q`` is unused (states come from the grid)."""
+    """(collides (S,), motion_up (S, 3), PyBullet queries, uniform interior samples per joint,
+    the clearance (m) they need, touch (S, 3): the refused moves where a sample touched);
+    ``Q`` is unused (states come from the grid)."""
     b1 = grid.shape[0]
     P = grid.shape[1] * grid.shape[2]
     S = grid.n_states
@@ -146,8 +139,8 @@ def fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
     band = _Band(twin, [b.name for b in bodies])
     plane_twin = twin.spec().ground_only().build()
     try:
-        n, need = motion_plan(step_displacement(grid.step_size, _axis_distances(model, plane_q, grid), model.ball_radii),
-                              motion_resolution)
+        disp = MoveDisplacements(model, grid)        # a slab's are its whole grid's: the same samples
+        n, need = motion_plan(disp.largest(), motion_resolution)
         M = max(need) if motions else 0.0
         plane = _Plane(plane_twin, model)
         m_plane = max(need[1], need[2]) if motions else 0.0
@@ -162,15 +155,18 @@ def fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
         collides[s_cells] |= hit
         checks += asked
         motion_up = np.zeros((S, 3), dtype=bool)
+        touch = np.zeros((S, 3), dtype=bool)
         if not motions:
-            return collides, motion_up, checks + plane.queries, n, need
+            return collides, motion_up, checks + plane.queries, n, need, touch
         free = ~collides
-        # the obstacle clearance of every free state, as far as the three margins need it
+        # the obstacle clearance of every free state, as far as the three margins need it (a
+        # lower bound of the twin's, its value where the bounds left it open)
         D = np.full(S, np.inf)
         f = free[s_cells]
         D[s_cells[f]] = band.distances(_take(cells, f), grid.q(s_cells[f]), need, M)
+        proof = _Proof(twin, model, plane_twin, plane, grid, disp, n, need, D, plane_D, bodies)
         strides = grid.strides()
-        if b1 > 1:                       # joint 1: obstacles only
+        if b1 > 1:                       # joint 1: obstacles only (self and ground distances do not change)
             m = need[0]
             both = free[:-P] & free[P:]
             bad = both & ((D[:-P] < m) | (D[P:] < m))
@@ -182,8 +178,13 @@ def fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
                 Qs[:, 0] = q1_abs[c.i] + t * grid.step_size[0]
                 d = band.distances(c, Qs, [m], m)
                 bad[s[d < m]] = True
-            motion_up[:-P, 0] = bad
-        # joints 2 and 3: self and ground on the plane, obstacles through the field
+            proof.obstacles(0, np.flatnonzero(bad), motion_up, touch)
+            # a plane state whose self or ground clearance is 0 touches all along the turn
+            on = np.flatnonzero(both & np.tile(proof.plane_touching(), b1 - 1))
+            motion_up[on, 0] = True
+            touch[on, 0] = True
+        # joints 2 and 3: self and ground on the plane (proven once per plane state), obstacles
+        # through the field
         idx = grid.decode(np.arange(P))
         for j in (1, 2):
             m, stride = need[j], int(strides[j])
@@ -195,22 +196,124 @@ def fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
             if n[j]:
                 inner = plane.evaluate(samples, [m], m + PRUNE_SLACK, with_verdicts=False)[1] >= m
                 ok_plane &= inner.reshape(len(p_up), n[j]).all(axis=1)
+            pf = ~plane_col[p_up] & ~plane_col[p_up + stride]
+            plane_touch = np.zeros(len(p_up), dtype=bool)
+            ok_plane[pf], plane_touch[pf] = proof.plane(j, p_up[pf], ok_plane[pf])
             s_lo = np.arange(b1)[:, None] * P + p_up[None, :]          # (b1, len(p_up))
             both = free[s_lo] & free[s_lo + stride]
-            bad = both & (~ok_plane[None, :] | (D[s_lo] < m) | (D[s_lo + stride] < m))
+            refused = both & ~ok_plane[None, :]
+            motion_up[s_lo[refused], j] = True
+            touch[s_lo[refused & plane_touch[None, :]], j] = True
+            bad = both & ok_plane[None, :] & ((D[s_lo] < m) | (D[s_lo + stride] < m))
             if n[j]:
-                keep = np.repeat((both & ~bad).T, n[j], axis=0)          # (len(samples), b1)
+                keep = np.repeat((both & ok_plane[None, :] & ~bad).T, n[j], axis=0)     # (len(samples), b1)
                 c = field.cells(samples, q1, m + PRUNE_SLACK, [m], keep=keep)
                 Qs = samples[c.p].copy()
                 Qs[:, 0] = q1_abs[c.i]
                 d = band.distances(c, Qs, [m], m)
                 k = d < m
                 bad[c.i[k], c.p[k] // n[j]] = True
-            motion_up[s_lo[bad], j] = True
-        checks += band.queries + plane.queries
-        return collides, motion_up, checks, n, need
+            proof.obstacles(j, s_lo[bad], motion_up, touch)
+        proof.finish(collides, motion_up, touch)
+        checks += band.queries + plane.queries + proof.queries()
+        return collides, motion_up, checks, n, need, touch
     finally:
         plane_twin.close()
+
+
+class _Proof:
+    """The moves the uniform samples could not prove, bisected (:func:`armtwin.rl.motion.prove`):
+    the obstacle part at explicit states, the plane part (self and ground) once per plane state;
+    then the unproven ones once more, finer, against everything (:func:`refine_unproven`)."""
+
+    def __init__(self, twin, model, plane_twin, plane, grid, disp, n, need, D, plane_D, bodies):
+        self.twin, self.model, self.grid, self.disp, self.n, self.need = twin, model, grid, disp, n, need
+        self.D, self.plane_D = D, plane_D
+        self.upper = twin.params.upper
+        self.obst = BoundedClearance(twin, model, tight=TIGHT_M, self_pairs=False, ground=False, bodies=bodies)
+        self.plane_clear = BoundedClearance(plane_twin, model, tight=TIGHT_M, bodies=plane.bodies)
+        # the few states the refinement reads: PyBullet's values (bounds cost more per call)
+        self.obst_exact = _Counted(Clearance(twin, self_pairs=False, ground=False))
+        self.plane_exact = _Counted(Clearance(plane_twin))
+        self.plane_q = grid.q(np.arange(len(plane_D)))
+        self.plane_q[:, 0] = float(twin.params.home[0])
+        self._plane_c: np.ndarray | None = None
+        self.fine_queries = 0
+        self.fine = Clearance(twin)        # the second pass: few moves, PyBullet's own values
+
+    def _ends(self, clear, values, states, Q_of, cap, top):
+        """Clearance at ``states``: the fill's own value where it is positive (a lower bound of
+        the twin's; ``top``, the prune's margin, where the prune cleared the state), the
+        clearance asked again where it is not (it may be a loose bound)."""
+        c = np.minimum(values[states], top)
+        redo = np.flatnonzero(c <= 0)
+        if len(redo):
+            c[redo] = clear(Q_of(states[redo]), cap)
+        return c
+
+    def obstacles(self, j: int, s, motion_up, touch) -> None:
+        """Prove the obstacle part of the moves up along joint ``j`` from states ``s``."""
+        if len(s) == 0:
+            return
+        g, stride, cap = self.grid, int(self.grid.strides()[j]), self.need[j] * CAP
+        top = max(self.need) + PRUNE_SLACK
+        c0 = self._ends(self.obst_exact, self.D, s, g.q, cap, top)
+        c1 = self._ends(self.obst_exact, self.D, s + stride, g.q, cap, top)
+        p = prove(self.obst, g.q(s), j, g.step_size[j], self.upper[j], self.disp(j, s), self.n[j], self.need[j], c0, c1,
+                  swept=_swept(self.obst, j), refine_at=self.obst_exact)
+        motion_up[s[~p.free], j] = True
+        touch[s[p.touch], j] = True
+
+    def plane(self, j: int, p, ok):
+        """(free, touch) of the plane part of the moves up along joint ``j`` from plane states
+        ``p`` whose ends are free (``ok``: those the uniform samples proved already)."""
+        free, hit = ok.copy(), np.zeros(len(p), dtype=bool)
+        todo = np.flatnonzero(~ok)
+        if len(todo) == 0:
+            return free, hit
+        q, stride, cap = p[todo], int(self.grid.strides()[j]), self.need[j] * CAP
+        top = max(self.need[1], self.need[2]) + PRUNE_SLACK
+        c0 = self._ends(self.plane_exact, self.plane_D, q, self.plane_q.__getitem__, cap, top)
+        c1 = self._ends(self.plane_exact, self.plane_D, q + stride, self.plane_q.__getitem__, cap, top)
+        r = prove(self.plane_clear, self.plane_q[q], j, self.grid.step_size[j], self.upper[j], self.disp(j, q),
+                  self.n[j], self.need[j], c0, c1, swept=_swept(self.plane_clear, j), refine_at=self.plane_exact)
+        free[todo], hit[todo] = r.free, r.touch
+        return free, hit
+
+    def plane_touching(self) -> np.ndarray:
+        """(P,) the plane states whose self or ground clearance is <= 0 (free, but touching)."""
+        if self._plane_c is None:
+            idx = np.flatnonzero(np.isfinite(self.plane_D) & (self.plane_D <= 0))
+            c = np.ones(len(self.plane_D))
+            if len(idx):
+                c[idx] = self.plane_exact(self.plane_q[idx], 1e-3)
+            self._plane_c = c
+        return self._plane_c <= 0
+
+    def finish(self, collides, motion_up, touch) -> None:
+        self.fine_queries = refine_unproven(self.fine, self.grid, collides, motion_up, touch, self.disp, self.n,
+                                            self.need, self.upper)
+
+    def queries(self) -> int:
+        return (self.obst.queries + self.plane_clear.queries + self.obst_exact.queries + self.plane_exact.queries
+                + self.fine_queries)
+
+
+class _Counted:
+    """A clearance that counts the states it was asked about."""
+
+    def __init__(self, clear: Clearance):
+        self.clear = clear
+        self.queries = 0
+
+    def __call__(self, Q, dmax) -> np.ndarray:
+        self.queries += len(Q)
+        return self.clear(Q, dmax)
+
+
+def _swept(clear: BoundedClearance, j: int):
+    """The swept test of joint ``j``'s moves against the pairs ``clear`` asks about."""
+    return lambda Qa, Qb: clear.pairs.swept(Qa, Qb, j)
 
 
 def _take(c: Cells, sel) -> Cells:

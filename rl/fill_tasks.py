@@ -134,12 +134,14 @@ def slab_tasks(spec, grid: Grid, chunks: int, *, first_index: int = 0,
 def assemble_slabs(grid: Grid, tasks: list[FillTask], results: dict[int, PackedFill]):
     """``(collides (S,), motion_up (S, 3), meta)`` of ``grid`` from its slabs' results (keyed by
     task index; ``tasks`` from :func:`slab_tasks`, in order): each slab gives its own rows, the
-    moves up from its last own row included. ``meta``: the first slab's, checks summed."""
+    moves up from its last own row included. ``meta``: the first slab's, checks and refused
+    moves (``motion_refused``) summed."""
     S, b1 = grid.n_states, int(grid.bins[0])
     P = S // b1
     collides = np.zeros(S, dtype=bool)
     motion_up = np.zeros((S, 3), dtype=bool)
     done = np.zeros(b1, dtype=bool)
+    refused = np.zeros(2, dtype=np.int64)      # moves the proof refused: a sample touched, unproven
     meta: dict = {}
     for task in tasks:
         res = results.get(task.index)
@@ -153,6 +155,9 @@ def assemble_slabs(grid: Grid, tasks: list[FillTask], results: dict[int, PackedF
         cells = (rows[:, None] * P + np.arange(P)).ravel()
         collides[cells] = res.collides()[cells - start * P]
         motion_up[cells] = res.motion_up()[cells - start * P]
+        by_row = res.meta.get("motion_refused_rows")
+        if by_row is not None:
+            refused += np.asarray(by_row, dtype=np.int64).reshape(-1, 2)[rows - start].sum(axis=0)
         if not meta:
             meta = dict(res.meta)
         else:
@@ -160,4 +165,6 @@ def assemble_slabs(grid: Grid, tasks: list[FillTask], results: dict[int, PackedF
     if not done.all():
         raise ArmtwinError(f"the slabs leave joint-1 rows {np.flatnonzero(~done).tolist()} unfilled")
     meta["slabs"] = len(tasks)
+    if meta.pop("motion_refused_rows", None) is not None:
+        meta["motion_refused"] = {"contact": int(refused[0]), "unproven": int(refused[1])}
     return collides, motion_up, meta

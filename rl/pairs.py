@@ -13,10 +13,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtwin.twin.distance import bounds, coarse_bounds, in_frame_of, signed_distance, solids
-from armtwin.twin.geometry import COLLISION_MARGIN
+from armtwin.twin.distance import (axis_gap, bounds, coarse_bounds, hull_clear, in_frame_of, signed_distance,
+                                   solids)
+from armtwin.twin.geometry import COLLISION_MARGIN, POSE_TOL
 
 from .field import _row_min
+
+#: m: the swept test proves a pair apart by more than this: the kinematic model's poses agree
+#: with PyBullet's to POSE_TOL, and the solids' models are PyBullet's shapes or contain them
+SWEPT_SLACK = 2 * POSE_TOL
 
 
 def _circumradius(kind: str, half) -> np.ndarray:
@@ -52,9 +57,10 @@ class PairField:
                 mine = [x for k in arm if int(model.solid_link[k]) not in skip for x in [("arm", k)]]
                 self.queries.append(("body", body, mine, -1 not in skip))
 
-    def closest(self, Q, dmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def closest(self, Q, dmax) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Tight bounds of the smallest distance over every query at joint states Q (N, 3),
-        refining only the pairs that may be the closest one (below ``dmax``): (lower (N,),
+        refining only the pairs that may be the closest one (below ``dmax``, one value or one
+        per state): (lower (N,),
         upper (N,), per-query lower bounds (N, n_queries) for the clearance to skip with, and
         per-query upper bounds)."""
         model = self.model
@@ -68,7 +74,7 @@ class PairField:
                 pairs.append((col, None, None, True, True, lo, lo.copy()))
                 continue
             pairs.append((col, A, B, fixed, exact, _gap(A, B, fixed), np.full(N, np.inf)))
-        best = np.full(N, float(dmax))
+        best = np.array(np.broadcast_to(np.asarray(dmax, dtype=float), (N,)))
         for p in pairs:
             np.minimum(best, p[6], out=best)
         # nearest pairs first: the closest one's upper bound spares the others' refinement
@@ -174,6 +180,106 @@ class PairField:
                 np.minimum(lower[:, col], lo, out=lower[:, col])
                 np.minimum(upper[:, col], up, out=upper[:, col])
         return lower, upper
+
+
+    def swept(self, Qa, Qb, j: int) -> np.ndarray:
+        """(n,) bool: the motion from joint states ``Qa`` to ``Qb`` (n, 3; they differ in joint
+        ``j`` only) provably keeps every pair of the clearance apart — where the end states are
+        free (the pairs that move together, or not at all, keep their distance).
+
+        Along a turn by ``dtheta`` a point at distance ``rho`` from the axis stays within
+        ``rho (1 - cos(dtheta / 2))`` (the sagitta) of the chord between its two positions, so a
+        moving solid sweeps no farther than that beyond the hull of its two poses; a slide sweeps
+        exactly that hull. A plane separating both poses from the other solid by more than the
+        sagitta (:func:`armtwin.twin.distance.hull_clear`) proves the pair apart: this proves a
+        move that slides along an obstacle or the ground at any clearance, where sampling would
+        need samples closer together than the clearance."""
+        model = self.model
+        Qa = np.asarray(Qa, dtype=float).reshape(-1, 3)
+        Qb = np.asarray(Qb, dtype=float).reshape(-1, 3)
+        N = len(Qa)
+        ok = np.ones(N, dtype=bool)
+        if N == 0:
+            return ok
+        pa, ra = model.solid_poses(Qa)
+        pb, rb = model.solid_poses(Qb)
+        moves = model.solid_joint >= j
+        sag = np.zeros((N, len(model.kinds)))
+        axis = None
+        if model.revolute[j]:
+            # a solid turning about the axis keeps its extent along it: a plane across the axis
+            # that separates it at the start separates it all along
+            if j == 0:
+                axis, pivot = np.broadcast_to(model.omega[0], (N, 3)), np.broadcast_to(model.point[0], (N, 3))
+            else:
+                R, t = model.motions(Qa)[j - 1]
+                axis, pivot = R @ model.omega[j], R @ model.point[j] + t
+            # each solid's farthest point from the axis: its centre's distance plus its circumradius
+            v = pa - pivot[:, None, :]
+            along = np.einsum("nki,ni->nk", v, axis)
+            off = np.sqrt(np.maximum(np.einsum("nki,nki->nk", v, v) - along * along, 0.0))
+            rho = off + np.array([float(_circumradius(kd, h)) for kd, h in zip(model.kinds, model.solid_half)])[None, :]
+            sag = rho * (1.0 - np.cos(0.5 * np.abs(Qb[:, j] - Qa[:, j])))[:, None]
+
+        def at(k, pos, rot, rows):
+            return solids(model.kinds[k], pos[rows, k], rot[rows, k], model.solid_half[k], COLLISION_MARGIN)
+
+        def check(k, B, fixed: bool) -> None:
+            rows = np.flatnonzero(ok)
+            if len(rows) == 0:
+                return
+            A0, A1 = at(k, pa, ra, rows), at(k, pb, rb, rows)
+            Bt = B if fixed else B(rows)
+            s_k = sag[rows, k]
+            # cheap first: A's bounding ball, its centre anywhere within half the chord of the middle
+            ball = _gap(_middle(A0, A1), Bt, fixed) - 0.5 * np.linalg.norm(A1.c - A0.c, axis=1) - s_k
+            left = np.flatnonzero(ball <= SWEPT_SLACK)
+            if len(left) == 0:
+                return
+            A0, A1, B2 = A0.take(left), A1.take(left), Bt if fixed else Bt.take(left)
+            clear = np.zeros(len(left), dtype=bool)
+            if axis is not None:
+                clear = axis_gap(A0, B2, axis[rows[left]]) > SWEPT_SLACK
+            rest = np.flatnonzero(~clear)
+            if len(rest):
+                B3 = B2 if fixed else B2.take(rest)
+                clear[rest] = hull_clear(*_frame2(A0.take(rest), A1.take(rest), B3), s_k[left[rest]] + SWEPT_SLACK)
+            ok[rows[left[~clear]]] = False
+
+        for q in self.queries:
+            if q[0] == "self":
+                for x, y in q[1]:
+                    if x[0] == "arm" and y[0] == "arm":
+                        if moves[x[1]] == moves[y[1]]:
+                            continue            # they move together, or not at all
+                        mov, fix = (x[1], y[1]) if moves[x[1]] else (y[1], x[1])
+                        check(mov, lambda rows, fix=fix: at(fix, pa, ra, rows), False)
+                    else:
+                        mov, fix = (x, y) if x[0] == "arm" else (y, x)
+                        if moves[mov[1]]:
+                            check(mov[1], fix[1][0], True)
+            elif q[0] == "held":
+                k = len(model.kinds) - 1
+                if moves[k]:
+                    check(k, _target(q[1])[0], True)
+            else:
+                B = _target(q[1])[0]
+                for _, k in q[2]:
+                    if moves[k]:
+                        check(k, B, True)
+        return ok
+
+
+def _middle(A0, A1):
+    """The solids A0 at the midpoint of their centres and A1's (a ball about it is all _gap uses)."""
+    return type(A0)(A0.kind, 0.5 * (A0.c + A1.c), A0.R, A0.half, A0.margin)
+
+
+def _frame2(A0, A1, B):
+    """A0 and A1 in B's frame (B's one solid, or B's solid of the same row), B at the origin."""
+    a0, b = in_frame_of(A0, B)
+    a1, _ = in_frame_of(A1, B)
+    return a0, a1, b
 
 
 def _gap(A, B, fixed: bool) -> np.ndarray:

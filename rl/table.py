@@ -3,7 +3,9 @@
 For a grid of S states the table holds whether each state collides (exactly what
 ``twin.in_collision`` says) and whether the motion to each neighbour collides (an end state
 collides, or its clearance proof failed, :mod:`armtwin.rl.motion`); next states and TCPs (the
-URDF's kinematic chain, cross-checked against the twin) are derived, not stored. The strategy
+URDF's kinematic chain, cross-checked against the twin) are derived, not stored. ``meta``
+counts the moves between free states the proof refused (``motion_refused``: ``contact``, a
+sample touched; ``unproven``, the arm passes within the proof's minimum travel). The strategy
 depends on the arm: :mod:`armtwin.rl.fill_rotational` for arms whose joint 1 turns the whole arm
 about the vertical axis, :mod:`armtwin.rl.fill_generic` otherwise. Tables are cached on disk
 (:mod:`armtwin.rl.cache`).
@@ -25,7 +27,7 @@ from .derive import chain_tcp, grid_tcp, states_q
 from .fill_generic import fill_generic
 from .fill_rotational import fill_rotational
 from .grid import Grid, check_table_grid
-from .motion import MOTION_RESOLUTION
+from .motion import MOTION_RESOLUTION, refusals_by_row
 from .transitions import Table
 
 __all__ = ["MOTION_RESOLUTION", "build_table", "default_cache_dir", "table_key"]
@@ -73,8 +75,7 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
             result = fill_rotational(twin, grid, None, motions, motion_resolution, workers, bar)
         else:
             result = fill_generic(twin, grid, states_q(grid), motions, motion_resolution, workers, bar)
-        collides, motion_up, checks, n = result[:4]
-        need = result[4] if len(result) > 4 else None     # the clearance each joint's motions needed
+        collides, motion_up, checks, n, need, touch = result
     finally:
         if bar is not None:
             bar.close()
@@ -84,8 +85,12 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
             "scene_hash": twin.scene.hash(), "scene_name": twin.scene.name, "held": twin.held_radius,
             "twin_checks": int(checks), "plane_symmetry": bool(symmetric), "motion_samples": [int(v) for v in n],
             "motion_resolution": motion_resolution}
-    if need is not None:
-        meta["motion_margins"] = [float(v) for v in need]
+    meta["motion_margins"] = [float(v) for v in need]
+    if motions:
+        rows = refusals_by_row(grid, motion_up, touch)
+        meta["motion_refused"] = {"contact": int(rows[:, 0].sum()), "unproven": int(rows[:, 1].sum())}
+        if grid.parent_key is not None:          # a slab: its rows are put together with the others'
+            meta["motion_refused_rows"] = rows.tolist()
     table = Table(grid, collides=collides, motion_up=motion_up, tcp_fn=tcp_fn, key=key, meta=meta)
     if path is not None:
         save_cached(path, table)

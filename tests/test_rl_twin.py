@@ -28,27 +28,33 @@ def test_table_matches_the_twin_state_by_state(make_twin, ps, tmp_path):
     np.testing.assert_allclose(table.tcp, tcp, atol=1e-5)
     assert table.meta["plane_symmetry"] is True
     # motions: symmetric; a motion flagged free is free all along (dense interpolation), and a
-    # motion between free states flagged colliding comes within the required clearance somewhere
+    # motion between free states flagged colliding touches, or passes within the proof's
+    # minimum travel of touching, somewhere (41 samples: up to D / 40 between them)
+    from armtwin.rl.motion import MIN_GAP_M
+
     ns = table.next_state
     for a in range(6):
         moved = ns[:, a] != np.arange(grid.n_states)
         back = table.motion_collides[ns[moved, a], a ^ 1]
         assert np.array_equal(table.motion_collides[moved, a], back)
     rng = np.random.default_rng(3)
-    free_checked = flagged_checked = 0
+    free_checked = 0
     for s in rng.integers(0, grid.n_states, 600):
         a = int(rng.integers(0, 6))
         s2 = ns[s, a]
-        if s2 == s or col[s] or col[s2]:
+        if s2 == s or col[s] or col[s2] or table.motion_collides[s, a]:
             continue
         dense = Q[s] + np.linspace(0, 1, 41)[:, None] * (Q[s2] - Q[s])
-        if not table.motion_collides[s, a]:
-            assert not twin.check_batch(dense)[0].any()
-            free_checked += 1
-        elif flagged_checked < 40:
-            assert min(twin.clearance(q) for q in dense) < 0.05
-            flagged_checked += 1
-    assert free_checked > 50 and flagged_checked >= 3
+        assert not twin.check_batch(dense)[0].any()
+        free_checked += 1
+    D = float(np.max(table.meta["motion_margins"]) * 2 * (max(table.meta["motion_samples"]) + 1))
+    refused = [(s, j) for j in range(3) for s in np.flatnonzero(table.motion_up[:, j])]
+    for s, j in refused[:40]:
+        s2 = ns[s, 2 * j + 1]
+        assert not col[s] and not col[s2]
+        dense = Q[s] + np.linspace(0, 1, 41)[:, None] * (Q[s2] - Q[s])
+        assert min(twin.clearance(q) for q in dense) < MIN_GAP_M + D / 40
+    assert free_checked > 50 and len(refused) >= 1
     # the cache returns the same arrays
     again = build_table(twin, grid, cache_dir=tmp_path)
     assert again.key == table.key
@@ -271,9 +277,15 @@ def _sampled_motion_proof(twin, grid, collides, margins, samples):
 
 @pytest.mark.parametrize("seed,bins,held", [(0, (9, 7, 8), None), (1, (15, 11, 13), None), (2, (11, 9, 9), 0.03),
                                             (3, (25, 13, 15), None)])
-def test_motion_proof_equals_sampling_the_twins_clearance(make_twin, ps, seed, bins, held):
-    """The fill decides most samples from numpy bounds, but its motion verdicts are exactly those
-    of asking the twin's clearance at every sample (coarse grids have interior samples)."""
+def test_motion_proof_is_sound_and_tighter_than_uniform_sampling(make_twin, ps, seed, bins, held):
+    """The fill decides most samples from numpy bounds. It refuses no move that asking the twin's
+    clearance at uniform samples (the former proof: half their spacing everywhere) proves, and
+    proves many it could not; every move it marks free stays clear of everything when sampled
+    densely, and every move it refuses touches, or passes within the proof's minimum travel of
+    touching, somewhere (coarse grids have interior samples)."""
+    from armtwin.rl.motion import MIN_GAP_M
+    from armtwin.twin.clearance import Clearance
+
     rng = np.random.default_rng(seed)
     twin = make_twin(ps, _random_scene(rng))
     twin.set_held(held)
@@ -281,8 +293,34 @@ def test_motion_proof_equals_sampling_the_twins_clearance(make_twin, ps, seed, b
     table = build_table(twin, grid, cache_dir=False, workers=1)
     col, _ = twin.check_batch(grid.q(np.arange(grid.n_states)))
     assert np.array_equal(table.collides, col)
-    want = _sampled_motion_proof(twin, grid, col, table.meta["motion_margins"], table.meta["motion_samples"])
-    assert table.motion_up is not None and np.array_equal(table.motion_up, want)
-    assert 0 < want.sum() < 0.5 * grid.n_states * 3
+    uniform = _sampled_motion_proof(twin, grid, col, table.meta["motion_margins"], table.meta["motion_samples"])
+    up = table.motion_up
+    assert up is not None and not (up & ~uniform).any()
+    assert 0 < uniform.sum() and up.sum() < uniform.sum()
+    refused = table.meta["motion_refused"]
+    assert refused["contact"] + refused["unproven"] == up.sum()
+    # dense re-sampling: K samples, at most D / (K - 1) of travel apart
+    K = 81
+    D = 2.0 * max(m * (n + 1) for m, n in zip(table.meta["motion_margins"], table.meta["motion_samples"]))
+    clear = Clearance(twin)
+    Q = grid.q(np.arange(grid.n_states))
+    t = np.linspace(0.0, 1.0, K)[:, None]
+    strides = grid.strides()
+
+    def along(s, j):
+        return Q[s] + t * (Q[s + strides[j]] - Q[s])
+
+    moves = [(s, j) for j in range(3) for s in np.flatnonzero(up[:, j])]
+    for s, j in moves[:30]:
+        assert clear(along(s, j), 0.01).min() < MIN_GAP_M + D / (K - 1)
+    near = 0
+    for j in range(3):
+        s = np.flatnonzero(~up[:, j] & (grid.decode(np.arange(grid.n_states))[:, j] < grid.bins[j] - 1))
+        s = s[~col[s] & ~col[s + strides[j]]]
+        s = s[clear(Q[s], 0.03) < 0.03][:20]               # free moves that start near something
+        for x in s:
+            assert clear(along(x, j), 0.01).min() > 0
+        near += len(s)
+    assert near >= 20
     if bins == (9, 7, 8):
         assert max(table.meta["motion_samples"]) > 0       # interior samples were proven too

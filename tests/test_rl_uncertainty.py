@@ -206,12 +206,14 @@ def _min_clearance(twin, path_q, per_step=8):
 
 
 def test_the_robust_plan_keeps_clear_of_an_obstacle_the_nominal_plan_grazes(make_twin):
-    """hebi-rrr turns joint 1 from -1.2 to 1.2 rad under a ball 12 mm above its gripper's sweep;
-    with l2 and l3 known to 7 mm the nominal shortest path passes the ball within 2 sigma, the
-    robust one (nothing that collides in any of 8 sampled twins) keeps farther from everything."""
+    """hebi-rrr turns joint 1 from -1.2 to 1.2 rad under a ball 4 mm above its gripper's sweep;
+    with l2 and l3 known to 7 mm the nominal shortest path passes the ball within 2 sigma (a
+    move some sampled twins touch it on), the robust one (nothing that collides in any of 8
+    sampled twins) keeps farther from everything. (The motion proof refuses only moves that
+    touch: a margin against an uncertain arm is the sampled twins' to give.)"""
     sigma = 0.007
     ps = _uncertain(l2=sigma, l3=sigma)
-    scene = _ball_scene(0.012)
+    scene = _ball_scene(0.004)
     grid = Grid.for_robot(ps, 21)
     start, goal = np.array([-1.2, 0.5, -0.5]), ps.tcp(np.array([1.2, 0.5, -0.5]))
     twin = make_twin(ps, scene)

@@ -42,17 +42,17 @@ class Clearance:
                 self.queries.append((twin.held_id, bid, None, None, set()))
                 self.names.append("held:" + name)
 
-    def __call__(self, Q, dmax: float, lower=None) -> np.ndarray:
-        """Clearance (capped at ``dmax``) at joint states Q (N, 3). ``lower`` (N, n_queries):
-        known lower bounds of each query's distance; a query whose bound is at least the best
-        distance so far is skipped."""
+    def __call__(self, Q, dmax, lower=None) -> np.ndarray:
+        """Clearance (capped at ``dmax``: one value, or one per state) at joint states Q (N, 3).
+        ``lower`` (N, n_queries): known lower bounds of each query's distance; a query whose
+        bound is at least the best distance so far is skipped."""
         twin, c = self.twin, self.twin.client
-        out = np.full(len(Q), float(dmax))
+        out = np.array(np.broadcast_to(np.asarray(dmax, dtype=float), (len(Q),)))
         bounds = None if lower is None else np.asarray(lower, dtype=float)
         mv, rid = twin.movable, twin.robot_id
         closest = pb.getClosestPoints
         Q = np.asarray(Q, dtype=float)
-        todo = np.arange(len(Q)) if bounds is None else np.flatnonzero(~np.all(bounds >= dmax, axis=1))
+        todo = np.arange(len(Q)) if bounds is None else np.flatnonzero(~np.all(bounds >= out[:, None], axis=1))
         rows = bounds[todo].tolist() if bounds is not None else None
         for n, i in enumerate(todo.tolist()):
             q = Q[i].tolist()

@@ -80,18 +80,24 @@ def in_frame_of(A: Solids, B: Solids) -> tuple[Solids, Solids]:
     origin: distances do not change, and B's side of every formula becomes trivial."""
     if len(B) == 1:
         c0, R0 = B.c[0], B.R[0]
-        Al = Solids(A.kind, np.einsum("nj,ji->ni", A.c - c0, R0), np.einsum("ji,njk->nik", R0, A.R), A.half, A.margin)
+        Al = Solids(A.kind, np.einsum("nj,ji->ni", A.c - c0, R0), R0.T @ A.R, A.half, A.margin)
         return Al, Solids(B.kind, np.zeros((1, 3)), np.eye(3)[None], B.half[:1], B.margin, True)
-    Al = Solids(A.kind, np.einsum("nji,nj->ni", B.R, A.c - B.c), np.einsum("nji,njk->nik", B.R, A.R), A.half, A.margin)
+    Al = Solids(A.kind, np.einsum("nji,nj->ni", B.R, A.c - B.c), np.matmul(B.R.transpose(0, 2, 1), A.R), A.half, A.margin)
     return Al, Solids(B.kind, np.zeros((1, 3)), np.eye(3)[None], np.ascontiguousarray(B.half), B.margin, True)
 
 
 def _dot(a, b):
-    return np.einsum("ni,ni->n", a, b)
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _cross(a, b):
+    """Row-wise cross products of (n, 3) arrays (np.cross is slow on narrow rows)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
 
 
 def _norm(v):
-    return np.sqrt(np.einsum("ni,ni->n", v, v))
+    return np.sqrt(_dot(v, v))
 
 
 def _max_cols(q):
@@ -312,7 +318,7 @@ def bounds(A: Solids, B: Solids, thresholds=None, iterations: int = 4, refine: i
         upper = np.minimum(upper, through(0.5 * (xa + xb)))
         lower = np.maximum(lower, _gap(a, b, _unit(xa - xb, ctr)) - m)
     best, g_best = lower.copy(), _unit(xa - nearest(b, xa), ctr)
-    for g in [_unit(np.cross(u, v), ctr) for u in axes_a[:3] for v in axes_b[:3]] + [ctr] + axes_b + axes_a:
+    for g in [_unit(_cross(u, v), ctr) for u in axes_a[:3] for v in axes_b[:3]] + [ctr] + axes_b + axes_a:
         lower, upper, gap, g = along(g, lower, upper)
         better = gap > best
         best = np.where(better, gap, best)
@@ -338,3 +344,64 @@ def bounds(A: Solids, B: Solids, thresholds=None, iterations: int = 4, refine: i
         upper = np.minimum(upper, through(0.5 * (xa + xb)))
         lower = np.maximum(lower, _gap(a, b, _unit(xa - xb, ctr)) - m)
     return lower, upper
+
+
+def hull_clear(A0: Solids, A1: Solids, B: Solids, need, iterations: int = 3) -> np.ndarray:
+    """(n,) bool: a plane keeps both poses ``A0`` and ``A1`` of the same solids (row by row)
+    more than ``need`` (n,) beyond B, so it keeps their convex hull that far from B (a lower
+    bound of the hull's distance, from separating planes). The directions are tried in stages,
+    each on the rows the previous ones left: between the centres, B's axes and from each one's
+    centre to the other's nearest point (exact for a sphere on either side); the cross products
+    of each pose's axes with B's (edge against edge); the closest-point directions of each pose
+    (a few alternating projections) and their mean."""
+    a0, a1, b, m = A0.core(), A1.core(), B.core(), A0.margin + B.margin
+    n = len(A0)
+    ok = np.zeros(n, dtype=bool)
+    need = np.broadcast_to(np.asarray(need, dtype=float), (n,))
+
+    def stage1(A0, A1, a0, a1, b, B, mid, ctr):
+        return [ctr] + _axes(B, mid, len(ctr)) + [_unit(nearest(a, B.c) - B.c, ctr) for a in (a0, a1)] + \
+               [_unit(A.c - nearest(b, A.c), ctr) for A in (A0, A1)]
+
+    def stage2(A0, A1, a0, a1, b, B, mid, ctr):
+        axes_b = _axes(B, mid, len(ctr))[:3]
+        return [_unit(_cross(u, v), ctr) for A in (A0, A1) for u in _axes(A, B.c, len(ctr))[:3] for v in axes_b] + \
+               _axes(A0, B.c, len(ctr))
+
+    def stage3(A0, A1, a0, a1, b, B, mid, ctr):
+        close = []
+        for a, A in ((a0, A0), (a1, A1)):
+            xa = A.c
+            for _ in range(iterations):
+                xa = nearest(a, nearest(b, xa))
+            close.append(_unit(xa - nearest(b, xa), ctr))
+        return close + [_unit(close[0] + close[1], ctr)]
+
+    one = len(B.half) == 1 if B.at_origin else len(B) == 1          # one solid for every row
+    for stage in (stage1, stage2, stage3):
+        rows = np.flatnonzero(~ok)
+        r = len(rows)
+        if r == 0:
+            break
+        sub = [S.take(rows) for S in (A0, A1, a0, a1)]
+        bs, Bs = (b, B) if one else (b.take(rows), B.take(rows))
+        mid = 0.5 * (sub[0].c + sub[1].c)
+        ctr = _unit(mid - (np.broadcast_to(Bs.c, mid.shape)), _Z)
+        dirs = stage(sub[0], sub[1], sub[2], sub[3], bs, Bs, mid, ctr)
+        k = len(dirs)
+        idx = np.tile(np.arange(r), k)        # every direction of the stage in one pass
+        g = np.concatenate(dirs)
+        g = g * np.where(_dot(g, ctr[idx]) < 0.0, -1.0, 1.0)[:, None]
+        bk = bs if one else bs.take(idx)
+        gap = np.minimum(_gap(sub[2].take(idx), bk, g), _gap(sub[3].take(idx), bk, g)) - m
+        best = gap.reshape(k, r).max(axis=0)
+        ok[rows[best > need[rows]]] = True
+    return ok
+
+
+def axis_gap(A: Solids, B: Solids, u) -> np.ndarray:
+    """(n,) how far A lies beyond B along the unit directions ``u`` (n, 3) or against them,
+    whichever is larger (their margins taken off): a separating plane across ``u``."""
+    a, b, m = A.core(), B.core(), A.margin + B.margin
+    u = np.asarray(u, dtype=float)
+    return np.maximum(_gap(a, b, u), _gap(a, b, -u)) - m

@@ -218,7 +218,7 @@ class ArmModel:
             else:
                 Rj, tj = np.broadcast_to(np.eye(3), (len(Q), 3, 3)), d[:, None] * self.omega[j]
             t = t + np.einsum("nij,nj->ni", R, tj)
-            R = np.einsum("nij,njk->nik", R, Rj)
+            R = np.matmul(R, Rj)
             out.append((R, t))
         return out
 
@@ -231,7 +231,7 @@ class ArmModel:
             sel = joints == j
             if sel.any():
                 R, t = G[j]
-                out[:, sel] = np.einsum("nij,kj->nki", R, points[sel]) + t[:, None, :]
+                out[:, sel] = np.matmul(points[sel][None], R.transpose(0, 2, 1)) + t[:, None, :]
         return out
 
     def ball_centers(self, Q) -> np.ndarray:
@@ -250,8 +250,8 @@ class ArmModel:
             sel = self.solid_joint == j
             if sel.any():
                 R, t = G[j]
-                pos[:, sel] = np.einsum("nij,kj->nki", R, self.solid_pos[sel]) + t[:, None, :]
-                rot[:, sel] = np.einsum("nij,kjl->nkil", R, self.solid_rot[sel])
+                pos[:, sel] = np.matmul(self.solid_pos[sel][None], R.transpose(0, 2, 1)) + t[:, None, :]
+                rot[:, sel] = np.matmul(R[:, None], self.solid_rot[sel][None])
         return pos, rot
 
     def axis_distances(self, Q, joints=(0, 1, 2)) -> np.ndarray:
