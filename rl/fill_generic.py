@@ -35,8 +35,7 @@ def fill_generic(twin, grid, Q, motions, motion_resolution, workers, bar):
     touch = np.zeros((S, 3), dtype=bool)
     disp = MoveDisplacements(model, grid)       # a slab's are its whole grid's: the same samples
     n, need = motion_plan(disp.largest(), motion_resolution)
-    collides, state_clearance, checks = grid_states(twin, model, grid, max(need) * CAP if motions else 0.0,
-                                                    workers, bar)
+    collides, ends, checks = grid_states(twin, model, grid, max(need) * CAP if motions else 0.0, workers, bar)
     if not motions:
         return collides, motion_up, checks, n, need, touch
     clear = BoundedClearance(twin, model, tight=TIGHT_M)
@@ -45,13 +44,26 @@ def fill_generic(twin, grid, Q, motions, motion_resolution, workers, bar):
     for j in range(3):
         s = free_moves(grid, collides, j)
         p = prove(clear, Q[s], j, grid.step_size[j], upper[j], disp(j, s), n[j], need[j],
-                  state_clearance[s], state_clearance[s + strides[j]], swept=_swept(clear, j))
+                  ends[s], ends[s + strides[j]], swept=_swept(clear, j))
         motion_up[s[~p.free], j] = True
         touch[s[p.touch], j] = True
     checks += clear.queries
     # the second pass: few moves, PyBullet's own values
-    checks += refine_unproven(Clearance(twin), grid, collides, motion_up, touch, disp, n, need, upper)
+    checks += refine_unproven(Counted(Clearance(twin)), grid, collides, motion_up, touch, disp, n, need, upper,
+                              swept=lambda j: _swept(clear, j))
     return collides, motion_up, checks, n, need, touch
+
+
+class Counted:
+    """A clearance (PyBullet's own values) that counts the states it was asked about."""
+
+    def __init__(self, clear: Clearance):
+        self.clear = clear
+        self.queries = 0
+
+    def __call__(self, Q, dmax) -> np.ndarray:
+        self.queries += len(Q)
+        return self.clear(Q, dmax)
 
 
 def _swept(clear: BoundedClearance, j: int):

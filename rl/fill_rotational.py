@@ -37,7 +37,7 @@ from .field import Cells, ObstacleField, _row_min
 from .pairs import PairField
 from .derive import axis_values
 from .bounded import BoundedClearance
-from .fill_generic import TIGHT_M
+from .fill_generic import TIGHT_M, Counted
 from .motion import CAP, MoveDisplacements, interior_fractions, motion_plan, motion_samples, prove, refine_unproven
 
 #: the prune clears cells this far beyond the largest margin, so its bound decides every margin
@@ -233,13 +233,14 @@ class _Proof:
         self.obst = BoundedClearance(twin, model, tight=TIGHT_M, self_pairs=False, ground=False, bodies=bodies)
         self.plane_clear = BoundedClearance(plane_twin, model, tight=TIGHT_M, bodies=plane.bodies)
         # the few states the refinement reads: PyBullet's values (bounds cost more per call)
-        self.obst_exact = _Counted(Clearance(twin, self_pairs=False, ground=False))
-        self.plane_exact = _Counted(Clearance(plane_twin))
+        self.obst_exact = Counted(Clearance(twin, self_pairs=False, ground=False))
+        self.plane_exact = Counted(Clearance(plane_twin))
         self.plane_q = grid.q(np.arange(len(plane_D)))
         self.plane_q[:, 0] = float(twin.params.home[0])
         self._plane_c: np.ndarray | None = None
         self.fine_queries = 0
-        self.fine = Clearance(twin)        # the second pass: few moves, PyBullet's own values
+        self.fine = Counted(Clearance(twin))        # the second pass: few moves, PyBullet's own values
+        self.full = BoundedClearance(twin, model)
 
     def _ends(self, clear, values, states, Q_of, cap, top):
         """Clearance at ``states``: the fill's own value where it is positive (a lower bound of
@@ -292,23 +293,11 @@ class _Proof:
 
     def finish(self, collides, motion_up, touch) -> None:
         self.fine_queries = refine_unproven(self.fine, self.grid, collides, motion_up, touch, self.disp, self.n,
-                                            self.need, self.upper)
+                                            self.need, self.upper, swept=lambda j: _swept(self.full, j))
 
     def queries(self) -> int:
         return (self.obst.queries + self.plane_clear.queries + self.obst_exact.queries + self.plane_exact.queries
                 + self.fine_queries)
-
-
-class _Counted:
-    """A clearance that counts the states it was asked about."""
-
-    def __init__(self, clear: Clearance):
-        self.clear = clear
-        self.queries = 0
-
-    def __call__(self, Q, dmax) -> np.ndarray:
-        self.queries += len(Q)
-        return self.clear(Q, dmax)
 
 
 def _swept(clear: BoundedClearance, j: int):

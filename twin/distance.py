@@ -284,17 +284,6 @@ def bounds(A: Solids, B: Solids, thresholds=None, iterations: int = 4, refine: i
     n = len(A)
     ctr = _unit(A.c - B.c, _Z)
     axes_a, axes_b = _axes(A, B.c, n), _axes(B, A.c, n)
-
-    def through(x):
-        return signed_distance(a, x) + signed_distance(b, x) - m
-
-    def along(g, lower, upper):
-        g = g * np.where(_dot(g, ctr) < 0.0, -1.0, 1.0)[:, None]
-        gap = _gap(a, b, g) - m
-        pa, pb = support(a, -g), support(b, g)
-        upper = np.minimum(upper, np.minimum(signed_distance(b, pa) - m, through(0.5 * (pa + pb))))
-        return np.maximum(lower, gap), upper, gap, g
-
     lower = np.full(n, -np.inf)
     for g in [ctr] + axes_b + axes_a:        # cheap: separating planes only
         g = g * np.where(_dot(g, ctr) < 0.0, -1.0, 1.0)[:, None]
@@ -310,6 +299,43 @@ def bounds(A: Solids, B: Solids, thresholds=None, iterations: int = 4, refine: i
                 lower[todo] = np.maximum(lower[todo], lo)
                 upper[todo] = np.minimum(upper[todo], up)
         return lower, upper
+    full = _full_bounds(A, B, a, b, m, ctr, axes_a, axes_b, lower, iterations, refine, line_samples)
+    return full[0], full[1]
+
+
+def separating_direction(A: Solids, B: Solids) -> np.ndarray:
+    """(n, 3) the unit direction (from B towards A) of the best separating plane :func:`bounds`
+    finds for each pair (its lower bound is the gap along it)."""
+    n = len(A)
+    if B.kind == "sphere" or A.kind == "sphere":
+        if A.kind == "sphere":
+            return -separating_direction(B, A)
+        a = A.core()
+        return _unit(nearest(a, B.c) - B.c, _unit(A.c - B.c, _Z))
+    a, b, m = A.core(), B.core(), A.margin + B.margin
+    ctr = _unit(A.c - B.c, _Z)
+    axes_a, axes_b = _axes(A, B.c, n), _axes(B, A.c, n)
+    lower = np.full(n, -np.inf)
+    for g in [ctr] + axes_b + axes_a:
+        g = g * np.where(_dot(g, ctr) < 0.0, -1.0, 1.0)[:, None]
+        lower = np.maximum(lower, _gap(a, b, g) - m)
+    return _full_bounds(A, B, a, b, m, ctr, axes_a, axes_b, lower, 4, 3, 9)[2]
+
+
+def _full_bounds(A, B, a, b, m, ctr, axes_a, axes_b, lower, iterations, refine, line_samples):
+    """:func:`bounds`' costly candidates: (lower, upper, the best separating direction)."""
+    n = len(A)
+
+    def through(x):
+        return signed_distance(a, x) + signed_distance(b, x) - m
+
+    def along(g, lower, upper):
+        g = g * np.where(_dot(g, ctr) < 0.0, -1.0, 1.0)[:, None]
+        gap = _gap(a, b, g) - m
+        pa, pb = support(a, -g), support(b, g)
+        upper = np.minimum(upper, np.minimum(signed_distance(b, pa) - m, through(0.5 * (pa + pb))))
+        return np.maximum(lower, gap), upper, gap, g
+
     upper = np.minimum(signed_distance(b, A.c) - inscribed(a), signed_distance(a, B.c) - inscribed(b)) - m
     xa = A.c
     for _ in range(iterations):      # alternating projection between the cores
@@ -342,18 +368,23 @@ def bounds(A: Solids, B: Solids, thresholds=None, iterations: int = 4, refine: i
         xb = nearest(b, xa)
         xa = nearest(a, xb)
         upper = np.minimum(upper, through(0.5 * (xa + xb)))
-        lower = np.maximum(lower, _gap(a, b, _unit(xa - xb, ctr)) - m)
-    return lower, upper
+        g = _unit(xa - xb, ctr)
+        gap = _gap(a, b, g) - m
+        lower = np.maximum(lower, gap)
+        better = gap > best
+        best = np.where(better, gap, best)
+        g_best = np.where(better[:, None], g, g_best)
+    return lower, upper, g_best
 
 
-def hull_clear(A0: Solids, A1: Solids, B: Solids, need, iterations: int = 3) -> np.ndarray:
+def hull_clear(A0: Solids, A1: Solids, B: Solids, need) -> np.ndarray:
     """(n,) bool: a plane keeps both poses ``A0`` and ``A1`` of the same solids (row by row)
     more than ``need`` (n,) beyond B, so it keeps their convex hull that far from B (a lower
     bound of the hull's distance, from separating planes). The directions are tried in stages,
     each on the rows the previous ones left: between the centres, B's axes and from each one's
     centre to the other's nearest point (exact for a sphere on either side); the cross products
-    of each pose's axes with B's (edge against edge); the closest-point directions of each pose
-    (a few alternating projections) and their mean."""
+    of each pose's axes with B's (edge against edge); the best separating direction of each pose
+    (:func:`separating_direction`) and their mean."""
     a0, a1, b, m = A0.core(), A1.core(), B.core(), A0.margin + B.margin
     n = len(A0)
     ok = np.zeros(n, dtype=bool)
@@ -369,12 +400,7 @@ def hull_clear(A0: Solids, A1: Solids, B: Solids, need, iterations: int = 3) -> 
                _axes(A0, B.c, len(ctr))
 
     def stage3(A0, A1, a0, a1, b, B, mid, ctr):
-        close = []
-        for a, A in ((a0, A0), (a1, A1)):
-            xa = A.c
-            for _ in range(iterations):
-                xa = nearest(a, nearest(b, xa))
-            close.append(_unit(xa - nearest(b, xa), ctr))
+        close = [separating_direction(A, B) for A in (A0, A1)]
         return close + [_unit(close[0] + close[1], ctr)]
 
     one = len(B.half) == 1 if B.at_origin else len(B) == 1          # one solid for every row
