@@ -190,7 +190,8 @@ def cmd_train(args) -> int:
     summary = {"output": args.output, "robot": ps.name, "scene": scene.name, "states": grid.n_states,
                "colliding_states": int(table.collides.sum()), "tolerance": tolerance, "goal_states": int(mask.sum()),
                "reachable_states": int((res.value > 0).sum()), "planner": res.planner,
-               "iterations": res.iterations, "table_seconds": round(t1 - t0, 3), "plan_seconds": round(t2 - t1, 3)}
+               "iterations": res.iterations, "table_seconds": round(t1 - t0, 3), "plan_seconds": round(t2 - t1, 3),
+               "moves_refused": dict(table.meta.get("motion_refused", {}))}
     if client is not None or args.samples:
         summary.update(workers=workers, scheduler=args.scheduler, slabs=int(table.meta.get("slabs", 1)))
     if probs is not None:
@@ -203,6 +204,13 @@ def cmd_train(args) -> int:
         print(f"{ps.name} in scene {scene.name}: {grid.n_states} states ({grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}), "
               f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region "
               f"(within {1000 * tolerance:g} mm)")
+        refused = summary["moves_refused"]
+        if refused:
+            from armtwin.rl.motion import MIN_GAP_M
+
+            print(f"motion proof: {refused['contact'] + refused['unproven']} moves between free states refused, "
+                  f"{refused['contact']} touching something, {refused['unproven']} unproven (they pass within "
+                  f"{1000 * MIN_GAP_M:g} mm of travel of it)")
         if probs is not None:
             print(f"{probs.samples} sampled twins (seed {probs.seed}): {summary['uncertain_states']} states collide in "
                   f"some of them; the plan treats {summary['avoided_states']} more states (probability > {robust:g}) "
