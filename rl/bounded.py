@@ -75,7 +75,7 @@ class BoundedClearance:
             near &= ~sure
         rows = np.flatnonzero(near)
         if len(rows):
-            out[rows] = self.clear(Q[rows], dmax[rows], lower=L[rows])
+            out[rows] = self.clear(Q[rows], dmax[rows], lower=L[rows], bound_only=self.pairs.thin)
             self.queries += len(rows)
         return out
 
@@ -188,6 +188,6 @@ def grid_states(twin, model, grid, dmax: float, workers: int = 1, bar=None):
             else:
                 src = cells.lower[:, names.index(name)]
             lower[:, k] = np.where(c >= 0, src[np.maximum(c, 0)], dmax + SLACK)
-        out[rows] = clear(grid.q(rows), dmax, lower=lower)
+        out[rows] = clear(grid.q(rows), dmax, lower=lower, bound_only=pairs.thin)
         queries += len(rows)
     return collides, out, queries

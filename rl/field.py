@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armtwin.twin.distance import bounds, in_frame_of, solids
-from armtwin.twin.geometry import COLLISION_MARGIN, rotate_z, rotate_z_frames
+from armtwin.twin.geometry import rotate_z, rotate_z_frames
 
 from .prune import CylBox, Ring, near_bins
 
@@ -165,7 +165,7 @@ class ObstacleField:
                     A = solids(model.kinds[k],
                                rotate_z((pos[pk, k] - self.pivot)[:, None, :], angles[ik])[:, 0] + self.pivot,
                                rotate_z_frames(rot[pk, k][:, None], angles[ik])[:, 0], model.solid_half[k],
-                               COLLISION_MARGIN)
+                               model.solid_margin[k])
                     lo, up = bounds(*in_frame_of(A, self.targets[o]), thresholds=thresholds)
                     if not (self.exact[o] and model.solid_exact[k]):
                         up = np.full(len(pk), np.inf)

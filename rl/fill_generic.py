@@ -47,10 +47,11 @@ def fill_generic(twin, grid, Q, motions, motion_resolution, workers, bar):
                   ends[s], ends[s + strides[j]], swept=_swept(clear, j))
         motion_up[s[~p.free], j] = True
         touch[s[p.touch], j] = True
-    checks += clear.queries
-    # the second pass: few moves, PyBullet's own values
-    checks += refine_unproven(Counted(Clearance(twin)), grid, collides, motion_up, touch, disp, n, need, upper,
-                              swept=lambda j: _swept(clear, j))
+    # the second pass: few moves, PyBullet's own values (the bounds' where a primitive thinner
+    # than twice the margin makes PyBullet's jump)
+    fine = Counted(Clearance(twin)) if not clear.pairs.thin.any() else clear
+    refine_unproven(fine, grid, collides, motion_up, touch, disp, n, need, upper, swept=lambda j: _swept(clear, j))
+    checks += clear.queries + (fine.queries if fine is not clear else 0)
     return collides, motion_up, checks, n, need, touch
 
 

@@ -70,10 +70,14 @@ def verdicts(lower, upper, ask) -> tuple[np.ndarray, int]:
 class _Band:
     """PyBullet for what the obstacle bounds leave open: obstacle clearance, capped at ``dmax``."""
 
-    def __init__(self, twin, names):
+    def __init__(self, twin, bodies, model):
+        names = [b.name for b in bodies]
         self.clear = Clearance(twin, self_pairs=False, ground=False)
         self.cols = [(1, names.index(n[5:])) if n.startswith("held:") else (0, names.index(n))
                      for n in self.clear.names]
+        # queries about a primitive thinner than twice the margin read their bound (Clearance)
+        thin_arm = not bool(model.solid_exact[:len(model.kinds) - (1 if model.held else 0)].all())
+        self.thin = [bodies[o].solid is not None and not bodies[o].exact or (h == 0 and thin_arm) for h, o in self.cols]
         self.queries = 0
 
     def distances(self, cells: Cells, Q, thresholds, dmax: float) -> np.ndarray:
@@ -83,7 +87,7 @@ class _Band:
         def ask(rows):
             self.queries += len(rows)
             lower = np.stack([parts[h][rows, o] for h, o in self.cols], axis=1)
-            return self.clear(Q[rows], dmax, lower=lower)
+            return self.clear(Q[rows], dmax, lower=lower, bound_only=self.thin)
 
         return resolve(*cells.overall(), thresholds, ask)
 
@@ -112,7 +116,7 @@ class _Plane:
 
         def ask(rows):
             self.queries += len(rows)
-            return self.clear(Q[rows], dmax, lower=L[rows])
+            return self.clear(Q[rows], dmax, lower=L[rows], bound_only=self.pairs.thin)
 
         D = np.full(len(Q), -np.inf)
         sel = np.flatnonzero(keep)
@@ -136,7 +140,7 @@ def fill_rotational(twin, grid, Q, motions, motion_resolution, workers, bar):
     model = ArmModel(twin)                           # its reference is the home pose: q1 = q1_ref
     bodies = scene_bodies(twin)
     field = ObstacleField(model, bodies)
-    band = _Band(twin, [b.name for b in bodies])
+    band = _Band(twin, bodies, model)
     plane_twin = twin.spec().ground_only().build()
     try:
         disp = MoveDisplacements(model, grid)        # a slab's are its whole grid's: the same samples
@@ -232,15 +236,17 @@ class _Proof:
         self.upper = twin.params.upper
         self.obst = BoundedClearance(twin, model, tight=TIGHT_M, self_pairs=False, ground=False, bodies=bodies)
         self.plane_clear = BoundedClearance(plane_twin, model, tight=TIGHT_M, bodies=plane.bodies)
-        # the few states the refinement reads: PyBullet's values (bounds cost more per call)
-        self.obst_exact = Counted(Clearance(twin, self_pairs=False, ground=False))
-        self.plane_exact = Counted(Clearance(plane_twin))
+        # the few states the refinement reads: PyBullet's values (bounds cost more per call), but
+        # the bounds' where a primitive thinner than twice the margin makes PyBullet's jump
+        self.obst_exact = Counted(Clearance(twin, self_pairs=False, ground=False)) if not self.obst.pairs.thin.any() \
+            else self.obst
+        self.plane_exact = Counted(Clearance(plane_twin)) if not self.plane_clear.pairs.thin.any() else self.plane_clear
         self.plane_q = grid.q(np.arange(len(plane_D)))
         self.plane_q[:, 0] = float(twin.params.home[0])
         self._plane_c: np.ndarray | None = None
-        self.fine_queries = 0
-        self.fine = Counted(Clearance(twin))        # the second pass: few moves, PyBullet's own values
         self.full = BoundedClearance(twin, model)
+        # the second pass: few moves, PyBullet's own values (as above)
+        self.fine = Counted(Clearance(twin)) if not self.full.pairs.thin.any() else self.full
 
     def _ends(self, clear, values, states, Q_of, cap, top):
         """Clearance at ``states``: the fill's own value where it is positive (a lower bound of
@@ -292,12 +298,13 @@ class _Proof:
         return self._plane_c <= 0
 
     def finish(self, collides, motion_up, touch) -> None:
-        self.fine_queries = refine_unproven(self.fine, self.grid, collides, motion_up, touch, self.disp, self.n,
-                                            self.need, self.upper, swept=lambda j: _swept(self.full, j))
+        refine_unproven(self.fine, self.grid, collides, motion_up, touch, self.disp, self.n, self.need, self.upper,
+                        swept=lambda j: _swept(self.full, j))
 
     def queries(self) -> int:
-        return (self.obst.queries + self.plane_clear.queries + self.obst_exact.queries + self.plane_exact.queries
-                + self.fine_queries)
+        """States PyBullet was asked about (each clearance once)."""
+        mine = {id(c): c for c in (self.obst, self.plane_clear, self.obst_exact, self.plane_exact, self.full, self.fine)}
+        return sum(c.queries for c in mine.values())
 
 
 def _swept(clear: BoundedClearance, j: int):

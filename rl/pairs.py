@@ -15,7 +15,7 @@ import numpy as np
 
 from armtwin.twin.distance import (axis_gap, bounds, coarse_bounds, hull_clear, in_frame_of, signed_distance,
                                    solids)
-from armtwin.twin.geometry import COLLISION_MARGIN, POSE_TOL
+from armtwin.twin.geometry import POSE_TOL
 
 from .field import _row_min
 
@@ -56,6 +56,23 @@ class PairField:
                 body = by_name[name]
                 mine = [x for k in arm if int(model.solid_link[k]) not in skip for x in [("arm", k)]]
                 self.queries.append(("body", body, mine, -1 not in skip))
+        #: (n_queries,) bool: the query involves a primitive thinner than twice the margin, whose
+        #: PyBullet distance jumps with the pose: a motion proof reads its bounds instead
+        self.thin = np.array([self._thin(q) for q in self.queries], dtype=bool)
+
+    def _thin(self, q) -> bool:
+        ex = self.model.solid_exact
+
+        def solid_thin(x) -> bool:
+            return not bool(ex[x[1]]) if x[0] == "arm" else not bool(x[1][1])
+
+        if q[0] == "self":
+            return any(solid_thin(x) or solid_thin(y) for x, y in q[1])
+        body = q[1]
+        thin_body = body.solid is not None and not body.exact       # (a mesh is bounded by its box)
+        if q[0] == "held":
+            return thin_body
+        return thin_body or any(not bool(ex[k]) for _, k in q[2])
 
     def closest(self, Q, dmax) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Tight bounds of the smallest distance over every query at joint states Q (N, 3),
@@ -105,7 +122,7 @@ class PairField:
         model = self.model
 
         def moving(k):
-            return solids(model.kinds[k], pos[:, k], rot[:, k], model.solid_half[k], COLLISION_MARGIN)
+            return solids(model.kinds[k], pos[:, k], rot[:, k], model.solid_half[k], model.solid_margin[k])
 
         ex = model.solid_exact
         for col, q in enumerate(self.queries):
@@ -139,7 +156,7 @@ class PairField:
         upper = np.full((N, len(self.queries)), np.inf)
 
         def moving(k):
-            return solids(model.kinds[k], pos[:, k], rot[:, k], model.solid_half[k], COLLISION_MARGIN)
+            return solids(model.kinds[k], pos[:, k], rot[:, k], model.solid_half[k], model.solid_margin[k])
 
         def pair(A, B, fixed_B: bool, exact_B: bool = True):
             gap = _gap(A, B, fixed_B)
@@ -222,7 +239,7 @@ class PairField:
             sag = rho * (1.0 - np.cos(0.5 * np.abs(Qb[:, j] - Qa[:, j])))[:, None]
 
         def at(k, pos, rot, rows):
-            return solids(model.kinds[k], pos[rows, k], rot[rows, k], model.solid_half[k], COLLISION_MARGIN)
+            return solids(model.kinds[k], pos[rows, k], rot[rows, k], model.solid_half[k], model.solid_margin[k])
 
         def check(k, B, fixed: bool) -> None:
             rows = np.flatnonzero(ok)

@@ -10,6 +10,10 @@ import numpy as np
 from ._bullet import pb
 from .scene import GROUND_NAME
 
+#: what a clearance reads where PyBullet's is positive but a bound the caller trusts instead is
+#: not: above 0 (not a touch), too small to prove anything
+NOT_A_TOUCH = 1e-12
+
 
 class Clearance:
     """Smallest signed distance (m) over a twin's checked pairs, by fresh closest-point queries.
@@ -42,10 +46,14 @@ class Clearance:
                 self.queries.append((twin.held_id, bid, None, None, set()))
                 self.names.append("held:" + name)
 
-    def __call__(self, Q, dmax, lower=None) -> np.ndarray:
+    def __call__(self, Q, dmax, lower=None, bound_only=None) -> np.ndarray:
         """Clearance (capped at ``dmax``: one value, or one per state) at joint states Q (N, 3).
         ``lower`` (N, n_queries): known lower bounds of each query's distance; a query whose
-        bound is at least the best distance so far is skipped."""
+        bound is at least the best distance so far is skipped. ``bound_only`` (n_queries,) bool
+        (with ``lower``): queries whose PyBullet distance jumps with the pose (a primitive thinner
+        than twice the collision margin, :func:`armtwin.twin.rounding.pybullet_half`): their
+        bound is read instead where it is positive; else PyBullet tells a touch (its distance
+        <= 0) from :data:`NOT_A_TOUCH`."""
         twin, c = self.twin, self.twin.client
         out = np.array(np.broadcast_to(np.asarray(dmax, dtype=float), (len(Q),)))
         bounds = None if lower is None else np.asarray(lower, dtype=float)
@@ -54,6 +62,7 @@ class Clearance:
         Q = np.asarray(Q, dtype=float)
         todo = np.arange(len(Q)) if bounds is None else np.flatnonzero(~np.all(bounds >= out[:, None], axis=1))
         rows = bounds[todo].tolist() if bounds is not None else None
+        only = None if bound_only is None else [bool(v) for v in bound_only]
         for n, i in enumerate(todo.tolist()):
             q = Q[i].tolist()
             if self.held:
@@ -65,12 +74,17 @@ class Clearance:
             for k, (a, b, la, lb, skip) in enumerate(self.queries):
                 if bound is not None and bound[k] >= best:
                     continue
+                thin = bound is not None and only is not None and only[k]
+                if thin and bound[k] > 0.0:
+                    best = bound[k]
+                    continue
                 if la is None:
                     pts = closest(a, b, best, physicsClientId=c)
                 else:
                     pts = closest(a, b, best, la, lb, physicsClientId=c)
-                for pt in pts:
-                    if pt[8] < best and pt[3] not in skip:
-                        best = pt[8]
+                d = min((pt[8] for pt in pts if pt[3] not in skip), default=best)
+                if thin and d > 0.0:
+                    d = NOT_A_TOUCH
+                best = min(best, d)
             out[i] = best
         return out

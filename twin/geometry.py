@@ -18,7 +18,7 @@ from armtwin.errors import ArmtwinError
 
 from ._bullet import pb
 from .distance import Solids, solids
-from .rounding import PROBE_ABOVE, PROBE_BELOW, Prober, Solid, pybullet_half
+from .rounding import PROBE_ABOVE, PROBE_BELOW, PYBULLET_MARGIN, Prober, Solid, shape_margin
 from .scene import GROUND_NAME
 
 
@@ -49,7 +49,7 @@ def quat_to_R(q: np.ndarray) -> np.ndarray:
 
 #: PyBullet's collision margin on boxes and cylinders (m): it rounds their edges and corners with
 #: this radius (the primitive shrunk by the margin, swept by a ball of it); spheres are exact
-COLLISION_MARGIN = 1e-3
+COLLISION_MARGIN = PYBULLET_MARGIN
 _KINDS = {pb.GEOM_BOX: "box", pb.GEOM_CYLINDER: "cylinder", pb.GEOM_SPHERE: "sphere"}
 #: m: the kinematic model's link positions agree with PyBullet's to this (checked on build)
 POSE_TOL = 1e-6
@@ -125,7 +125,7 @@ class ArmModel:
 
     def _solids(self, twin) -> None:
         c, rid = twin.client, twin.robot_id
-        kinds, pos, rot, half, link, joint, exact = [], [], [], [], [], [], []
+        kinds, pos, rot, half, link, joint, exact, margin = [], [], [], [], [], [], [], []
         with Prober(c) as prober:
             for i, j in zip(self.links, self.link_joint):
                 st = pb.getLinkState(rid, i, computeForwardKinematics=1, physicsClientId=c)
@@ -136,14 +136,14 @@ class ArmModel:
                                            "table builder expects primitives (boxes, cylinders, spheres)")
                     p, o = pb.multiplyTransforms(st[0], st[1], e[5], e[6])
                     kind = _KINDS[e[2]]
-                    h, ex = pybullet_half(kind, solid_half(kind, e[3]), COLLISION_MARGIN)
-                    mine.append(Solid(kind, np.asarray(p, dtype=float), quat_to_R(np.asarray(o)), h, ex))
-                for m in prober.fit(mine, rid, i, f"link {twin.link_name[i]}", COLLISION_MARGIN):
+                    mine.append(Solid.of(kind, p, quat_to_R(np.asarray(o)), solid_half(kind, e[3]), COLLISION_MARGIN))
+                for m in prober.fit(mine, rid, i, f"link {twin.link_name[i]}"):
                     kinds.append(m.kind)
                     pos.append(m.pos)
                     rot.append(m.R)
                     half.append(m.half)
                     exact.append(m.exact)
+                    margin.append(m.margin)
                     link.append(i)
                     joint.append(j)
             base_pos, base_orn = pb.getBasePositionAndOrientation(rid, physicsClientId=c)
@@ -154,11 +154,10 @@ class ArmModel:
                                        "expects primitives (boxes, cylinders, spheres)")
                 p, o = pb.multiplyTransforms(base_pos, base_orn, e[5], e[6])
                 kind = _KINDS[e[2]]
-                h, ex = pybullet_half(kind, solid_half(kind, e[3]), COLLISION_MARGIN)
-                mine.append(Solid(kind, np.asarray(p, dtype=float), quat_to_R(np.asarray(o)), h, ex))
-            fitted = prober.fit(mine, rid, -1, "the base link", COLLISION_MARGIN)
+                mine.append(Solid.of(kind, p, quat_to_R(np.asarray(o)), solid_half(kind, e[3]), COLLISION_MARGIN))
+            fitted = prober.fit(mine, rid, -1, "the base link")
         #: the fixed base link's solids, one Solids each, and whether each is PyBullet's own shape
-        self.base = [solids(m.kind, m.pos, m.R, m.half, COLLISION_MARGIN) for m in fitted]
+        self.base = [solids(m.kind, m.pos, m.R, m.half, m.margin) for m in fitted]
         self.base_exact = [m.exact for m in fitted]
         if twin.held_radius is not None:
             st = pb.getLinkState(rid, twin.tcp_index, computeForwardKinematics=1, physicsClientId=c)
@@ -167,6 +166,7 @@ class ArmModel:
             rot.append(np.eye(3))
             half.append(np.full(3, twin.held_radius))
             exact.append(True)
+            margin.append(0.0)
             link.append(twin.tcp_index)
             joint.append(self.joint_of("tcp"))
         self.kinds = kinds
@@ -176,6 +176,8 @@ class ArmModel:
         #: (K,) bool: the solid's model is PyBullet's own shape (else it only bounds it from below:
         #: :func:`pybullet_half`), so its upper bounds hold
         self.solid_exact = np.array(exact, dtype=bool)
+        #: (K,) the collision margin each solid is rounded by (:func:`~armtwin.twin.rounding.shape_margin`)
+        self.solid_margin = np.array(margin, dtype=float)
         self.solid_joint = np.array(joint, dtype=int)
         self.ball_pos, self.ball_radii, self.ball_solid = self._balls(cover_balls)
         self.ball_link = self.solid_link[self.ball_solid]
@@ -407,10 +409,9 @@ def scene_bodies(twin, ground: bool = False, reach: float = 1.0) -> list[Body]:
                 pos, orn = pb.getBasePositionAndOrientation(bid, physicsClientId=c)
                 p, o = pb.multiplyTransforms(pos, orn, e[5], e[6])
                 kind = _KINDS[e[2]]
-                h, ex = pybullet_half(kind, solid_half(kind, e[3]), COLLISION_MARGIN)
-                m = prober.fit([Solid(kind, np.asarray(p, dtype=float), quat_to_R(np.asarray(o)), h, ex)], bid, -1,
-                               f"obstacle {name!r}", COLLISION_MARGIN)[0]
-                solid, exact = solids(kind, m.pos, m.R, m.half, COLLISION_MARGIN), m.exact
+                m = prober.fit([Solid.of(kind, p, quat_to_R(np.asarray(o)), solid_half(kind, e[3]), COLLISION_MARGIN)],
+                               bid, -1, f"obstacle {name!r}")[0]
+                solid, exact = solids(kind, m.pos, m.R, m.half, m.margin), m.exact
             lo, hi = pb.getAABB(bid, -1, physicsClientId=c)
             if tuple(sorted(("base_link", name))) in twin.allowed_pairs:
                 base = np.inf
@@ -433,21 +434,27 @@ def check_margins(twin, model: ArmModel, bodies: list[Body], tol: float = PROBE_
     saved = twin.q
     twin.set_q_unchecked(model.ref)
     try:
+        def solid(kind, pos, R, half, exact, margin):
+            # the margin the rule gives with this module's margin (a wrong assumption shows here)
+            m = margin if margin < PYBULLET_MARGIN else shape_margin(kind, half, COLLISION_MARGIN)
+            return Solid(kind, pos, R, half, exact, m)
+
         groups = []
         K = len(model.kinds) - (1 if model.held else 0)
         for i in sorted({int(v) for v in model.solid_link[:K]}):
-            groups.append(([Solid(model.kinds[k], model.solid_pos[k], model.solid_rot[k], model.solid_half[k],
-                                  bool(model.solid_exact[k])) for k in range(K) if int(model.solid_link[k]) == i], rid, i))
-        groups.append(([Solid(B.kind, B.c[0], B.R[0], B.half[0], ex) for B, ex in zip(model.base, model.base_exact)],
+            groups.append(([solid(model.kinds[k], model.solid_pos[k], model.solid_rot[k], model.solid_half[k],
+                                  bool(model.solid_exact[k]), float(model.solid_margin[k]))
+                            for k in range(K) if int(model.solid_link[k]) == i], rid, i))
+        groups.append(([solid(B.kind, B.c[0], B.R[0], B.half[0], ex, B.margin) for B, ex in zip(model.base, model.base_exact)],
                        rid, -1))
-        groups += [([Solid(b.solid.kind, b.solid.c[0], b.solid.R[0], b.solid.half[0], b.exact)], b.body_id, -1)
+        groups += [([solid(b.solid.kind, b.solid.c[0], b.solid.R[0], b.solid.half[0], b.exact, b.solid.margin)], b.body_id, -1)
                    for b in bodies if b.solid is not None]
         with Prober(c) as prober:
             for shapes, body, link in groups:
                 for m in shapes:
                     if m.kind == "sphere":
                         continue
-                    got, want = prober.compare(shapes, m, body, link, COLLISION_MARGIN)
+                    got, want = prober.compare(shapes, m, body, link)
                     if float(np.max(want - got)) > tol or (m.exact and float(np.max(got - want)) > PROBE_ABOVE):
                         k = int(np.argmax(np.abs(got - want)))
                         raise ArmtwinError(f"PyBullet rounds a {m.kind}'s corners differently from the "

@@ -35,6 +35,24 @@ PROBE_OFFSET = 2e-3
 PROBE_RADIUS = 1e-3
 
 
+#: m: the collision margin PyBullet gives boxes and cylinders (URDF links and createCollisionShape)
+PYBULLET_MARGIN = 1e-3
+#: a box thinner than twice the margin gets this fraction of its smallest half extent as margin
+THIN_BOX_MARGIN = 0.5
+
+
+def shape_margin(kind: str, half, margin: float = PYBULLET_MARGIN) -> float:
+    """The collision margin of a primitive in the twin: ``margin`` for boxes and cylinders, none
+    for spheres (PyBullet's own); a box thinner than twice the margin gets
+    :data:`THIN_BOX_MARGIN` of its smallest half extent (:meth:`armtwin.twin.Twin` sets it), so
+    PyBullet keeps it a box with rounded edges whose distances are exact. (A thin cylinder keeps
+    the margin: with any margin PyBullet's distances to a disc jump by tenths of a millimetre.)"""
+    if kind == "sphere":
+        return 0.0
+    h = float(np.min(np.asarray(half, dtype=float)))
+    return THIN_BOX_MARGIN * h if kind == "box" and h < margin else float(margin)
+
+
 def pybullet_half(kind: str, half, margin: float) -> tuple[np.ndarray, bool]:
     """The half sizes the bounds model a primitive by (rounded by ``margin``), and whether that
     model is PyBullet's own shape (exact) or only contains it.
@@ -58,13 +76,22 @@ def pybullet_half(kind: str, half, margin: float) -> tuple[np.ndarray, bool]:
 @dataclass
 class Solid:
     """One primitive as the bounds model it: kind, centre, orientation (columns: local axes),
-    half sizes (:func:`pybullet_half`) and whether the model is PyBullet's own shape."""
+    half sizes (:func:`pybullet_half`), whether the model is PyBullet's own shape, and the
+    collision margin it is rounded by."""
 
     kind: str
     pos: np.ndarray
     R: np.ndarray
     half: np.ndarray
     exact: bool
+    margin: float = PYBULLET_MARGIN
+
+    @classmethod
+    def of(cls, kind: str, pos, R, half, margin: float = PYBULLET_MARGIN) -> "Solid":
+        """A primitive of PyBullet's half sizes ``half`` with its margin (:func:`shape_margin`)."""
+        m = shape_margin(kind, half, margin)
+        h, exact = pybullet_half(kind, half, m)
+        return cls(kind, np.asarray(pos, dtype=float), np.asarray(R, dtype=float), h, exact, m)
 
 
 def probe_points(kind: str, half, offset: float = PROBE_OFFSET) -> np.ndarray:
@@ -87,13 +114,13 @@ def probe_points(kind: str, half, offset: float = PROBE_OFFSET) -> np.ndarray:
     return np.vstack([np.eye(3), -np.eye(3)]) * (half[0] + offset)
 
 
-def model_distance(shapes, X, margin: float) -> np.ndarray:
+def model_distance(shapes, X, margin: float | None = None) -> np.ndarray:
     """(n,) the models' signed distance from points X (n, 3) (the nearest of ``shapes``: the
-    solids of one body or link), each rounded by ``margin``."""
+    solids of one body or link), each rounded by its margin (or ``margin`` for all)."""
     X = np.asarray(X, dtype=float)
     out = np.full(len(X), np.inf)
     for m in shapes:
-        S = solids(m.kind, np.broadcast_to(m.pos, (len(X), 3)), m.R, m.half, margin)
+        S = solids(m.kind, np.broadcast_to(m.pos, (len(X), 3)), m.R, m.half, m.margin if margin is None else margin)
         out = np.minimum(out, signed_distance(S.core(), X) - S.margin)
     return out
 
@@ -124,12 +151,13 @@ class Prober:
             out.append(min((pt[8] for pt in pts), default=1.0) + PROBE_RADIUS)
         return np.array(out)
 
-    def compare(self, shapes, m: Solid, body: int, link: int, margin: float) -> tuple[np.ndarray, np.ndarray]:
-        """(PyBullet's, the models') distances at the probes around solid ``m`` of ``shapes``."""
+    def compare(self, shapes, m: Solid, body: int, link: int, margin: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(PyBullet's, the models') distances at the probes around solid ``m`` of ``shapes``
+        (each rounded by its margin, or ``margin`` for all)."""
         X = m.pos + probe_points(m.kind, m.half) @ m.R.T
         return self.pybullet(X, body, link), model_distance(shapes, X, margin)
 
-    def fit(self, shapes: list, body: int, link: int, where: str, margin: float, rounds: int = 4) -> list:
+    def fit(self, shapes: list, body: int, link: int, where: str, rounds: int = 4) -> list:
         """The solids of one body or link (``shapes``, modified in place and returned), each model
         confirmed at the probes around it: a model whose distance PyBullet's undercuts by more
         than :data:`PROBE_BELOW` is grown until it bounds them (then it is not exact); an exact
@@ -138,7 +166,7 @@ class Prober:
         for m in shapes:
             if m.kind == "sphere":
                 continue
-            got, want = self.compare(shapes, m, body, link, margin)
+            got, want = self.compare(shapes, m, body, link)
             grown = 0
             while (low := float(np.max(want - got))) > PROBE_BELOW:
                 if grown == rounds:
@@ -147,7 +175,7 @@ class Prober:
                 m.half = m.half + 2.0 * low + 1e-4            # a shape we do not know: a solid that contains it
                 m.exact = False
                 grown += 1
-                got, want = self.compare(shapes, m, body, link, margin)
+                got, want = self.compare(shapes, m, body, link)
             if m.exact and float(np.max(got - want)) > PROBE_ABOVE:
                 m.exact = False
         return shapes

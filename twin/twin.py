@@ -26,6 +26,7 @@ from armtwin.io import read_text_file
 from armtwin.urdf import ParameterSet, load_robot
 from armtwin.urdf.families import LINK_NAMES
 
+from .rounding import PYBULLET_MARGIN, shape_margin
 from .scene import GROUND_NAME, Obstacle, Scene, load_scene
 
 #: a contact deeper than this (m) is a collision; shapes that merely touch are not
@@ -74,6 +75,7 @@ class Twin:
         self.urdf_text = read_text_file(urdf_path, "URDF file") if urdf_path else self.params.urdf()
         self.robot_id = self._load_urdf(self.urdf_text)
         self._index_links()
+        self._thin_links()
         self.obstacle_ids: dict[str, int] = {}
         self._build_scene()
         self.allowed_pairs = self._allowed_pairs()
@@ -132,7 +134,10 @@ class Twin:
 
     def _make_obstacle(self, ob: Obstacle) -> int:
         if ob.shape == "box":
-            return self._make_body(pb.GEOM_BOX, {"halfExtents": [s / 2 for s in ob.size]}, ob.position, ob.rpy)
+            half = [s / 2 for s in ob.size]
+            bid = self._make_body(pb.GEOM_BOX, {"halfExtents": half}, ob.position, ob.rpy)
+            self._thin_box(bid, -1, half)
+            return bid
         if ob.shape == "sphere":
             return self._make_body(pb.GEOM_SPHERE, {"radius": ob.radius}, ob.position, ob.rpy)
         if ob.shape == "cylinder":
@@ -151,6 +156,22 @@ class Twin:
             raise ArmtwinError("PyBullet could not create an obstacle's collision shape")
         orn = pb.getQuaternionFromEuler(rpy)
         return pb.createMultiBody(0.0, col, vis, basePosition=pos, baseOrientation=orn, physicsClientId=c)
+
+    def _thin_box(self, body: int, link: int, half) -> None:
+        """A box thinner than twice PyBullet's collision margin keeps a smaller margin (half its
+        smallest half extent): with the default one its core would turn inside out, and its
+        distances jump with the pose (:func:`armtwin.twin.rounding.shape_margin`)."""
+        margin = shape_margin("box", half)
+        if margin < PYBULLET_MARGIN:
+            pb.changeDynamics(body, link, collisionMargin=margin, physicsClientId=self.client)
+
+    def _thin_links(self) -> None:
+        """:meth:`_thin_box` for the arm's links made of one box."""
+        c, rid = self.client, self.robot_id
+        for i in self.link_index.values():
+            shapes = pb.getCollisionShapeData(rid, i, physicsClientId=c)
+            if len(shapes) == 1 and shapes[0][2] == pb.GEOM_BOX:
+                self._thin_box(rid, i, [0.5 * v for v in shapes[0][3][:3]])
 
     def _allowed_pairs(self) -> frozenset:
         pairs = {frozenset((child, parent)) for child, parent in self.parent_of.items()}
