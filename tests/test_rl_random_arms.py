@@ -52,6 +52,7 @@ def test_a_random_arm_fills_as_the_naive_loop(make_twin, robot, seed, bins):
     strides = grid.strides()
     rng = np.random.default_rng(7)
     free_checked = 0
+    assert table.motion_up is not None
     for j in range(3):
         up = table.motion_up[:, j]
         has = grid.decode(np.arange(grid.n_states))[:, j] < grid.bins[j] - 1

@@ -48,6 +48,7 @@ def test_table_matches_the_twin_state_by_state(make_twin, ps, tmp_path):
         assert not twin.check_batch(dense)[0].any()
         free_checked += 1
     D = float(np.max(table.meta["motion_margins"]) * 2 * (max(table.meta["motion_samples"]) + 1))
+    assert table.motion_up is not None
     refused = [(s, j) for j in range(3) for s in np.flatnonzero(table.motion_up[:, j])]
     for s, j in refused[:40]:
         s2 = ns[s, 2 * j + 1]

@@ -74,8 +74,8 @@ class Clearance:
             for k, (a, b, la, lb, skip) in enumerate(self.queries):
                 if bound is not None and bound[k] >= best:
                     continue
-                thin = bound is not None and only is not None and only[k]
-                if thin and bound[k] > 0.0:
+                thin = only is not None and only[k]
+                if thin and bound is not None and bound[k] > 0.0:
                     best = bound[k]
                     continue
                 if la is None:
