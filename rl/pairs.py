@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from armtwin.twin.distance import (axis_gap, bounds, coarse_bounds, hull_clear, in_frame_of, signed_distance,
-                                   solids)
+from armtwin.twin.distance import (Solids, axis_gap, bounds, coarse_bounds, hull_clear, in_frame_of,
+                                   signed_distance, solids)
 from armtwin.twin.geometry import POSE_TOL
 
 from .field import _row_min
@@ -241,27 +241,30 @@ class PairField:
         def at(k, pos, rot, rows):
             return solids(model.kinds[k], pos[rows, k], rot[rows, k], model.solid_half[k], model.solid_margin[k])
 
+        # the pairs the cheap tests leave open, framed in their other solid and grouped by kind
+        # and margins: one hull test per group (its cost is mostly per call)
+        groups: dict = {}
+
         def check(k, B, fixed: bool) -> None:
-            rows = np.flatnonzero(ok)
-            if len(rows) == 0:
-                return
+            rows = np.arange(N)
             A0, A1 = at(k, pa, ra, rows), at(k, pb, rb, rows)
             Bt = B if fixed else B(rows)
-            s_k = sag[rows, k]
+            s_k = sag[:, k]
             # cheap first: A's bounding ball, its centre anywhere within half the chord of the middle
             ball = _gap(_middle(A0, A1), Bt, fixed) - 0.5 * np.linalg.norm(A1.c - A0.c, axis=1) - s_k
             left = np.flatnonzero(ball <= SWEPT_SLACK)
             if len(left) == 0:
                 return
             A0, A1, B2 = A0.take(left), A1.take(left), Bt if fixed else Bt.take(left)
-            clear = np.zeros(len(left), dtype=bool)
             if axis is not None:
-                clear = axis_gap(A0, B2, axis[rows[left]]) > SWEPT_SLACK
-            rest = np.flatnonzero(~clear)
-            if len(rest):
-                B3 = B2 if fixed else B2.take(rest)
-                clear[rest] = hull_clear(*_frame2(A0.take(rest), A1.take(rest), B3), s_k[left[rest]] + SWEPT_SLACK)
-            ok[rows[left[~clear]]] = False
+                rest = np.flatnonzero(axis_gap(A0, B2, axis[left]) <= SWEPT_SLACK)
+                left, A0, A1 = left[rest], A0.take(rest), A1.take(rest)
+                B2 = B2 if fixed else B2.take(rest)
+            if len(left):
+                a0, a1, b = _frame2(A0, A1, B2)
+                key = (a0.kind, a0.margin, b.kind, b.margin)
+                groups.setdefault(key, []).append((left, a0, a1, np.broadcast_to(b.half, (len(left), 3)),
+                                                   s_k[left] + SWEPT_SLACK))
 
         for q in self.queries:
             if q[0] == "self":
@@ -284,6 +287,14 @@ class PairField:
                 for _, k in q[2]:
                     if moves[k]:
                         check(k, B, True)
+        for (ka, ma, kb, mb), parts in groups.items():
+            rows = np.concatenate([part[0] for part in parts])
+            a0, a1 = (Solids(ka, np.concatenate([part[i].c for part in parts]), np.concatenate([part[i].R for part in parts]),
+                             np.concatenate([np.broadcast_to(part[i].half, (len(part[0]), 3)) for part in parts]), ma)
+                      for i in (1, 2))
+            b = Solids(kb, np.zeros((1, 3)), np.eye(3)[None], np.concatenate([part[3] for part in parts]), mb, True)
+            clear = hull_clear(a0, a1, b, np.concatenate([part[4] for part in parts]))
+            ok[rows[~clear]] = False
         return ok
 
 
