@@ -156,8 +156,11 @@ def prove(clearance_at, q_start, j, step, upper, D, n, need, c_start, c_end, *,
     c_start, c_end = np.asarray(c_start, dtype=float), np.asarray(c_end, dtype=float)
     touch = (c_start <= 0) | (c_end <= 0)
     free = ~touch
-    # the ends alone prove a move whose whole travel they cover: no samples for it
+    # the ends alone prove a move whose whole travel they cover, the swept test one that keeps
+    # clear as a whole: no samples for them
     todo = np.flatnonzero(free & (D + _TIE * D >= c_start + c_end))
+    if len(todo) and swept is not None and n:
+        todo = todo[~swept(q_start[todo], _along(q_start, j, step, np.ones(len(todo)), todo, upper))]
     if len(todo) == 0:
         return Proof(free, touch, 0)
     sub = _samples(clearance_at, q_start[todo], j, step, upper, D[todo], n, need, c_start[todo], c_end[todo],

@@ -26,11 +26,13 @@ def test_a_turning_solid_the_swept_test_proves_clear_never_touches_a_ball():
     proven = roomy = roomy_proven = 0
     phis = np.linspace(0.0, 1.0, 241)
     for _ in range(400):
-        kind = str(rng.choice(["box", "cylinder"]))
+        kind = str(rng.choice(["box", "cylinder", "sphere"]))
         half = rng.uniform(0.004, 0.06, 3)
         if kind == "cylinder":
             half[1] = half[0]
-        margin = 1e-3
+        if kind == "sphere":                   # the held object
+            half[:] = half[0]
+        margin = 0.0 if kind == "sphere" else 1e-3
         R0 = _rotation(rng.normal(size=3), rng.uniform(0, np.pi))
         c0 = rng.uniform(-0.1, 0.1, 3)
         axis = rng.normal(size=3)
@@ -51,7 +53,7 @@ def test_a_turning_solid_the_swept_test_proves_clear_never_touches_a_ball():
         exact = signed_distance(A.core(), np.broadcast_to(ball_c, centres.shape)) - margin - radius
         # the sagitta: the solid's farthest point from the axis, times 1 - cos(theta / 2)
         v = c0 - pivot
-        rho = np.linalg.norm(v - (v @ axis) * axis) + np.linalg.norm(half)
+        rho = np.linalg.norm(v - (v @ axis) * axis) + (half[0] if kind == "sphere" else np.linalg.norm(half))
         sag = rho * (1.0 - np.cos(theta / 2))
         A0, A1 = A.take([0]), A.take([len(phis) - 1])
         a0, b = in_frame_of(A0, B)

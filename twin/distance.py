@@ -307,11 +307,12 @@ def separating_direction(A: Solids, B: Solids) -> np.ndarray:
     """(n, 3) the unit direction (from B towards A) of the best separating plane :func:`bounds`
     finds for each pair (its lower bound is the gap along it)."""
     n = len(A)
-    if B.kind == "sphere" or A.kind == "sphere":
-        if A.kind == "sphere":
-            return -separating_direction(B, A)
-        a = A.core()
-        return _unit(nearest(a, B.c) - B.c, _unit(A.c - B.c, _Z))
+    if A.kind == "sphere" and B.kind == "sphere":
+        return _unit(A.c - B.c, _Z)
+    if A.kind == "sphere":
+        return -separating_direction(B, A)
+    if B.kind == "sphere":
+        return _unit(nearest(A.core(), B.c) - B.c, _unit(A.c - B.c, _Z))
     a, b, m = A.core(), B.core(), A.margin + B.margin
     ctr = _unit(A.c - B.c, _Z)
     axes_a, axes_b = _axes(A, B.c, n), _axes(B, A.c, n)
@@ -415,6 +416,8 @@ def hull_clear(A0: Solids, A1: Solids, B: Solids, need) -> np.ndarray:
         ctr = _unit(mid - (np.broadcast_to(Bs.c, mid.shape)), _Z)
         dirs = stage(sub[0], sub[1], sub[2], sub[3], bs, Bs, mid, ctr)
         k = len(dirs)
+        if k == 0:                            # (two spheres have no axes)
+            continue
         idx = np.tile(np.arange(r), k)        # every direction of the stage in one pass
         g = np.concatenate(dirs)
         g = g * np.where(_dot(g, ctr[idx]) < 0.0, -1.0, 1.0)[:, None]
