@@ -22,7 +22,7 @@ import numpy as np
 from armtwin.twin.distance import bounds, in_frame_of, solids
 from armtwin.twin.geometry import rotate_z, rotate_z_frames
 
-from .prune import CylBox, Ring, near_bins
+from .prune import CylBox, Ring, near_bins, to_cylindrical
 
 
 @dataclass
@@ -127,6 +127,7 @@ class ObstacleField:
         K = len(model.kinds)
         keep = np.ones((Pc, nb), dtype=bool) if keep is None else np.asarray(keep, dtype=bool)
         centres = model.fine_centers(plane_q) - self.pivot
+        cyl = to_cylindrical(centres)
         keep_t = np.ascontiguousarray(keep.T)                         # (nb, Pc)
         flags = []                                                    # per obstacle: (K, nb, Pc)
         for o in range(O):
@@ -136,7 +137,7 @@ class ObstacleField:
                 f = np.zeros((K, nb, Pc), dtype=bool)
                 for shape in self.shapes[o]:
                     f |= near_bins(float(angles[0]), step, nb, centres, model.fine_radii, model.fine_solid, K,
-                                   shape, margin)
+                                   shape, margin, cylindrical=cyl)
                 f &= keep_t
             unchecked = np.setdiff1d(np.arange(K), self.solids_for[o])
             f[unchecked] = False

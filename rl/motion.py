@@ -271,8 +271,9 @@ def refine_unproven(clearance_at, grid, collides, motion_up, touch, disp: MoveDi
     queries."""
     queries = 0
     strides = grid.strides()
+    open_ = np.flatnonzero((motion_up & ~touch).ravel())     # the proof refuses moves between free states only
     for j in range(3):
-        s = np.flatnonzero(motion_up[:, j] & ~touch[:, j])      # the proof refuses moves between free states only
+        s = open_[open_ % 3 == j] // 3
         if len(s) == 0:
             continue
         ends = np.unique(np.concatenate([s, s + int(strides[j])]))

@@ -91,19 +91,19 @@ def to_cylindrical(centers: np.ndarray):
 
 
 def near_bins(q1_first: float, q1_step: float, b1: int, centers: np.ndarray, radii: np.ndarray,
-              owner: np.ndarray, n_owners: int, box: CylBox, margin: float) -> np.ndarray:
+              owner: np.ndarray, n_owners: int, box: CylBox | Ring, margin: float, cylindrical=None) -> np.ndarray:
     """(n_owners, b1, P) bool: where a ball of ``owner`` k (a solid), at plane state p turned by
     ``q1_first + i * q1_step`` (i < b1), may come within ``margin`` of the box. False entries
     are provably farther. ``centers`` (P, K, 3) at ``q1 = 0``, ``radii`` and ``owner`` (K,).
 
     Each ball's contact interval becomes a range of joint-1 bins (a difference array summed
     along the bins), so the cost is O(K P + n_owners b1 P) cheap operations, not a test per
-    (ball, state)."""
+    (ball, state). ``cylindrical``: :func:`to_cylindrical` of ``centers``, if the caller has it."""
     P, K = centers.shape[:2]
     diff = np.zeros((n_owners, b1 + 1, P), dtype=np.int16)
     if P == 0 or K == 0:
         return diff[:, :b1] > 0
-    rho, alpha, z = to_cylindrical(centers)
+    rho, alpha, z = to_cylindrical(centers) if cylindrical is None else cylindrical
     span = q1_step * (b1 - 1)
     for k in range(K):
         r = float(radii[k]) + margin
