@@ -264,6 +264,7 @@ def test_a_fill_in_slabs_equals_the_whole_fill(robot, bins, chunks, make_twin):
     np.testing.assert_array_equal(collides, whole.collides)
     np.testing.assert_array_equal(motion_up, whole.motion_up)
     assert meta["slabs"] == len(tasks) and meta["motion_samples"] == whole.meta["motion_samples"]
+    assert meta["motion_refused"] == whole.meta["motion_refused"] and "motion_refused_rows" not in meta
 
 
 def test_a_fill_task_ships_bits(wall, wall_grid):
