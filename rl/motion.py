@@ -17,7 +17,8 @@ within a few hundredths of a millimetre: the move is *unproven*, and marked coll
 thicker than zero is ever tunnelled, and a state close to an obstacle keeps its moves that slide
 along or away from it. :func:`refine_unproven` gives the unproven moves a second, finer pass
 (:data:`FINE_GAP_M`, a budget of midpoints per move), so a free state is never a dead end only
-because the first pass stopped early.
+because the first pass stopped early. Besides sampling, :func:`prove` takes a *swept test*
+(:meth:`armtwin.rl.pairs.PairField.swept`) that proves a gap clear as a whole.
 
 :func:`move_displacements` gives ``D`` per move from the arm's covering balls (the farthest
 ball for the move's own joint values, not the worst over the grid).
@@ -38,7 +39,7 @@ MOTION_RESOLUTION = 0.02
 MIN_GAP_M = 1e-4
 #: m: the same for the second pass over the unproven moves (:func:`refine_unproven`) ...
 FINE_GAP_M = 1e-6
-#: ... which queries at most this many midpoints per move
+#: ... which stops refining a move once it has queried this many midpoints
 FINE_BUDGET = 256
 #: clearances are queried up to ``need`` times this: a sample at the cap proves its half of a
 #: uniform gap strictly (the gap test is strict, so touching is never proven free)
@@ -204,7 +205,8 @@ def _samples(clearance_at, q_start, j, step, upper, D, n, need, c_start, c_end, 
         if len(own) == 0:
             return Proof(free, touch, queries)
         stop = d < 2.0 * min_gap
-        if budget is not None:
+        k = 2 if level < _HALVINGS else _SPLIT
+        if budget is not None:          # a move past its budget stops (its last round may overshoot it)
             stop |= spent[own] > budget
         free[own[stop]] = False
         go = ~stop & free[own]
@@ -213,7 +215,6 @@ def _samples(clearance_at, q_start, j, step, upper, D, n, need, c_start, c_end, 
             return Proof(free, touch, queries)
         # split each gap in k: in halves at first, then (the few gaps left near a contact) finer,
         # in fewer rounds; k depends on the round only, so a move's samples never depend on the others'
-        k = 2 if level < _HALVINGS else _SPLIT
         level += 1
         w = (tb - ta) / k
         tm = ta[:, None] + w[:, None] * np.arange(1, k)[None, :]                 # (G, k - 1)
@@ -265,7 +266,7 @@ def free_moves(grid, collides, j: int) -> np.ndarray:
 def refine_unproven(clearance_at, grid, collides, motion_up, touch, disp: MoveDisplacements, n, need, upper,
                     swept=None) -> int:
     """Prove the unproven moves (refused, none of their samples touching) again with a finer
-    minimum gap (:data:`FINE_GAP_M`, at most :data:`FINE_BUDGET` midpoints each), with
+    minimum gap (:data:`FINE_GAP_M`; a move stops after about :data:`FINE_BUDGET` midpoints), with
     ``clearance_at`` the whole clearance of a state (``swept(j)``: the swept test of joint
     ``j``'s moves, or None); ``motion_up``/``touch`` (S, 3) are updated in place. Returns the
     queries."""
