@@ -20,8 +20,6 @@ from armtwin.cli import main
 
 NOISE = 0.0005
 BINS = {"hebi-rrr": ["25", "19", "25"], "makeblock-rrp": ["25", "25", "11"]}
-#: what the fill engine may still refuse (issue 19, item 1): not this loop's verdict
-MARGIN = "rounds a cylinder's corners differently"
 
 
 def _demo(robot, seed, tmp_path, capsys):
@@ -36,8 +34,6 @@ def _demo(robot, seed, tmp_path, capsys):
         argv += ["--twin-set", s]
     code = main(argv)
     captured = capsys.readouterr()
-    if code == 2 and MARGIN in captured.err:
-        pytest.xfail(f"the fill engine refuses {twin_set} (issue 19 item 1): {captured.err.strip().splitlines()[-1]}")
     assert code == 0, captured.err
     return json.loads((out / "report.json").read_text())
 
