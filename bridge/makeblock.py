@@ -209,6 +209,13 @@ class MakeblockBackend(BaseBackend):
         """Whole servo degrees through the mapping (model units per joint)."""
         return np.radians(1.0) * np.abs(np.asarray(self.mapping.scale, dtype=float))
 
+    @property
+    def joint_speed(self) -> np.ndarray:
+        """The slowest MOVE speed of each servo (``speed_rpm``, else the rpm of the velocity
+        limits) through the mapping (model units per second): a lead-screw axis is slow."""
+        rpm = self.speed_rpm if self.speed_rpm is not None else min(self.ramp_rpm, MAX_SERVO_RPM)
+        return rpm * 2.0 * np.pi / 60.0 * np.abs(np.asarray(self.mapping.scale, dtype=float))
+
     def __init__(self, ps: Any = None, port: str = "", *, mapping: JointMapping | None = None,
                  speed_rpm: float | None = None, watchdog_ms: int = 500, **link_options):
         if ps is not None and ps.nq != MAKEBLOCK_JOINTS:
@@ -241,7 +248,8 @@ class MakeblockBackend(BaseBackend):
     def _check_reboot(self) -> None:
         if self.link.rebooted:
             raise BridgeFault("rehome", f"the board on {self.link.port} restarted (READY mid-session); "
-                                        "its servo targets are lost; bring the arm home and call rehome()")
+                                        "its servo targets are lost; bring the arm home (armtwin rehome; in Python "
+                                        "backend.rehome()) before moving it again")
 
     def rehome(self, zero: bool = False) -> None:
         """Acknowledge a firmware restart; with ``zero`` also set the servos' zero here (the arm

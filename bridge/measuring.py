@@ -314,8 +314,9 @@ class ManualArm:
         raise ArmtwinError("no valid joint feedback from the arm; check the connection")
 
 
-def measure(arm: Any, poses_q: ArrayLike, out_csv: Any, *, tcp_source: Callable[[np.ndarray], ArrayLike], settle_tol: "float | np.ndarray" = 0.005, timeout_s: float = 20.0,
-            average: int = 5, on_row: Callable[..., Any] | None = None, on_observation: Callable[..., Any] | None = None,
+def measure(arm: Any, poses_q: ArrayLike, out_csv: Any, *, tcp_source: Callable[[np.ndarray], ArrayLike],
+            settle_tol: "float | np.ndarray" = 0.005, timeout_s: float | None = None, average: int = 5,
+            on_row: Callable[..., Any] | None = None, on_observation: Callable[..., Any] | None = None,
             unix_time: Callable[[], float] | None = None) -> dict:
     """Measure ``poses_q`` (N, n) with ``arm`` (a :class:`SafeArm` or :class:`ManualArm`),
     appending rows to ``out_csv`` (a path, or a :class:`MeasurementFile` the caller holds). An

@@ -19,7 +19,7 @@ import numpy as np
 
 from armtwin.twin.clearance import Clearance
 from armtwin.twin.distance import ABOVE, BELOW, Solids
-from armtwin.twin.geometry import POSE_TOL, Body, check_margins, scene_bodies
+from armtwin.twin.geometry import POSE_TOL, Body, scene_bodies
 from armtwin.twin.pool import collides_parallel
 
 from .derive import axis_values, states_q
@@ -37,14 +37,17 @@ class BoundedClearance:
 
     ``tight`` (m): where the bounds are this close together, the clearance reads as the lower
     bound without asking PyBullet (never more than PyBullet's value: a proof built on it stays
-    sound, and may only be a hair more cautious); 0 asks PyBullet wherever the value matters."""
+    sound, and may only be a hair more cautious); 0 asks PyBullet wherever the value matters.
+    ``self_pairs``/``ground``: include the arm's link-link pairs / the ground plane (as
+    :class:`~armtwin.twin.clearance.Clearance` has them); ``bodies``: the twin's
+    :func:`~armtwin.twin.geometry.scene_bodies` with the ground, if the caller has them."""
 
-    def __init__(self, twin, model, tight: float = 0.0):
+    def __init__(self, twin, model, tight: float = 0.0, *, self_pairs: bool = True, ground: bool = True, bodies=None):
         self.twin = twin
         self.tight = float(tight)
-        self.clear = Clearance(twin)
-        bodies = scene_bodies(twin, ground=True)
-        check_margins(twin, model, bodies)          # the bounds model PyBullet's rounding
+        self.clear = Clearance(twin, self_pairs=self_pairs, ground=ground)
+        if bodies is None:
+            bodies = scene_bodies(twin, ground=True)
         self.pairs = PairField(model, self.clear, bodies)
         self.queries = 0
 
@@ -54,23 +57,25 @@ class BoundedClearance:
             return np.zeros((0, len(self.clear.queries))), np.zeros((0, len(self.clear.queries)))
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
-    def __call__(self, Q, dmax: float) -> np.ndarray:
+    def __call__(self, Q, dmax) -> np.ndarray:
+        """The clearance at joint states Q (N, 3) as far as ``dmax`` (one value, or one per state)."""
         Q = np.asarray(Q, dtype=float).reshape(-1, 3)
-        parts = [self.pairs.closest(Q[a:a + CHUNK], dmax + SLACK) for a in range(0, len(Q), CHUNK)]
+        dmax = np.array(np.broadcast_to(np.asarray(dmax, dtype=float), (len(Q),)))
+        parts = [self.pairs.closest(Q[a:a + CHUNK], dmax[a:a + CHUNK] + SLACK) for a in range(0, len(Q), CHUNK)]
         if not parts:
             return np.zeros(0)
         lo, up, L = (np.concatenate([p[k] for p in parts]) for k in range(3))
-        out = np.full(len(Q), float(dmax))
+        out = dmax.copy()
         pen = up < -BELOW
         out[pen] = up[pen]
         near = ~pen & (lo < dmax + ABOVE)
         if self.tight > 0.0:
             sure = near & (up - lo <= self.tight) & (lo > ABOVE)
-            out[sure] = np.minimum(lo[sure] - POSE_TOL, dmax)   # the kinematic model's checked slack
+            out[sure] = np.minimum(lo[sure] - POSE_TOL, dmax[sure])   # the kinematic model's checked slack
             near &= ~sure
         rows = np.flatnonzero(near)
         if len(rows):
-            out[rows] = self.clear(Q[rows], dmax, lower=L[rows])
+            out[rows] = self.clear(Q[rows], dmax[rows], lower=L[rows], bound_only=self.pairs.thin)
             self.queries += len(rows)
         return out
 
@@ -123,7 +128,6 @@ def grid_states(twin, model, grid, dmax: float, workers: int = 1, bar=None):
     plane_q[:, 0] = q1_ref
     clear = Clearance(twin)
     bodies = scene_bodies(twin, ground=True)
-    check_margins(twin, model, bodies)
     # the queries that turn with the arm, bounded per plane state; the others through the field
     turns = []
     for k, ((_, _, la, lb, _), name) in enumerate(zip(clear.queries, clear.names)):
@@ -142,7 +146,7 @@ def grid_states(twin, model, grid, dmax: float, workers: int = 1, bar=None):
                   if name == "self" and -1 in (la, lb)}
     for n, B in enumerate(model.base):
         lo, hi = _aabb(B)
-        fixed.append(Body(f"base solid {n}", -1, B, (lo, hi), np.inf))
+        fixed.append(Body(f"base solid {n}", -1, B, (lo, hi), np.inf, bool(model.base_exact[n])))
         solids_for.append(np.array([k for k in arm if int(model.solid_link[k]) in base_links], dtype=int))
     field = ObstacleField(model, fixed, solids_for=solids_for)
     cells = field.cells(plane_q, q1_abs - q1_ref, dmax + SLACK, [0.0, dmax],
@@ -184,6 +188,6 @@ def grid_states(twin, model, grid, dmax: float, workers: int = 1, bar=None):
             else:
                 src = cells.lower[:, names.index(name)]
             lower[:, k] = np.where(c >= 0, src[np.maximum(c, 0)], dmax + SLACK)
-        out[rows] = clear(grid.q(rows), dmax, lower=lower)
+        out[rows] = clear(grid.q(rows), dmax, lower=lower, bound_only=pairs.thin)
         queries += len(rows)
     return collides, out, queries

@@ -27,7 +27,7 @@ from .grid import Grid
 from .motion import MOTION_RESOLUTION
 from .transitions import Table
 
-CACHE_VERSION = "armtwin-table-5"
+CACHE_VERSION = "armtwin-table-6"   # 6: the tight motion proof (bisected, per-move displacement), thin solids; closed meshes solid, the ground a half-space
 #: a temporary file older than this (s) belongs to a writer that died
 STALE_TMP_SECONDS = 600.0
 _ARRAYS = ("collides", "motion_up")

@@ -3,7 +3,9 @@
 For a grid of S states the table holds whether each state collides (exactly what
 ``twin.in_collision`` says) and whether the motion to each neighbour collides (an end state
 collides, or its clearance proof failed, :mod:`armtwin.rl.motion`); next states and TCPs (the
-URDF's kinematic chain, cross-checked against the twin) are derived, not stored. The strategy
+URDF's kinematic chain, cross-checked against the twin) are derived, not stored. ``meta``
+counts the moves between free states the proof refused (``motion_refused``: ``contact``, a
+sample touched; ``unproven``, the arm passes within the proof's minimum travel). The strategy
 depends on the arm: where the fast bounds engines can model it (three joints, primitive shapes:
 :func:`fast_fill_applies`) :mod:`armtwin.rl.fill_rotational` for arms whose joint 1 turns the
 whole arm about the vertical axis, :mod:`armtwin.rl.fill_generic` otherwise; any other arm (any
@@ -28,7 +30,7 @@ from .fill_generic import fill_generic
 from .fill_reference import fill_reference
 from .fill_rotational import fill_rotational
 from .grid import Grid, check_table_grid
-from .motion import MOTION_RESOLUTION
+from .motion import MOTION_RESOLUTION, refusals_by_row
 from .transitions import Table
 
 __all__ = ["FILLS", "MOTION_RESOLUTION", "build_table", "default_cache_dir", "fast_fill_applies", "table_key"]
@@ -46,6 +48,31 @@ def fast_fill_applies(twin) -> bool:
     return (m.nq == 3 and m.base == m.root and not m.held
             and all(t in ("revolute", "prismatic") for t in m.joint_types)
             and all(g.kind in _PRIMITIVES for lk in m.all_links for g in lk.collisions))
+
+
+class FillBar:
+    """The fill's tqdm bar over the grid's states: a total and an ETA from the start, up until the
+    fill is done. The fill reports its PyBullet checks (at most one per state: the bounds decide
+    the rest without one), so the bar never reaches its end before the fill does, and the ETA is
+    an upper bound; :meth:`finish` completes it."""
+
+    def __init__(self, states: int, *, disable: bool = False):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=int(states), unit="state", desc=f"filling the table ({states} states)",
+                        file=sys.stderr, leave=False, disable=disable, dynamic_ncols=True)
+
+    def update(self, n: int) -> None:
+        total = self.bar.total or 0
+        room = total - 1 - self.bar.n            # the last state counts when the fill is done
+        if room > 0:
+            self.bar.update(max(0, min(int(n), room)))
+
+    def finish(self) -> None:
+        self.bar.update((self.bar.total or 0) - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int = 2,
@@ -90,10 +117,7 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
     bar = None
     show = (sys.stderr.isatty() and S >= 50_000) if progress is None else bool(progress)
     if show:
-        from tqdm import tqdm
-
-        bar = tqdm(unit="check", desc="twin checks", file=sys.stderr, leave=False,
-                   disable=not sys.stderr.isatty() and progress is None)
+        bar = FillBar(S, disable=not sys.stderr.isatty() and progress is None)
     try:
         symmetric = not use_reference and rotational_structure(twin)
         if use_reference:
@@ -102,8 +126,9 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
             result = fill_rotational(twin, grid, None, motions, motion_resolution, workers, bar)
         else:
             result = fill_generic(twin, grid, states_q(grid), motions, motion_resolution, workers, bar)
-        collides, motion_up, checks, n = result[:4]
-        need = result[4] if len(result) > 4 else None     # the clearance each joint's motions needed
+        collides, motion_up, checks, n, need, touch = result
+        if bar is not None:
+            bar.finish()
     finally:
         if bar is not None:
             bar.close()
@@ -114,8 +139,12 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
             "twin_checks": int(checks), "plane_symmetry": bool(symmetric), "motion_samples": [int(v) for v in n],
             "fill": "reference" if use_reference else "fast", "joint_names": list(ps.joint_names),
             "motion_resolution": motion_resolution}
-    if need is not None:
-        meta["motion_margins"] = [float(v) for v in need]
+    meta["motion_margins"] = [float(v) for v in need]
+    if motions:
+        rows = refusals_by_row(grid, motion_up, touch)
+        meta["motion_refused"] = {"contact": int(rows[:, 0].sum()), "unproven": int(rows[:, 1].sum())}
+        if grid.parent_key is not None:          # a slab: its rows are put together with the others'
+            meta["motion_refused_rows"] = rows.tolist()
     table = Table(grid, collides=collides, motion_up=motion_up, tcp_fn=tcp_fn, key=key, meta=meta)
     if path is not None:
         save_cached(path, table)

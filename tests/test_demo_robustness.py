@@ -20,8 +20,6 @@ from armtwin.cli import main
 
 NOISE = 0.0005
 BINS = {"hebi-rrr": ["25", "19", "25"], "makeblock-rrp": ["25", "25", "11"]}
-#: what the fill engine may still refuse (issue 19, item 1): not this loop's verdict
-MARGIN = "rounds a cylinder's corners differently"
 
 
 def _demo(robot, seed, tmp_path, capsys):
@@ -36,8 +34,6 @@ def _demo(robot, seed, tmp_path, capsys):
         argv += ["--twin-set", s]
     code = main(argv)
     captured = capsys.readouterr()
-    if code == 2 and MARGIN in captured.err:
-        pytest.xfail(f"the fill engine refuses {twin_set} (issue 19 item 1): {captured.err.strip().splitlines()[-1]}")
     assert code == 0, captured.err
     return json.loads((out / "report.json").read_text())
 
@@ -91,7 +87,7 @@ def test_after_identification_a_target_out_of_reach_is_the_error(make_twin):
 
 
 @pytest.mark.parametrize("robot, overrides, pair", [
-    ("hebi-rrr", [], ("ground", "link3")),                      # the rotational fill (the ground turns with the arm)
+    ("hebi-rrr", [], ("ground", "tcp")),                        # the rotational fill (the ground turns with the arm)
     ("makeblock-rrp", ["l4=-0.0268"], ("link2", "tcp")),        # the generic fill: the gripper inside link 2 at home
 ])
 def test_a_twin_with_unchecked_pairs_fills_its_own_verdicts(robot, overrides, pair, make_twin):

@@ -145,6 +145,23 @@ def test_light_entry_points_do_not_start_heavy_libraries():
     assert out.stdout.strip() == "[]"
 
 
+def test_importing_identify_loads_no_heavy_library():
+    """``import armtwin.identify`` (and reading measurements) once cost 5-14 s, mostly yourdfpy that
+    only a URDF rewrite needs: sympy, scipy, yourdfpy, trimesh and PyBullet load where used."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import armtwin.identify\n"
+            "from armtwin.identify import read_measurements, rewrite_urdf\n"
+            "print(sorted(m for m in ('pybullet', 'sympy', 'scipy', 'yourdfpy', 'trimesh', 'lxml') if m in sys.modules))\n"
+            "from armtwin.identify import identify\n"
+            "print(callable(identify), 'scipy' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[:2] == ["[]", "True True"]
+
+
 def test_dask_is_imported_only_inside_functions():
     """The optional extra ``armtwin[cluster]`` (dask, distributed) loads where a cluster is used,
     never at a module's top level (``import armtwin.rl.uncertainty`` works without it)."""
@@ -269,3 +286,18 @@ def test_the_joint_count_check_finds_what_it_bans(tmp_path):
                    'for k in range(3):  # xyz\n    pass\n')
     hits = _joint_count_literals(bad)
     assert sorted(int(h.split(":")[0]) for h in hits) == [2, 4, 4, 4, 6, 8], hits
+
+
+def test_every_slow_entry_names_a_test():
+    """``tests/conftest.py``'s SLOW_TESTS (tests marked slow in one place) name existing tests."""
+    tree = _tree(ROOT / "tests" / "conftest.py")
+    [SLOW_TESTS] = [ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+                    and any(isinstance(t, ast.Name) and t.id == "SLOW_TESTS" for t in n.targets)]
+    assert SLOW_TESTS
+    missing = []
+    for entry in SLOW_TESTS:
+        file, name = entry.split("::")
+        defined = {n.name for n in ast.walk(_tree(ROOT / "tests" / file)) if isinstance(n, ast.FunctionDef)}
+        if name not in defined:
+            missing.append(entry)
+    assert not missing, f"SLOW_TESTS names tests that no longer exist: {missing}"

@@ -1,13 +1,14 @@
-"""``armtwin mirror | measure | execute``: the hardware-in-the-loop commands (armtwin.bridge)."""
+"""``armtwin mirror | measure | execute | rehome``: the hardware-in-the-loop commands (armtwin.bridge)."""
 from __future__ import annotations
 
 import sys
 
 import numpy as np
 
-from armtwin.cli.common import (add_force_arg, add_robot_args, add_scene_arg, check_output, finite_float,
-                                interrupted_status, nonnegative_float, port_int, positive_float, positive_int,
-                                require_file, robot_from_args, scene_from_args, seed_int)
+from armtwin.cli.common import (add_force_arg, add_json_arg, add_q_arg, add_robot_args, add_scene_arg, check_output,
+                                finite_float, interrupted_status, json_report, nonnegative_float, port_int,
+                                positive_float, positive_int, print_json, require_file, robot_from_args,
+                                scene_from_args, seed_int)
 from armtwin.values import fmt_vec
 from armtwin.errors import ArmtwinError
 from armtwin.urdf import apply_overrides, load_robot
@@ -32,9 +33,8 @@ def _add_backend_args(p) -> None:
                    help="sim: TCP measurement noise (std)")
     p.add_argument("--latency", type=nonnegative_float, default=0.0, metavar="S", help="sim: feedback latency")
     p.add_argument("--seed", type=seed_int, default=None, help="sim: random seed (>= 0)")
-    p.add_argument("--start", nargs="+", type=finite_float, metavar="Q",
-                   help="sim: the joint state the simulated arm stands in when it connects, one value per joint "
-                   "(default: the home pose); every plan starts where the arm stands")
+    add_q_arg(p, "--start", what="sim: the joint state the simulated arm stands in when it connects (every plan "
+              "starts where the arm stands)", default_text="the home pose")
     p.add_argument("--fast", action="store_true",
                    help="sim: virtual clock (faster than real time); replay: every recorded sample once, at once")
     p.add_argument("--joint-topic", default="/joint_states", metavar="TOPIC",
@@ -116,7 +116,9 @@ def register(sub) -> None:
     add_force_arg(p, "an existing log (it is started afresh)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     p.add_argument("--view", action="store_true", help="open a live 3D view (needs armtwin[view])")
+    _add_view_port(p)
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    add_json_arg(p, "the summary")
     p.add_argument("--motion", choices=("sweep", "none"), default="sweep",
                    help="sim: what the simulated arm does while nothing commands it: sweep (a scripted, "
                    "collision-free swing about home; the default) or none (hold still)")
@@ -140,6 +142,7 @@ def register(sub) -> None:
     p.add_argument("--manual", action="store_true", help="the operator moves the arm by hand to each pose")
     p.add_argument("--settle-tol", type=positive_float, default=0.005, metavar="RAD", help="settling tolerance")
     _add_plan_args(p)
+    add_json_arg(p, "the summary (the per-pose lines go to stderr)")
     p.set_defaults(func=cmd_measure)
 
     p = sub.add_parser("execute", help="run a planned path on the arm through the safety layer")
@@ -163,7 +166,72 @@ def register(sub) -> None:
     _add_plan_args(p)
     p.add_argument("--view", action="store_true",
                    help="follow the arm in the live 3D view, with a ghost of the commanded target (armtwin[view])")
+    _add_view_port(p)
+    add_json_arg(p, "the outcome (final joints, TCP, errors, faults)")
     p.set_defaults(func=cmd_execute)
+
+    _register_rehome(sub)
+
+
+def _register_rehome(sub) -> None:
+    p = sub.add_parser(
+        "rehome", help="bring the arm home along a planned path (after a board restart), or set its servo zero",
+        description="Bring the arm home: read where it stands, plan a collision-free path to the robot's home pose "
+        "on the twin's transition table and drive it through the safety layer (what a board restart mid-session "
+        "asks for). With --zero (Makeblock) nothing moves: the arm stands at its zero pose (every servo at the "
+        "angle the parameter set's mapping calls zero, the linear axis at its top stop) and the board makes the "
+        "servos' angles there their zero (ZERO).")
+    add_robot_args(p)
+    add_scene_arg(p)
+    _add_backend_args(p)
+    p.add_argument("--zero", action="store_true",
+                   help="makeblock: set the servos' zero where the arm stands (it must stand at its zero pose); "
+                   "nothing moves")
+    p.add_argument("--settle-tol", type=positive_float, default=0.01, metavar="RAD", help="settling tolerance")
+    _add_plan_args(p)
+    add_json_arg(p, "where the arm ended")
+    p.set_defaults(func=cmd_rehome)
+
+
+def cmd_rehome(args) -> int:
+    from armtwin.bridge import SafeArm, execute_path
+    from armtwin.twin import Twin
+    from armtwin.workflows.travel import path_to_pose
+
+    if args.backend == "replay":
+        raise ArmtwinError("rehome moves the arm; a replayed recording cannot be commanded")
+    ps = robot_from_args(args)
+    scene = scene_from_args(args, ps)
+    backend = _backend(args, ps, scene)
+    if args.zero:
+        if args.backend != "makeblock":
+            raise ArmtwinError(f"--zero sets a Makeblock board's servo zero; got --backend {args.backend} (its joints "
+                               "have no zero to set from here)")
+        with backend:
+            check_arm(backend, args.backend)
+            backend.rehome(zero=True)
+            q = backend.read().q
+        if args.json:
+            print_json(json_report("rehome", ps, backend=args.backend, zeroed=True, path_points=0, final_q=q))
+        else:
+            print(f"servo zero set where the arm stands; it now reads {fmt_vec(q)}")
+        return 0
+    if args.backend != "sim":
+        check_arm(backend, args.backend)          # before the table fill
+    with Twin(ps, scene) as twin:
+        table = _plan_table(args, twin)
+        with backend:
+            arm = SafeArm(backend, twin)
+            start = arm.read().q
+            path = path_to_pose(table, twin, start, ps.home)
+            report = execute_path(arm, path, settle_tol=args.settle_tol)
+    if args.json:
+        print_json(json_report("rehome", ps, backend=args.backend, zeroed=False, start_q=start, path_points=len(path),
+                               duration_s=report.duration_s, final_q=report.final_q, home_q=ps.home))
+    else:
+        print(f"home {fmt_vec(report.final_q)} (planned {fmt_vec(ps.home)}) from {fmt_vec(start)} along {len(path)} "
+              f"path points in {report.duration_s:.1f} s")
+    return 0
 
 
 def _add_plan_args(p) -> None:
@@ -226,10 +294,34 @@ def _backend(args, ps, scene):
     return open_backend("makeblock", ps, port=args.port)
 
 
-def _view(ps, scene):
+def _add_view_port(p) -> None:
+    p.add_argument("--view-port", type=port_int, default=0, metavar="N",
+                   help="with --view: the view's TCP port on 127.0.0.1 (default 0: a free one; --port is the "
+                   "serial device)")
+
+
+def _view(ps, scene, port: int = 0):
     from armtwin.view import TwinView   # a missing viser is an ArmtwinError naming the extra
 
-    return TwinView(ps, scene)
+    return TwinView(ps, scene, port=port)
+
+
+def check_arm(backend, what: str, timeout_s: float = 3.0) -> None:
+    """Connect ``backend`` and read one valid joint sample before any planning: a wrong port, an
+    arm that is off or a board without firmware is one error in seconds, not after a table fill."""
+    import time
+
+    if not backend.connected:
+        backend.connect()
+    deadline = time.monotonic() + timeout_s
+    while True:
+        state = backend.read()
+        if state.valid:
+            return
+        if time.monotonic() > deadline:
+            raise ArmtwinError(f"the arm ({what}) gave no valid joint feedback within {timeout_s:g} s of connecting; "
+                               "expected a powered arm on the given port or names")
+        backend.sleep(0.01)
 
 
 def _view_feed(view):
@@ -265,9 +357,9 @@ def cmd_mirror(args) -> int:
     check_stream_outputs(args)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
-    view = _view(ps, scene) if args.view else None
+    view = _view(ps, scene, args.view_port) if args.view else None
     backend = _backend(args, ps, scene)
-    status = None if args.quiet else _status_printer()
+    status = None if args.quiet or args.json else _status_printer()
     stats = None
     try:
         bus = stream_bus(args, view)
@@ -285,6 +377,9 @@ def cmd_mirror(args) -> int:
     s = stats.summary()
     if status is not None and sys.stderr.isatty():
         sys.stderr.write("\n")
+    if args.json:
+        print_json(json_report("mirror", ps, backend=args.backend, outputs=stream_outputs(args), **s))
+        return 0
     print(f"mirrored {s['samples']} samples in {s['duration_s']:.2f} s ({s['rate_hz']:.1f} Hz); "
           f"invalid {s['invalid']}, overruns {s['overruns']}, log drops {s['dropped']}; "
           f"cycle p50 {s['cycle_p50_ms']:.3f} ms, p99 {s['cycle_p99_ms']:.3f} ms")
@@ -332,8 +427,11 @@ def cmd_measure(args) -> int:
     backend = _backend(args, ps, scene)
 
     def on_row(i, q, xyz):
-        print(f"pose {i + 1}/{len(poses)}: q={fmt_vec(q)}  tcp={fmt_vec(xyz)} m", flush=True)
+        print(f"pose {i + 1}/{len(poses)}: q={fmt_vec(q)}  tcp={fmt_vec(xyz)} m", flush=True,
+              file=sys.stderr if args.json else sys.stdout)
 
+    if args.backend != "sim" and not args.manual:
+        check_arm(backend, args.backend)          # before the table: a wrong port fails at once
     with Twin(ps, scene) as twin:
         table = None if args.manual else _plan_table(args, twin)
         feed = _feed(args, ps, scene, backend, "measure") if streams or args.foxglove is not None else None
@@ -346,6 +444,10 @@ def cmd_measure(args) -> int:
             if feed is not None:
                 feed.close()
                 feed.sampler.twin.close()
+    if args.json:
+        print_json(json_report("measure", ps, backend=args.backend, output=output, streams=streams, poses=len(poses),
+                               rows_before=result["done"], rows_new=result["new"], rows_total=result["total"]))
+        return 0
     if result["new"] == 0 and result["done"] >= len(poses):
         print(f"{output} already holds {result['done']} rows for {len(poses)} poses; nothing to do")
     else:
@@ -369,7 +471,7 @@ def _feed(args, ps, scene, backend, command: str, view=None):
 
 
 def cmd_execute(args) -> int:
-    from armtwin.bridge import SafeArm, execute_path
+    from armtwin.bridge import BridgeFault, SafeArm, execute_path
     from armtwin.twin import Twin
 
     from armtwin.workflows.rollout import load_path
@@ -398,7 +500,7 @@ def cmd_execute(args) -> int:
     if loaded.gripper:
         return _execute_task(args, ps, scene, loaded, goal)
     backend = _backend(args, ps, scene)
-    view = _view(ps, scene) if args.view else None
+    view = _view(ps, scene, args.view_port) if args.view else None
     if view is not None and goal is not None:
         view.add_point("goal", goal, 0.0)
     feed = None
@@ -408,8 +510,17 @@ def cmd_execute(args) -> int:
             arm = SafeArm(backend, twin)
             path_q = _from_arm(args, twin, arm, loaded)
             measure_tcp = backend.measure_tcp if args.backend == "sim" else None
-            report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
-                                  on_sample=feed.on_state)
+            try:
+                report = execute_path(arm, path_q, settle_tol=args.settle_tol, measure_tcp=measure_tcp,
+                                      on_sample=feed.on_state)
+            except BridgeFault as exc:
+                if args.json:       # a script still gets one object: what stopped the arm, and where
+                    last = arm.last
+                    print_json(json_report("execute", ps, backend=args.backend, ok=False, path_points=len(path_q),
+                                           fault=exc.kind, error=str(exc), faults=list(arm.stats.faults),
+                                           final_q=None if last is None else last.q,
+                                           max_tracking_error=arm.stats.max_tracking_error))
+                raise
             if report.measured_tcp is not None:
                 feed.observe(report.final_q, report.measured_tcp)
     finally:
@@ -418,6 +529,17 @@ def cmd_execute(args) -> int:
             feed.sampler.twin.close()
         if view is not None:
             view.close()
+    if args.json:
+        got = report.measured_tcp if report.measured_tcp is not None else report.final_tcp_twin
+        print_json(json_report(
+            "execute", ps, backend=args.backend, ok=True, path_points=len(path_q), duration_s=report.duration_s,
+            cycles=report.cycles, final_q=report.final_q, planned_q=report.planned_q,
+            final_tcp_twin_m=report.final_tcp_twin, planned_tcp_m=report.planned_tcp, tcp_error_m=report.tcp_error,
+            measured_tcp_m=report.measured_tcp, measured_tcp_error_m=report.measured_tcp_error,
+            goal_m=goal, goal_distance_m=None if goal is None else float(np.linalg.norm(got - goal)),
+            max_tracking_error=report.max_tracking_error, rms_tracking_error=report.rms_tracking_error,
+            fault=None, faults=list(arm.stats.faults)))
+        return 0
     print(f"executed {len(path_q)} path points in {report.duration_s:.2f} s ({report.cycles} cycles)")
     print(f"final joints   {fmt_vec(report.final_q)}   planned {fmt_vec(report.planned_q)}")
     print(f"final TCP twin {fmt_vec(report.final_tcp_twin)} m   planned {fmt_vec(report.planned_tcp)} m   "
@@ -450,7 +572,7 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
     """A task file from ``pick-place -o``: the path with its gripper actions, on the arm."""
     from .arm_task import run_on_arm
 
-    view = _view(ps, scene) if args.view else None
+    view = _view(ps, scene, args.view_port) if args.view else None
     if view is not None:
         for name, xyz in (("pick", loaded.pick), ("place", loaded.place)):
             if xyz is not None:
@@ -461,6 +583,10 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
     finally:
         if view is not None:
             view.close()
+    if args.json:
+        print_json(json_report("execute", ps, path_points=len(loaded.path_q) + r.get("lead_in_points", 0), fault=None,
+                               **r))
+        return 0 if r["ok"] else 1
     if r.get("lead_in_points"):
         print(f"the arm stood off the path's start: joined it with {r['lead_in_points']} path points planned from "
               "where it stood")

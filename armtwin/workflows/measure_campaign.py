@@ -11,6 +11,7 @@ header naming the columns: the robot's joint names (what ``suggest-poses`` write
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 
@@ -119,44 +120,60 @@ def run_campaign(backend, twin, poses, out_csv, *, tcp_source, manual: bool = Fa
     :class:`~armtwin.bridge.feed.StreamFeed`) gets every cycle of the motions and every row as an
     observation, on the stream's time base.
     """
-    from armtwin.bridge import SafeArm, execute_path
-    from armtwin.bridge.measuring import ManualArm, MeasurementFile, measure, resume_tolerance
-
-    from .travel import path_to_pose
+    from armtwin.bridge.measuring import MeasurementFile
 
     ps = twin.params
     poses = np.asarray(poses, dtype=float)
     for i, q in enumerate(poses):
         ps.check_q(q, f"pose {i + 1}")
+    fresh = not os.path.exists(out_csv) or os.path.getsize(out_csv) == 0
     with MeasurementFile(out_csv, ps.joint_names) as out:    # locked for the run; its rows are the first poses
-        done = out.check_poses(poses, resume_tolerance(ps, settle_tol))
-        if done >= len(poses):
-            return {"done": done, "new": 0, "total": done}
-        if done and log is not None:
-            log(f"continuing {out_csv}: {done} of {len(poses)} poses done")
-        source = tcp_source(done)
-        hooks = {} if feed is None else {"on_observation": feed.add, "unix_time": feed.unix_time}
-        on_state = None if feed is None else feed.on_state
-        with backend:
-            if manual:
-                return measure(ManualArm(backend, ps=ps), poses, out, tcp_source=source, settle_tol=settle_tol,
-                               on_row=on_row, **hooks)
-            arm = SafeArm(backend, twin, on_state=on_state)
-            legs, q = [], arm.read().q
-            for i in range(done, len(poses)):
-                try:
-                    legs.append(path_to_pose(table, twin, q, poses[i], planner=planner) if table is not None
-                                else straight_leg(twin, q, poses[i]))
-                except ArmtwinError as exc:
-                    raise ArmtwinError(f"pose {i + 1} {np.round(poses[i], 4).tolist()}: {exc}") from None
-                q = poses[i]
-            new = 0
-            for i, leg in zip(range(done, len(poses)), legs):
-                execute_path(arm, leg, settle_tol=settle_tol)
-                backend.sleep(dwell_s)
-                new += measure(arm, poses[: i + 1], out, tcp_source=source, settle_tol=settle_tol,
-                               on_row=on_row, **hooks)["new"]
-            return {"done": done, "new": new, "total": done + new}
+        try:
+            return _campaign(out, backend, twin, poses, out_csv, tcp_source, manual, settle_tol, on_row, log, table,
+                             planner, dwell_s, feed)
+        except Exception:       # an error (not Ctrl-C: an interrupted run keeps its file as it is)
+            if fresh and out.done == 0:        # a failed first run leaves no header-only file behind
+                with contextlib.suppress(OSError):
+                    os.unlink(out_csv)
+            raise
+
+
+def _campaign(out, backend, twin, poses, out_csv, tcp_source, manual, settle_tol, on_row, log, table, planner,
+              dwell_s, feed) -> dict:
+    from armtwin.bridge import SafeArm, execute_path
+    from armtwin.bridge.measuring import ManualArm, measure, resume_tolerance
+
+    from .travel import path_to_pose
+
+    ps = twin.params
+    done = out.check_poses(poses, resume_tolerance(ps, settle_tol))
+    if done >= len(poses):
+        return {"done": done, "new": 0, "total": done}
+    if done and log is not None:
+        log(f"continuing {out_csv}: {done} of {len(poses)} poses done")
+    source = tcp_source(done)
+    hooks = {} if feed is None else {"on_observation": feed.add, "unix_time": feed.unix_time}
+    on_state = None if feed is None else feed.on_state
+    with backend:
+        if manual:
+            return measure(ManualArm(backend, ps=ps), poses, out, tcp_source=source, settle_tol=settle_tol,
+                           on_row=on_row, **hooks)
+        arm = SafeArm(backend, twin, on_state=on_state)
+        legs, q = [], arm.read().q
+        for i in range(done, len(poses)):
+            try:
+                legs.append(path_to_pose(table, twin, q, poses[i], planner=planner) if table is not None
+                            else straight_leg(twin, q, poses[i]))
+            except ArmtwinError as exc:
+                raise ArmtwinError(f"pose {i + 1} {np.round(poses[i], 4).tolist()}: {exc}") from None
+            q = poses[i]
+        new = 0
+        for i, leg in zip(range(done, len(poses)), legs):
+            execute_path(arm, leg, settle_tol=settle_tol)
+            backend.sleep(dwell_s)
+            new += measure(arm, poses[: i + 1], out, tcp_source=source, settle_tol=settle_tol,
+                           on_row=on_row, **hooks)["new"]
+        return {"done": done, "new": new, "total": done + new}
 
 
 #: rad or m: the straight legs are checked in the twin at least this densely (per joint)

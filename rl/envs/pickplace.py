@@ -66,7 +66,8 @@ class PickPlaceEnv(TableEnv):
     seeded generator; ``start`` fixes it. ``reset(options=...)`` takes ``"start"`` (an
     environment state ``phase * S + s`` or joint values for phase 0; for this reset), ``"pick"``
     and ``"place"`` (x, y, z; ``"goal"`` is a synonym of ``"place"``), which replace the points
-    and ``P`` from this reset on.
+    and ``P`` from this reset on, and ``"solvable"``: ``solvable=True`` (keyword, or option for
+    one reset) draws only starts from which the whole task can be completed.
 
     ## Episode End
     - Termination: the success (placing) or a failure.
@@ -81,7 +82,7 @@ class PickPlaceEnv(TableEnv):
              place=None, tolerance=None, held_radius=None, start=None, observation="index",
              reward="sparse", rewards=(1.0, -1.0, 0.0), pick_reward=0.0, gamma=0.99,
              shaping=None, distance="route", render_mode=None, width=160, height=120,
-             cache_dir=None)
+             cache_dir=None, solvable=False)
     ```
     ``pick``, ``place``, ``tolerance`` and ``held_radius`` (m) default per robot family
     (``FAMILY_DEFAULTS``); targets that cannot be reached raise ArmtwinError at construction.
@@ -90,18 +91,22 @@ class PickPlaceEnv(TableEnv):
 
     ## Version History
     - v0: initial version. Added later without changing v0's defaults: ``observation``,
-      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height``, reset options, per-family
+      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height``, ``solvable``, reset options, per-family
       defaults, ``info["state"]``/``info["is_success"]``, and the step limit on the registration.
     """
 
     _OPTION_KEYS = ("start", "pick", "place", "goal")
 
-    def __init__(self, robot: Any = "hebi-rrr", scene: Any = "default", bins: Any = DEFAULT_BINS, pick: ArrayLike | None = None, place: ArrayLike | None = None,
-                 tolerance: float | None = None, held_radius: float | None = None, start: Any = None, observation: str = "index", reward: str = "sparse",
-                 rewards: Sequence[float] = (1.0, -1.0, 0.0), pick_reward: float = 0.0, gamma: float = 0.99, shaping: float | None = None, distance: str = "route",
-                 render_mode: str | None = None, width: int = 160, height: int = 120, cache_dir: Any = None):
+    def __init__(self, robot: Any = "hebi-rrr", scene: Any = "default", bins: Any = DEFAULT_BINS,
+                 pick: ArrayLike | None = None, place: ArrayLike | None = None, tolerance: float | None = None,
+                 held_radius: float | None = None, start: Any = None, observation: str = "index",
+                 reward: str = "sparse", rewards: Sequence[float] = (1.0, -1.0, 0.0), pick_reward: float = 0.0,
+                 gamma: float = 0.99, shaping: float | None = None, distance: str = "route",
+                 render_mode: str | None = None, width: int = 160, height: int = 120, cache_dir: Any = None,
+                 solvable: bool = False):
         self._configure(robot, scene, bins, observation=observation, reward=reward, rewards=rewards,
-                        gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height)
+                        gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height,
+                        solvable=solvable)
         try:
             from ..table import build_table
 
