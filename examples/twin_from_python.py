@@ -40,10 +40,10 @@ def run(args) -> None:
     from armtwin.rl import Grid, build_table, goal_states, outcomes, rollout, shortest_path
     from armtwin.rl.envs import FAMILY_DEFAULTS
     from armtwin.twin import Twin, load_scene
-    from armtwin.urdf import load_robot
+    from armtwin.urdf import load_params
 
     # 1. the model: a parameter set (lengths, limits, mapping) and its symbolic FK
-    ps = load_robot(args.robot, overrides=args.set)
+    ps = load_params(args.robot, overrides=args.set)
     q = ps.home
     print(f"{ps.name} ({ps.family.name}): joints {ps.family.joint_types}, lengths "
           + ", ".join(f"{k} {v:.4f} m" for k, v in ps.lengths.items()))

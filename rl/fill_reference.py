@@ -92,13 +92,14 @@ def displacement_bounds(model: Any, step: np.ndarray, held_radius: float | None 
 
 
 def prove_move(clearance_at: Callable[..., Any], q0: ArrayLike, j: int, step: float, upper: float, D: float, n: int,
-               c0: float, c1: float) -> tuple[bool, int]:
+               c0: float, c1: float) -> tuple[bool, int, bool]:
     """Whether the move ``q0 -> q0 + step e_j`` (joint j clipped at ``upper``) is proven free
     (see the module docstring), and how many clearances it asked. ``clearance_at(q)``: the
     twin's clearance at one state; ``c0``/``c1``: the end states'; ``n``: interior samples to
-    start from."""
+    start from. The third value: whether a refusal came from a sample that touched (clearance
+    <= 0), not from a gap left unproven."""
     if D <= 0:
-        return c0 > 0 and c1 > 0, 0
+        return c0 > 0 and c1 > 0, 0, not (c0 > 0 and c1 > 0)
 
     def at(t: float) -> float:
         q = np.array(q0, dtype=float)
@@ -109,27 +110,29 @@ def prove_move(clearance_at: Callable[..., Any], q0: ArrayLike, j: int, step: fl
     cs = [c0] + [at(t) for t in ts[1:-1]] + [c1]
     asked = n
     if min(cs) <= 0:
-        return False, asked
+        return False, asked, True
     stack = list(zip(ts[:-1], ts[1:], cs[:-1], cs[1:]))
     while stack:
         ta, tb, ca, cb = stack.pop()
         if ca + cb > D * (tb - ta) + _TIE * D:
             continue
         if D * (tb - ta) < 2.0 * MIN_GAP_M:
-            return False, asked
+            return False, asked, False
         tm = 0.5 * (ta + tb)
         cm = at(tm)
         asked += 1
         if cm <= 0:
-            return False, asked
+            return False, asked, True
         stack += [(ta, tm, ca, cm), (tm, tb, cm, cb)]
-    return True, asked
+    return True, asked, False
 
 
-def fill_reference(twin: "Twin", grid: Grid, Q: np.ndarray | None, motions: bool, motion_resolution: float, workers: int, bar: Any) -> tuple[np.ndarray, np.ndarray, int, list[int]]:
-    """(collides (S,), motion_up (S, n), PyBullet queries, interior samples per joint) of
-    ``grid`` for ``twin``, in this process (``workers`` unused). ``Q``: the grid's states (None:
-    computed)."""
+def fill_reference(twin: "Twin", grid: Grid, Q: np.ndarray | None, motions: bool, motion_resolution: float,
+                   workers: int, bar: Any) -> tuple[np.ndarray, np.ndarray, int, list[int], list[float], np.ndarray]:
+    """(collides (S,), motion_up (S, n), PyBullet queries, interior samples per joint, the
+    clearance (m) uniform samples would need per joint, touch (S, n): refused moves where a
+    sample touched) of ``grid`` for ``twin``, in this process (``workers`` unused). ``Q``: the
+    grid's states (None: computed)."""
     model = twin.model
     S, n_j = grid.n_states, grid.n_joints
     Q = states_q(grid) if Q is None else np.asarray(Q, dtype=float)
@@ -144,8 +147,10 @@ def fill_reference(twin: "Twin", grid: Grid, Q: np.ndarray | None, motions: bool
     D = displacement_bounds(model, grid.step_size, twin.held_radius)
     # what uniform samples motion_resolution apart would take (the bisection usually needs fewer)
     samples = [max(0, int(math.ceil(float(d) / motion_resolution)) - 1) for d in D]
+    need = [float(d) / (2 * (k + 1)) for d, k in zip(D, samples)]
+    touch = np.zeros((S, n_j), dtype=bool)
     if not motions:
-        return collides, motion_up, checks, samples
+        return collides, motion_up, checks, samples, need, touch
     cap = float(max(D.max(), motion_resolution))     # clearances read up to this: more proves nothing more
     clear = np.full(S, -np.inf)
     free = np.flatnonzero(~collides)
@@ -162,10 +167,11 @@ def fill_reference(twin: "Twin", grid: Grid, Q: np.ndarray | None, motions: bool
         s_all = np.flatnonzero(has_up(grid, j))
         s_all = s_all[~collides[s_all] & ~collides[s_all + strides[j]]]
         for s in s_all.tolist():
-            ok, asked = prove_move(at, Q[s], j, float(grid.step_size[j]), float(upper[j]), float(D[j]),
-                                   0, float(clear[s]), float(clear[s + strides[j]]))
+            ok, asked, touched = prove_move(at, Q[s], j, float(grid.step_size[j]), float(upper[j]), float(D[j]),
+                                            0, float(clear[s]), float(clear[s + strides[j]]))
             checks += asked
             motion_up[s, j] = not ok
+            touch[s, j] = touched
         if bar is not None:
             bar.update(len(s_all))
-    return collides, motion_up, checks, samples
+    return collides, motion_up, checks, samples, need, touch

@@ -295,7 +295,7 @@ def refusals_by_row(grid, motion_up, touch) -> np.ndarray:
     P = grid.n_states // int(grid.bins[0])
     out = np.zeros((int(grid.bins[0]), 2), dtype=np.int64)
     row = np.arange(grid.n_states) // P
-    for j in range(3):
+    for j in range(motion_up.shape[1]):
         hit = motion_up[:, j] & touch[:, j]
         out[:, 0] += np.bincount(row[hit], minlength=len(out))
         out[:, 1] += np.bincount(row[motion_up[:, j] & ~hit], minlength=len(out))

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from armtwin.bridge import BridgeFault, FirmwareEmulator, MakeblockBackend, SafeArm, SimBackend
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params, load_robot
 from armtwin.workflows.travel import settle_tolerance
 
 MB = load_robot("makeblock-rrp")
@@ -62,7 +62,7 @@ def test_the_makeblock_speed_is_its_servos_rpm_through_the_lead_screw():
 
 @pytest.mark.parametrize("robot", ["hebi-rrr", "makeblock-rrp"])
 def test_a_settle_fault_prints_rounded_errors_with_units(robot, make_twin):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     backend = SimBackend(ps, None, realtime=False)
     backend.connect()
     try:

@@ -13,7 +13,7 @@ from armtwin.rl import Grid, build_table
 from armtwin.rl.motion import MIN_GAP_M
 from armtwin.twin.clearance import Clearance
 from armtwin.twin.geometry import ArmModel
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params, load_robot
 
 #: the sets issue 19 reported refused ("PyBullet rounds a cylinder's corners differently"): a
 #: 1 mm turret between the base and the shoulder; the Makeblock arm's 1 mm slider rod
@@ -21,11 +21,11 @@ THIN = {"hebi-rrr": {"l3": 0.2323, "l1": 0.0575, "o1": 0.0695}, "makeblock-rrp":
 
 
 def _random_set(robot: str, seed: int):
-    ps = load_robot(robot)
+    ps = load_params(robot)
     if seed < 0:
-        return load_robot(robot, THIN[robot])
+        return load_params(robot, THIN[robot])
     rng = np.random.default_rng(seed)
-    return load_robot(robot, {k: v * rng.uniform(0.7, 1.3) for k, v in ps.lengths.items()})
+    return load_params(robot, {k: v * rng.uniform(0.7, 1.3) for k, v in ps.lengths.items()})
 
 
 @pytest.mark.parametrize("robot,seed,bins", [

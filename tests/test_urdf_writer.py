@@ -70,7 +70,7 @@ def test_mujoco_keeps_the_tcp_frame_and_a_rewrite_keeps_the_element(name):
     rewrite (yourdfpy, which drops unknown elements) carries it over."""
     from armtwin.identify.rewrite import urdf_with_lengths
 
-    ps = load_robot(name)
+    ps = load_params(name)
     for text in (ps.urdf(), urdf_with_lengths(ps.urdf(), ps.family, dict(ps.lengths), geometry=ps.geometry)[0]):
         root = ET.fromstring(text.encode())
         compilers = root.findall("mujoco/compiler")
