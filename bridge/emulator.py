@@ -14,8 +14,13 @@ the watchdog brakes them when no valid command arrives in time. Fault knobs (att
 may set while it runs): ``garble_replies`` (corrupt the checksum of the next N replies),
 ``noise_lines`` (send N lines of line noise before the next reply), ``servo_timeout``
 (servo id that stops answering: READ and MOVE answer ``ERR TIMEOUT``), ``silent`` (answer
-nothing), and the methods :meth:`reboot` (prints READY again, as after a brown-out) and
-:meth:`unplug` (closes the pty: the host sees the device disappear).
+nothing), ``lie_age`` (READ replies report this age, in ms, instead of the time the read took:
+a negative one claims angles from the future, a huge one angles from long before the request;
+any text, such as ``nan``, is sent as it is) for the next ``lie_replies`` READs (None: all of
+them), after which ``after_lies`` (``"silent"`` or ``"garble"``) starts at once, and the methods
+:meth:`reboot` (prints READY again, as after a brown-out) and :meth:`unplug` (closes the pty: the
+host sees the device disappear). ``lies_sent`` records, for each lying reply, how many commands
+had been received by then, so a test counts what the host sent after it.
 """
 from __future__ import annotations
 
@@ -59,6 +64,11 @@ class FirmwareEmulator:
         self.noise_lines = 0
         self.servo_timeout: int | None = None
         self.silent = False
+        self.lie_age: str | float | None = None
+        self.lie_replies: int | None = None
+        self.after_lies: str | None = None
+        self.lies_sent: list[int] = []        # len(received) at each lying READ reply
+        self._silence_after_reply = False
         self.received: list = []              # parsed host commands, in order
         self.bad_lines = 0                    # host lines the firmware rejected
         self.watchdog_trips = 0
@@ -205,6 +215,24 @@ class FirmwareEmulator:
             return
         self.last_valid = time.monotonic()
         self._send(encode(seq, *reply))
+        if self._silence_after_reply:
+            self._silence_after_reply = False
+            self.silent = True
+
+    def _lie(self) -> str:
+        """The lying age of this READ reply (and, when the last lie is told, ``after_lies``)."""
+        lie = self.lie_age
+        text = format_number(float(lie)) if isinstance(lie, (int, float)) else str(lie)
+        self.lies_sent.append(len(self.received))
+        if self.lie_replies is not None:
+            self.lie_replies -= 1
+            if self.lie_replies <= 0:
+                self.lie_age = None
+                if self.after_lies == "silent":
+                    self._silence_after_reply = True
+                elif self.after_lies == "garble":
+                    self.garble_replies = 10 ** 9
+        return text
 
     def _dispatch(self, msg) -> tuple:
         v = msg.verb
@@ -232,7 +260,10 @@ class FirmwareEmulator:
             now = time.monotonic()
             age_ms = int((now - self.last_read_t) * 1000.0) % 5   # reading takes a few ms
             self.last_read_t = now
-            return ("ANG", *[format_number(float(round(a))) for a in self.angles], age_ms)
+            angles = [format_number(float(round(a))) for a in self.angles]
+            if self.lie_age is not None and (self.lie_replies is None or self.lie_replies > 0):
+                return ("ANG", *angles, self._lie())
+            return ("ANG", *angles, age_ms)
         if v == "ZERO":
             self.angles = [0.0] * self.n
             self.targets = [0.0] * self.n

@@ -14,6 +14,8 @@ FAULT_KINDS = {
     "disconnected": "the device went away during a session and did not come back in time",
     "timeout": "feedback missing for too many consecutive cycles",
     "stale": "feedback older than the allowed age",
+    "clock": "a sample's measurement time or device age is impossible: in the future, not finite, going back, "
+             "or older than the request it answers",
     "feedback": "a sample marked valid carries non-finite joint values",
     "frozen": "feedback sequence number stopped advancing",
     "rehome": "the device rebooted mid-session (unexpected READY); re-home before moving",

@@ -19,6 +19,9 @@ from .protocol import Message, encode, next_seq, parse
 
 #: rpm: the fastest MOVE the firmware accepts (MeSmartServo moveTo's speed range)
 MAX_SERVO_RPM = 50.0
+#: s: how much older than its request a READ reply's angles may claim to be (the firmware reads
+#: the servos after the request arrives and counts whole milliseconds)
+AGE_SLACK_S = 0.005
 
 
 def _serial():
@@ -97,8 +100,10 @@ class SerialLink:
         """One parsed line, or None on timeout / a bad line (counted). Raises SerialException.
         With ``deadline`` (``time.monotonic()``), the wait for the line ends by then."""
         ser = self.ser
+        if ser is None:
+            raise BridgeFault("disconnected", f"serial port {self.port} is not open")
         cut = deadline is not None and deadline - time.monotonic() < self.timeout_s
-        if cut:
+        if cut and deadline is not None:
             ser.timeout = max(deadline - time.monotonic(), 0.0)
         try:
             raw = ser.readline()
@@ -198,7 +203,7 @@ class MakeblockBackend(BaseBackend):
     wait_limit_s: float | None = None
 
     @property
-    def resolution(self) -> np.ndarray:
+    def resolution(self) -> np.ndarray:  # pyright: ignore[reportIncompatibleVariableOverride]
         """Whole servo degrees through the mapping (model units per joint)."""
         return np.radians(1.0) * np.abs(np.asarray(self.mapping.scale, dtype=float))
 
@@ -248,6 +253,11 @@ class MakeblockBackend(BaseBackend):
         return max(0.0, min(3 * self.link.timeout_s, float(self.wait_limit_s)))
 
     def read(self) -> JointState:
+        """One READ. The angles are measured on the host's clock: the firmware reads the servos
+        after the request arrives, so its reported age lies between 0 and the request's round
+        trip; any other age (negative: a sample from the future; older than the request) is a
+        ``clock`` fault, never a reason to trust the sample longer."""
+        sent = self.clock()
         reply = self.link.request("READ", timeout_s=self._wait())
         self._check_reboot()
         now = self.clock()
@@ -256,13 +266,23 @@ class MakeblockBackend(BaseBackend):
             last = self._last
             return JointState(last.t, last.q, last.dq, last.seq, False, flags)
         try:
-            vals = reply.floats(4)
+            vals = Message(reply.seq, reply.verb, reply.args[:3]).floats(3)
         except ProtocolError:
             last = self._last
             return JointState(last.t, last.q, last.dq, last.seq, False)
+        try:
+            age_ms = float(reply.args[3])
+        except ValueError:
+            age_ms = float("nan")
+        age_s, window = age_ms / 1000.0, now - sent
+        if not 0.0 <= age_s <= window + AGE_SLACK_S:         # also NaN, and text that is no number
+            raise BridgeFault("clock", f"the board on {self.link.port} reported an age of {reply.args[3]} ms for angles "
+                                       f"it sent in a reply that took {window * 1000:.0f} ms; expected 0.."
+                                       f"{(window + AGE_SLACK_S) * 1000:.0f} ms (it reads the servos after the request): "
+                                       "the board's clock or firmware is faulty; the arm was stopped")
         q_real = np.radians(vals[:3])
         self._n_read += 1
-        state = JointState(now - vals[3] / 1000.0, self.mapping.to_model(q_real), None, self._n_read, True)
+        state = JointState(now - age_s, self.mapping.to_model(q_real), None, self._n_read, True)
         self._last = state
         return state
 

@@ -4,7 +4,12 @@ collision state, log every sample and hand it to subscribers (a live view, a sta
 A sample whose feedback is missing, older than ``stale_after_s`` or frozen (its measurement
 time no longer advances) carries the flag ``stale``; non-finite joints carry ``non-finite``.
 When no fresh sample arrives for ``give_up_after_s`` (a silent or garbled board, a hung
-driver) mirroring ends with a ``BridgeFault`` after stopping the arm and closing the log.
+driver) mirroring ends with a ``BridgeFault`` after stopping the arm and closing the log. Ages
+are measured on the host's clock: a valid sample that claims to be measured in the future, at a
+time that is not finite or before the sample it follows is logged with the flag ``clock`` and
+ends mirroring with ``BridgeFault('clock')`` (:func:`~armtwin.bridge.safety.check_sample_time`).
+The loop runs at :data:`MIN_RATE_HZ` .. :data:`MAX_RATE_HZ`; a period longer than what is left of ``duration_s``
+is cut short, so the run ends on time.
 """
 from __future__ import annotations
 
@@ -15,11 +20,15 @@ import numpy as np
 
 from .errors import BridgeFault
 from .log import SampleLog
+from .safety import check_sample_time
 
 #: feedback older than this (s) is flagged ``stale`` (the safety layer's default limit)
 STALE_AFTER_S = 0.25
 #: mirroring gives up after this long without a fresh sample (s)
 GIVE_UP_AFTER_S = 2.0
+#: the rates mirroring runs at (Hz): a cycle reads the device, sets the twin and logs (at most
+#: 10 kHz); the slowest takes one sample every 100 s
+MIN_RATE_HZ, MAX_RATE_HZ = 0.01, 10_000.0
 
 
 class Sampler:
@@ -113,8 +122,10 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
     disk) ends the loop and is re-raised; on any exit (Ctrl-C and SIGTERM included) the arm is
     stopped first, then the log is drained and closed.
     """
-    if rate_hz is not None and not rate_hz > 0:
-        raise BridgeFault("command", f"rate_hz must be > 0; got {rate_hz}")
+    if rate_hz is not None and not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
+        raise BridgeFault("command", f"rate_hz must be {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz; got {rate_hz}")
+    if duration_s is not None and not 0 < duration_s < float("inf"):
+        raise BridgeFault("command", f"duration_s must be a finite number of seconds > 0; got {duration_s}")
     if not stale_after_s > 0 or (give_up_after_s is not None and not give_up_after_s > 0):
         raise BridgeFault("command", f"stale_after_s and give_up_after_s must be > 0; got {stale_after_s}, "
                                      f"{give_up_after_s}")
@@ -130,12 +141,25 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
     next_t = t_start
     last_status = -1e9
     last_fresh = t_start
+    previous_t = None
+    t_end = None if duration_s is None else t_start + duration_s
     try:
         while True:
             w0 = time.perf_counter()
             state = backend.read()
             now = clock()
+            clock_fault = None
+            if state.valid:
+                try:
+                    check_sample_time(state, now, previous_t)
+                    previous_t = float(state.t)
+                except BridgeFault as exc:
+                    clock_fault = exc
+                    state = type(state)(state.t, state.q, state.dq, state.seq, state.valid, (*state.flags, "clock"))
             sample = sampler(state, age=state.age(now))
+            if clock_fault is not None:
+                stats.samples += 1
+                raise clock_fault
             if "stale" not in sample["flags"] and "non-finite" not in sample["flags"]:
                 last_fresh = now
             elif give_up_after_s is not None and now - last_fresh > give_up_after_s:
@@ -157,6 +181,8 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
                 break
             if period:
                 next_t += period
+                if t_end is not None:
+                    next_t = min(next_t, t_end)      # a period longer than what is left ends on time
                 remaining = next_t - clock()
                 if remaining > 0:
                     sleep(remaining)

@@ -9,8 +9,12 @@ position-limit flag from the device, or a tracking error past tolerance -> the a
 SIGTERM) also stops the arm before it propagates.
 
 **The feedback deadline.** Every valid sample measured at ``t`` is good until
-``t + stale_after_s``. Past that deadline no command is sent: the next read or command stops
-the arm and raises. A backend that waits for its device (the Makeblock link) has an attribute
+``t + stale_after_s``, where ``t`` is read on the host's own clock (``backend.clock()``): a
+device can only make a sample older than its arrival, never younger. A sample that claims to be
+measured after it arrived (a negative device age: a lying or wrong device clock), at a time that
+is not finite, or before the sample it follows, is itself a fault (``clock``,
+:func:`check_sample_time`), so no claim of a device extends the deadline. Past that deadline
+no command is sent: the next read or command stops the arm and raises. A backend that waits for its device (the Makeblock link) has an attribute
 ``wait_limit_s``, which the safety layer sets before every call to the time left until the
 deadline (one cycle for the stop command), so a garbled or silent link cannot hold a call past
 it: the arm is stopped within ``stale_after_s`` plus one cycle of the last valid sample. A fault
@@ -19,12 +23,43 @@ is latched: the :class:`SafeArm` sends no further motion command until :meth:`Sa
 from __future__ import annotations
 
 import contextlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .backend import JointState, check_command
 from .errors import BridgeFault
+
+
+#: s: how far past the host's clock a sample's measurement time may lie (a device clock counting
+#: whole milliseconds, a backend clock read a moment before the host's); later, it claims the future
+FUTURE_SLACK_S = 0.002
+#: s: how far a sample's measurement time may lie before the one it follows (a device age counted
+#: in whole milliseconds, a read that took a little longer than the one before); farther, its clock
+#: jumped back
+BACK_SLACK_S = 0.02
+
+
+def check_sample_time(state: JointState, now: float, previous_t: float | None = None,
+                      *, slack_s: float = FUTURE_SLACK_S, back_slack_s: float = BACK_SLACK_S) -> None:
+    """Raise ``BridgeFault('clock')`` unless a valid sample's measurement time ``state.t`` is a
+    finite time of the host's clock at most ``now`` (plus ``slack_s``) and not before the valid
+    sample before it (``previous_t``, within ``back_slack_s``). An age reported by a device can make a
+    sample older than its arrival, never younger: the staleness deadline is measured from
+    ``min(t, now)`` on the host's clock."""
+    t = float(state.t)
+    if not math.isfinite(t):
+        raise BridgeFault("clock", f"a sample was reported measured at t={t!r}; expected a finite time on the "
+                                   "host's clock (the device's clock or its reported age is broken)")
+    if t > now + slack_s:
+        raise BridgeFault("clock", f"a sample claims to be measured {(t - now) * 1000:.0f} ms in the future (a "
+                                   f"device age of {(now - t) * 1000:.0f} ms); expected an age >= 0 on the host's "
+                                   "clock: the device's clock or its reported age is wrong")
+    if previous_t is not None and t < previous_t - back_slack_s:
+        raise BridgeFault("clock", f"a sample claims to be measured {(previous_t - t) * 1000:.0f} ms before the one "
+                                   "it follows; expected measurement times that never go back (the device's "
+                                   "clock jumped or its reported age is wrong)")
 
 
 def _per_joint(value, n: int, what: str) -> np.ndarray:
@@ -86,6 +121,7 @@ class SafeArm:
         self._seq_since = 0.0
         self._last_seq: int | None = None
         self._deadline: float | None = None    # backend clock time the last valid sample goes stale
+        self._last_t: float | None = None      # when the last valid sample was measured (host clock)
         self._moving = False                   # inside move_to / follow: the deadline applies to reads
         self.fault: str | None = None          # the latched fault kind, if any
         if not getattr(backend, "connected", True):
@@ -105,6 +141,7 @@ class SafeArm:
         self.q_cmd = None
         self.last = None
         self._deadline = None
+        self._last_t = None
         self._missed = 0
         self._last_seq = None
 
@@ -143,11 +180,11 @@ class SafeArm:
         sample (the loop was late, not the feedback); otherwise the arm stops."""
         if not self._expired():
             return
-        left = self._time_left()
         state = self._read(self.period)
         if state.valid and not self._expired():
             return
-        waited = self.stale_after_s - (left or 0.0)
+        last_t = self._last_t if self._last_t is not None else self.backend.clock()
+        waited = self.backend.clock() - last_t
         self._fault("timeout", f"no valid feedback for {waited * 1000:.0f} ms (allowed "
                                f"{self.stale_after_s * 1000:.0f} ms); the arm was stopped before {before}")
 
@@ -187,6 +224,10 @@ class SafeArm:
                                     f"({np.asarray(state.q, dtype=float).tolist()}); expected finite joint values")
         self._missed = 0
         now = self.backend.clock()
+        try:
+            check_sample_time(state, now, None if self.last is None else float(self.last.t))
+        except BridgeFault as exc:
+            self._fault(exc.kind, str(exc).split(": ", 1)[1])
         if state.stale(now, self.stale_after_s):
             self._fault("stale", f"feedback is {state.age(now) * 1000:.0f} ms old; "
                                  f"allowed {self.stale_after_s * 1000:.0f} ms")
@@ -200,7 +241,9 @@ class SafeArm:
         else:
             self._seq_since = now
         self._last_seq = state.seq
-        self._deadline = max(self._deadline or -np.inf, float(state.t) + self.stale_after_s)
+        measured = min(float(state.t), now)        # on the host's clock: never younger than its arrival
+        self._last_t = measured if self._last_t is None else max(self._last_t, measured)
+        self._deadline = self._last_t + self.stale_after_s
         self.last = state
         return state
 
@@ -277,6 +320,7 @@ class SafeArm:
         t_start = clock()
         i, settled = 0, 0
         self._deadline = None          # a motion starts from fresh feedback, whatever came before
+        self._last_t = None
         self._moving = True
         try:
             state = self._fresh_state()
@@ -334,8 +378,8 @@ class SafeArm:
             start = self.last.q if self.last is not None else path[0]
             pts = np.vstack([start, path])
             steps = np.sum(np.max(np.abs(np.diff(pts, axis=0)) / self.max_step, axis=1))
-            timeout_s = 2.0 * steps * self.period + 5.0
-        return self._drive(list(path), settle_tol, timeout_s)
+            timeout_s = float(2.0 * steps * self.period + 5.0)
+        return self._drive(list(path), settle_tol, float(timeout_s))
 
     def __enter__(self):
         return self

@@ -24,6 +24,11 @@ from .backend import BaseBackend, JointState, check_command
 from .errors import BridgeFault
 
 
+#: what a simulated arm takes: feedback noise (the device's joint units), TCP noise (m), feedback
+#: latency (s) and controller rate (Hz)
+MAX_FEEDBACK_NOISE, MAX_TCP_NOISE_M, MAX_LATENCY_S, MAX_RATE_HZ = 1.0, 1.0, 10.0, 10_000.0
+
+
 @dataclass
 class SimFaults:
     """Fault-injection knobs; change them at any time (``backend.faults.drop_feedback = True``).
@@ -33,6 +38,8 @@ class SimFaults:
     and its sequence number, like a hung driver. ``disconnect_after``: the N-th read / write /
     measure call after connect raises ``disconnected``. ``feedback_offset``: added to the
     reported joints (a mis-zeroed encoder). ``stall_joint``: that joint (0-based) stops moving.
+    ``time_offset_s``: added to every sample's measurement time, as a device clock that runs ahead
+    (> 0: samples that claim the future; NaN: a broken clock) or behind (< 0: old samples).
     """
 
     no_device: bool = False
@@ -41,6 +48,7 @@ class SimFaults:
     disconnect_after: int | None = None
     feedback_offset: np.ndarray | None = None
     stall_joint: int | None = None
+    time_offset_s: float = 0.0
 
 
 class SimBackend(BaseBackend):
@@ -53,8 +61,12 @@ class SimBackend(BaseBackend):
                  realtime: bool = True, initial_q=None, motion: str | None = None):
         if not rate_hz > 0:
             raise BridgeFault("command", f"rate_hz must be > 0; got {rate_hz}")
-        if feedback_noise < 0 or tcp_noise < 0 or latency_s < 0:
-            raise BridgeFault("command", "feedback_noise, tcp_noise and latency_s must be >= 0")
+        for what, value, top in (("feedback_noise", feedback_noise, MAX_FEEDBACK_NOISE),
+                                 ("tcp_noise", tcp_noise, MAX_TCP_NOISE_M), ("latency_s", latency_s, MAX_LATENCY_S)):
+            if not 0 <= value <= top:
+                raise BridgeFault("command", f"{what} must be 0..{top:g}; got {value}")
+        if not rate_hz <= MAX_RATE_HZ:
+            raise BridgeFault("command", f"rate_hz must be at most {MAX_RATE_HZ:g}; got {rate_hz}")
         self.true_ps = true_ps
         self.scene = scene
         self.rate_hz = float(rate_hz)
@@ -172,7 +184,7 @@ class SimBackend(BaseBackend):
         dq = (q_true - prev[1]) * self.rate_hz if prev is not None else np.zeros(3)
         if self.faults.feedback_offset is not None:
             meas = meas + np.asarray(self.faults.feedback_offset, dtype=float)
-        state = JointState(k * self.period, meas.copy(), dq, k + 1, True)
+        state = JointState(k * self.period + float(self.faults.time_offset_s), meas.copy(), dq, k + 1, True)
         self._last = state
         return state
 
@@ -201,6 +213,8 @@ class SimBackend(BaseBackend):
 
     def true_tcp(self) -> np.ndarray:
         """The true TCP now, from the true robot's PyBullet twin."""
+        if self.twin is None:
+            raise BridgeFault("disconnected", "simulated arm is not connected; call connect() first")
         return self.twin.tcp(self.q_true)
 
     def measure_tcp(self) -> np.ndarray:

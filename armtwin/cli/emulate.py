@@ -4,7 +4,11 @@ Makeblock command can be tried without a board (:class:`armtwin.bridge.FirmwareE
 The first line on stdout is the port to pass as ``--port``; the emulator runs until Ctrl-C or
 SIGTERM. ``--fault KIND --after S`` injects a fault S seconds after start: ``garble`` (the next
 replies fail their checksum), ``silent`` (no more answers), ``reboot`` (READY again, as after a
-brown-out) or ``unplug`` (the port disappears).
+brown-out), ``unplug`` (the port disappears), ``age`` (READ replies report ``--age MS`` as the
+angles' age: negative claims the future, huge the distant past, any text such as ``nan`` is sent
+as it is) or ``clock-wrap`` (the board's millisecond clock went back during a read: the unsigned
+age wraps to about 49.7 days). ``--count N`` limits the faulty replies (garble: 5, age: all);
+``--then silent|garble`` follows at once when they are spent (a lie, then a silent board).
 """
 
 from __future__ import annotations
@@ -17,9 +21,20 @@ import time
 
 from .common import add_command, int_range, nonnegative_float
 
-FAULTS = ("garble", "silent", "reboot", "unplug")
+FAULTS = ("garble", "silent", "reboot", "unplug", "age", "clock-wrap")
 #: replies corrupted by --fault garble
 GARBLED_REPLIES = 5
+#: the age a board reports whose unsigned millisecond clock went back by a little during a read
+WRAPPED_AGE_MS = "4294967290"
+
+
+def _age_text(text: str) -> str:
+    """--age: what the board sends as the age (1..15 printable characters without spaces or '*')."""
+    import argparse
+
+    if not 0 < len(text) <= 15 or any(c.isspace() or c == "*" or not 32 < ord(c) < 127 for c in text):
+        raise argparse.ArgumentTypeError(f"expected 1..15 printable characters without spaces or '*'; got {text!r}")
+    return text
 
 
 def register(sub) -> None:
@@ -33,13 +48,23 @@ def register(sub) -> None:
     p.add_argument("--fault", choices=FAULTS, help="inject a fault after --after seconds")
     p.add_argument("--after", type=nonnegative_float, default=5.0, metavar="S",
                    help="seconds from start until --fault (default 5)")
+    p.add_argument("--age", type=_age_text, default="-100000", metavar="MS",
+                   help="--fault age: the age READ replies report (default -100000: angles 100 s in the future)")
+    p.add_argument("--count", type=int_range(1, 10**9, "count"), metavar="N",
+                   help="how many replies the fault affects (default: garble 5, age and clock-wrap all)")
+    p.add_argument("--then", choices=("silent", "garble"),
+                   help="with --count: once the faulty replies are spent, the board goes silent or garbles every reply")
     p.add_argument("--watchdog-ms", type=int_range(0, 60000, "watchdog-ms"), default=500, metavar="MS",
                    help="the firmware's default watchdog (the host sets its own at connect; default 500)")
 
 
-def _inject(emu, kind: str) -> None:
+def _inject(emu, kind: str, args) -> None:
     if kind == "garble":
-        emu.garble_replies = GARBLED_REPLIES
+        emu.garble_replies = args.count or GARBLED_REPLIES
+    elif kind in ("age", "clock-wrap"):
+        with emu.lock:
+            emu.lie_replies, emu.after_lies = args.count, args.then
+            emu.lie_age = args.age if kind == "age" else WRAPPED_AGE_MS
     elif kind == "silent":
         emu.silent = True
     elif kind == "reboot":
@@ -50,7 +75,10 @@ def _inject(emu, kind: str) -> None:
 
 def cmd_emulate(args) -> int:
     from armtwin.bridge import FirmwareEmulator
+    from armtwin.errors import ArmtwinError
 
+    if args.then is not None and (args.count is None or args.fault not in ("age", "clock-wrap")):
+        raise ArmtwinError("--then follows a limited lie: expected --fault age or clock-wrap with --count N")
     stop = threading.Event()
 
     def on_signal(signum, frame):
@@ -66,7 +94,7 @@ def cmd_emulate(args) -> int:
         pending = args.fault
         while not stop.wait(0.05):
             if pending is not None and time.monotonic() - t0 >= args.after:
-                _inject(emu, pending)
+                _inject(emu, pending, args)
                 sys.stderr.write(f"armtwin: emulator fault injected: {pending}\n")
                 pending = None
     except KeyboardInterrupt:
@@ -74,5 +102,9 @@ def cmd_emulate(args) -> int:
     finally:
         emu.stop()
         signal.signal(signal.SIGTERM, previous)
-    sys.stderr.write(f"armtwin: emulator stopped ({len(emu.received)} commands received)\n")
+    after = ""
+    if emu.lies_sent:          # what the host sent after the first lie (a safe host: a BRAKE, no MOVE)
+        tail = [m.verb for m in emu.received[emu.lies_sent[0]:]]
+        after = f"; {len(tail)} after the first lying reply, {tail.count('MOVE')} of them MOVE"
+    sys.stderr.write(f"armtwin: emulator stopped ({len(emu.received)} commands received{after})\n")
     return 0

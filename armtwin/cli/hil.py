@@ -5,8 +5,8 @@ import sys
 
 import numpy as np
 
-from armtwin.cli.common import (add_force_arg, add_robot_args, add_scene_arg, check_output, finite_float,
-                                interrupted_status, nonnegative_float, positive_float, positive_int, require_file,
+from armtwin.cli.common import (_Number, add_force_arg, add_robot_args, add_scene_arg, check_output, finite_float,
+                                interrupted_status, positive_float, positive_int, require_file,
                                 robot_from_args, scene_from_args, seed_int)
 from armtwin.values import fmt_vec
 from armtwin.errors import ArmtwinError
@@ -14,6 +14,12 @@ from armtwin.urdf import apply_overrides, load_robot
 
 #: grid bins of the table that measure (and suggest-poses) plan the arm's paths on
 PLAN_BINS = 24
+#: the option types of the simulated arm's and the mirror loop's numbers (what the bridge takes:
+#: armtwin.bridge.sim.MAX_*, armtwin.bridge.mirroring.MIN_RATE_HZ / MAX_RATE_HZ)
+FEEDBACK_NOISE = _Number("feedback_noise", ge=0.0, le=1.0)
+TCP_NOISE = _Number("tcp_noise", ge=0.0, le=1.0)
+LATENCY = _Number("latency", ge=0.0, le=10.0)
+RATE = _Number("rate", ge=0.01, le=10_000.0)
 
 
 def _add_backend_args(p) -> None:
@@ -22,11 +28,11 @@ def _add_backend_args(p) -> None:
     p.add_argument("--port", metavar="DEV", help="serial port of the makeblock board (e.g. /dev/ttyUSB0)")
     p.add_argument("--true-set", dest="true_set", action="append", default=[], metavar="NAME=VALUE",
                    help="sim: make the true robot differ from ROBOT, e.g. l3=0.27 (repeatable)")
-    p.add_argument("--feedback-noise", type=nonnegative_float, default=0.0, metavar="RAD",
+    p.add_argument("--feedback-noise", type=FEEDBACK_NOISE, default=0.0, metavar="RAD",
                    help="sim: joint feedback noise (std)")
-    p.add_argument("--tcp-noise", type=nonnegative_float, default=0.001, metavar="M",
+    p.add_argument("--tcp-noise", type=TCP_NOISE, default=0.001, metavar="M",
                    help="sim: TCP measurement noise (std)")
-    p.add_argument("--latency", type=nonnegative_float, default=0.0, metavar="S", help="sim: feedback latency")
+    p.add_argument("--latency", type=LATENCY, default=0.0, metavar="S", help="sim: feedback latency (0..10 s)")
     p.add_argument("--seed", type=seed_int, default=None, help="sim: random seed (>= 0)")
     p.add_argument("--fast", action="store_true", help="sim: virtual clock (faster than real time)")
     p.add_argument("--family", default="Arm", help="hebi: module family (default Arm)")
@@ -42,7 +48,7 @@ def register(sub) -> None:
     add_robot_args(p)
     add_scene_arg(p)
     _add_backend_args(p)
-    p.add_argument("--rate", type=positive_float, default=100.0, metavar="HZ", help="loop rate (default 100)")
+    p.add_argument("--rate", type=RATE, default=100.0, metavar="HZ", help="loop rate, 0.01..10000 (default 100)")
     p.add_argument("--log", metavar="FILE", help="log file: .csv or .jsonl (line-delimited JSON)")
     add_force_arg(p, "an existing log (it is started afresh)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
