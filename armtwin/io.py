@@ -3,10 +3,17 @@
 Every output armtwin writes goes through :func:`atomic_write` (a temporary file in the same
 folder, fsync, rename: a reader never sees a half-written file and a failure leaves any
 existing file untouched), after :func:`check_output_path` has said the path may be written.
+
+A path :func:`check_output_path` found free (no file, no ``force``) is created exclusively: the
+finished temporary file is hard-linked to its name, which fails if the name appeared meanwhile
+(another run writing the same output), so two runs never both "succeed" with one losing its
+file. Outputs are compared with the command's inputs and with each other by the file they
+resolve to (:func:`same_file`: symlinked folders and hard links included), existing or not.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import stat
@@ -26,13 +33,83 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write(path: PathLike, data: str | bytes) -> Path:
+#: outputs :func:`check_output_path` found free (resolved paths): :func:`atomic_write` creates them
+#: exclusively. A command line run starts with none (:func:`forget_outputs`).
+_NEW_OUTPUTS: set[str] = set()
+
+
+def forget_outputs() -> None:
+    """Forget which outputs were found free (the command line calls it before each command)."""
+    _NEW_OUTPUTS.clear()
+
+
+def _resolved(path: PathLike) -> str:
+    return os.path.realpath(os.fspath(path))
+
+
+def _name_key(path: PathLike) -> str:
+    """The name ``path`` gives, with its folder resolved (not the name itself: a symlink that
+    appears there later is a new file at that name)."""
+    head, tail = os.path.split(os.path.abspath(os.fspath(path)))
+    return os.path.join(os.path.realpath(head), tail)
+
+
+def same_file(a: PathLike, b: PathLike) -> bool:
+    """True when ``a`` and ``b`` name one file: the same inode when both exist (hard links,
+    symlinks), else the same path once every symlink (a symlinked folder too) is resolved."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return _resolved(a) == _resolved(b)
+
+
+def check_distinct_outputs(outputs: Iterable[tuple[str, PathLike | None]]) -> None:
+    """One line unless every output ``(option, path)`` (None: not given) names its own file."""
+    given = [(name, p) for name, p in outputs if p is not None and str(p)]
+    for i, (name_a, a) in enumerate(given):
+        for name_b, b in given[i + 1:]:
+            if same_file(a, b):
+                raise ArmtwinError(f"{name_a} {a} and {name_b} {b} name the same file ({_resolved(a)}); expected "
+                                   "a file of its own for each output")
+
+
+def _publish_new(tmp: str, path: Path) -> None:
+    """Give the finished temporary file ``tmp`` the name ``path``, which must not exist: a hard
+    link (fails if the name appeared since it was checked), or where the file system has none,
+    the name reserved with O_EXCL and then replaced."""
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        raise _appeared(path) from None
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK, errno.ENOSYS):
+            raise
+        try:
+            os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+        except FileExistsError:
+            raise _appeared(path) from None
+        os.replace(tmp, path)
+        return
+    os.unlink(tmp)
+
+
+def _appeared(path: Path) -> ArmtwinError:
+    return ArmtwinError(f"{path} appeared while this command ran (another run writing the same output?); "
+                        "refusing to overwrite it (expected a new path, or --force)")
+
+
+def atomic_write(path: PathLike, data: str | bytes, *, exclusive: bool | None = None) -> Path:
     """Write ``data`` to ``path`` atomically: a temporary file in the same folder, fsync, rename.
 
     A reader never sees a half-written file, and a failure leaves any existing file untouched
-    (the temporary file is removed on every error path).
+    (the temporary file is removed on every error path). ``exclusive`` (default: when
+    :func:`check_output_path` found ``path`` free without ``force``): the name must still be free,
+    else one error and nothing is written (two runs racing for one new output).
     """
     path = Path(path)
+    key = _name_key(path)
+    if exclusive is None:
+        exclusive = key in _NEW_OUTPUTS
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise ArmtwinError(f"cannot write {path}: folder {folder} does not exist")
@@ -47,7 +124,10 @@ def atomic_write(path: PathLike, data: str | bytes) -> Path:
             fh.write(raw)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        if exclusive:
+            _publish_new(tmp, path)
+        else:
+            os.replace(tmp, path)
     except BaseException as exc:
         try:
             os.unlink(tmp)
@@ -56,14 +136,8 @@ def atomic_write(path: PathLike, data: str | bytes) -> Path:
         if isinstance(exc, OSError):
             raise ArmtwinError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
+    _NEW_OUTPUTS.discard(key)
     return path
-
-
-def _same_file(a: PathLike, b: PathLike) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return os.path.abspath(a) == os.path.abspath(b)
 
 
 def _looks_like_path(src) -> bool:
@@ -74,13 +148,16 @@ def _looks_like_path(src) -> bool:
 
 
 def check_output_path(path: PathLike, *, force: bool = False, inputs: Iterable[PathLike | None] = (),
-                      what: str = "output", stream: bool = False) -> Path:
+                      what: str = "output", stream: bool = False, reserved: Iterable[PathLike] = ()) -> Path:
     """Check that ``path`` may be written, before any work is done; returns it as a Path.
 
     Refused, with one line naming the path: a path that is one of the command's ``inputs``
-    (even with ``force``), an existing directory, a device or pipe (unless ``stream``: a log
-    written in place may go to one), a folder that does not exist or cannot be written, and an
-    existing file unless ``force``. ``inputs`` may hold None and URDF/TOML text (ignored).
+    (even with ``force``; compared by the file it resolves to, see :func:`same_file`), a path
+    inside one of the ``reserved`` folders (armtwin's own, such as the table cache), an existing
+    directory, a device or pipe (unless ``stream``: a log written in place may go to one), a
+    folder that does not exist or cannot be written, and an existing file (or a symlink to a
+    missing one) unless ``force``. ``inputs`` may hold None and URDF/TOML text (ignored). A path
+    found free without ``force`` is then created exclusively by :func:`atomic_write`.
     """
     out = Path(path)
     if not str(path):
@@ -89,9 +166,14 @@ def check_output_path(path: PathLike, *, force: bool = False, inputs: Iterable[P
         if not _looks_like_path(src):
             continue
         s = os.fspath(src)        # type: ignore[arg-type]
-        if os.path.exists(s) and os.path.exists(out) and _same_file(s, out):
+        if os.path.exists(s) and same_file(s, out):
             raise ArmtwinError(f"{out} is one of this command's inputs; refusing to overwrite it "
                                f"(expected another {what} path)")
+    for folder in reserved:
+        top = _resolved(folder)
+        if os.path.commonpath([top, _resolved(out)]) == top:
+            raise ArmtwinError(f"{out} is inside {top}, armtwin's own folder (the table cache), whose files armtwin "
+                               f"replaces; expected a {what} path outside it")
     try:
         st = out.stat()
     except (FileNotFoundError, NotADirectoryError):
@@ -111,8 +193,16 @@ def check_output_path(path: PathLike, *, force: bool = False, inputs: Iterable[P
     if not os.access(folder, os.W_OK | os.X_OK):
         raise ArmtwinError(f"cannot write {out}: folder {folder} is not writable (read-only or permission "
                            "denied); expected a folder you may write to")
+    if st is None and os.path.islink(out) and not force:
+        raise ArmtwinError(f"{out} is a symbolic link to {os.readlink(out)}, which does not exist; refusing to "
+                           "replace it (expected a new path, or --force)")
     if st is not None and not force:
         raise ArmtwinError(f"{out} exists; refusing to overwrite it (expected a new path, or --force)")
+    key = _name_key(out)
+    if force or st is not None:
+        _NEW_OUTPUTS.discard(key)
+    else:
+        _NEW_OUTPUTS.add(key)
     return out
 
 

@@ -75,20 +75,32 @@ class SampleLog:
         self.error: BaseException | None = None
         self._reported = False
         header = ",".join(self.columns)
-        regular = os.path.isfile(self.path)
+        try:
+            # unbuffered bytes: what write() accepted is in the file, nothing waits in a buffer
+            self._f = open(self.path, "ab", buffering=0)
+        except OSError as exc:
+            raise ArmtwinError(f"cannot write log {self.path}: {exc.strerror or exc}") from None
+        self._regular = os.path.isfile(self.path)
+        regular = self._regular
+        if regular:          # one run per log: a second one (even with --force) must not cut or interleave it
+            import fcntl
+
+            try:
+                fcntl.flock(self._f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                self._f.close()
+                raise ArmtwinError(f"log {self.path} is being written by another run; expected one run per log "
+                                   "(wait for it to finish or choose another --log file)") from None
+            if truncate:
+                os.ftruncate(self._f.fileno(), 0)
         exists = regular and not truncate and os.path.getsize(self.path) > 0
         if exists and self.fmt == "csv":
             with open(self.path, encoding="utf-8-sig") as f:
                 first = f.readline().strip()
             if first != header:
+                self._f.close()
                 raise ArmtwinError(f"log {self.path} exists with header {first!r}; expected {header!r} "
                                    "(choose another --log file)")
-        try:
-            # unbuffered bytes: what write() accepted is in the file, nothing waits in a buffer
-            self._f = open(self.path, "wb" if truncate and regular else "ab", buffering=0)
-        except OSError as exc:
-            raise ArmtwinError(f"cannot write log {self.path}: {exc.strerror or exc}") from None
-        self._regular = os.path.isfile(self.path)
         self._good = self._end()
         try:
             if self.fmt == "csv" and not exists:

@@ -115,12 +115,18 @@ def _check_text(path: str, text: str) -> list[str]:
     header, rows = _data_lines(text.lstrip("\ufeff"))
     if header is None:
         return []
-    if [h.strip() for h in header.split(",")][:6] != list(MEASURE_COLUMNS[:6]):
-        raise ArmtwinError(f"{path} exists but its header is {header!r}; expected "
-                           f"{','.join(MEASURE_COLUMNS)} (choose another -o file)")
+    if [h.strip() for h in header.split(",")] != list(MEASURE_COLUMNS):
+        raise ArmtwinError(f"{path} exists but its header is {header!r}; measure appends rows "
+                           f"{','.join(MEASURE_COLUMNS)}: expected a file with exactly that header to continue "
+                           "(choose another -o file)")
     if not text.endswith("\n"):
         raise ArmtwinError(f"{path}: the last row is incomplete ({text.splitlines()[-1]!r}); fix or remove that "
                            "line and run again to continue")
+    for i, row in enumerate(rows):
+        if len(row.split(",")) != len(MEASURE_COLUMNS):
+            raise ArmtwinError(f"{path}: row {i + 1} ({row[:80]!r}) has {len(row.split(','))} cells; expected "
+                               f"{len(MEASURE_COLUMNS)} ({','.join(MEASURE_COLUMNS)}) to continue the file "
+                               "(choose another -o file)")
     return rows
 
 

@@ -121,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
         except SystemExit as done:          # --help, --version, a usage error
             sys.stdout.flush()
             return int(done.code or 0) if isinstance(done.code, int) or done.code is None else 2
+        from armtwin.io import forget_outputs
+
+        forget_outputs()                    # outputs found free are created exclusively, per command
         with _signals_as_interrupts():
             status = int(args.func(args) or 0)
             sys.stdout.flush()

@@ -113,17 +113,31 @@ def add_force_arg(parser: argparse.ArgumentParser, what: str = "existing output 
     parser.add_argument("--force", action="store_true", help=f"allow overwriting {what} (never an input)")
 
 
-def check_output(args, path, *inputs, what: str = "output", stream: bool = False):
-    """:func:`armtwin.io.check_output_path` for ``path`` with the command's ``--force`` and its
-    inputs (the robot file, the scene file, a Dask scheduler file and any ``inputs`` given); None
-    passes through."""
+def check_output(args, path, *inputs, what: str = "output", stream: bool = False, force: bool | None = None):
+    """:func:`armtwin.io.check_output_path` for ``path`` with the command's ``--force`` (or
+    ``force``) and its inputs (the robot file, the scene file, a Dask scheduler file and any
+    ``inputs`` given), never inside the table cache; None passes through."""
     from armtwin.io import check_output_path
 
     if path is None:
         return None
     srcs = [getattr(args, "robot", None), getattr(args, "scene", None), getattr(args, "scheduler", None), *inputs]
-    return check_output_path(path, force=bool(getattr(args, "force", False)), inputs=srcs, what=what,
-                             stream=stream)
+    return check_output_path(path, force=bool(getattr(args, "force", False)) if force is None else force,
+                             inputs=srcs, what=what, stream=stream, reserved=reserved_folders())
+
+
+def reserved_folders() -> list:
+    """The folders no output may go into: the table cache (its entries are replaced by armtwin)."""
+    from armtwin.rl.cache import default_cache_dir
+
+    return [default_cache_dir()]
+
+
+def check_distinct_outputs(*outputs) -> None:
+    """:func:`armtwin.io.check_distinct_outputs` of ``(option, path)`` pairs."""
+    from armtwin.io import check_distinct_outputs as check
+
+    check(outputs)
 
 
 def interrupted_status(exc: BaseException) -> int:

@@ -197,14 +197,12 @@ def cmd_mirror(args) -> int:
 
 
 def cmd_measure(args) -> int:
-    from armtwin.io import check_output_path
     from armtwin.twin import Twin
     from armtwin.workflows.measure_campaign import read_poses, run_campaign, tcp_source_for, typed_poses
 
     tcp_file = args.tcp if args.tcp not in (None, "sim", "prompt", "-") else None
     # an existing file is continued (resumed), but never one of the inputs
-    check_output_path(args.output, force=True, inputs=(args.robot, args.scene, args.poses, tcp_file),
-                      what="measurement file")
+    check_output(args, args.output, args.poses, tcp_file, what="measurement file", force=True)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     poses = read_poses(args.poses) if args.poses else typed_poses()
@@ -293,7 +291,7 @@ def _execute_task(args, ps, scene, loaded, goal) -> int:
 
     from .arm_task import run_on_arm
 
-    log = SampleLog(args.log) if args.log else None
+    log = SampleLog(args.log, truncate=args.force) if args.log else None
     view = _view(ps, scene) if args.view else None
     if view is not None:
         for name, xyz in (("pick", loaded.pick), ("place", loaded.place)):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import os
 import sys
 
 import numpy as np
@@ -104,9 +103,9 @@ def cmd_identify(args) -> int:
     )
 
     # Every output is checked before any work, and written only after the fit succeeded.
-    if args.write_urdf and args.write_params and \
-            os.path.abspath(args.write_params) == os.path.abspath(args.write_urdf):
-        raise ArmtwinError("--write-params and --write-urdf name the same file; expected two")
+    from armtwin.io import check_distinct_outputs
+
+    check_distinct_outputs([("--write-urdf", args.write_urdf), ("--write-params", args.write_params)])
     if args.urdf:
         require_file(args.urdf, "URDF file")
     check_output(args, args.write_urdf, args.urdf, args.measurements, what="URDF")

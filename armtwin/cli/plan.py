@@ -8,7 +8,8 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-from .common import (_Number, add_force_arg, add_robot_args, add_scene_arg, check_grid_cost, check_output,
+from .common import (_Number, add_force_arg, add_robot_args, add_scene_arg, check_distinct_outputs,
+                     check_grid_cost, check_output,
                      finite_float, fmt_vec, int_range, open_unit_float, positive_float, positive_int, print_json,
                      require_file, robot_from_args, scene_from_args, seed_int)
 
@@ -246,7 +247,8 @@ def _render(args, twin, path_q, points=(), held=None, held_radius=None):
         from armtwin.io import check_output_path
         from armtwin.workflows.animation import save_path_animation
 
-        check_output_path(args.render, force=True, what="animation")
+        # checked again before the long work's result is written: --force, else it must still be new
+        check_output_path(args.render, force=bool(args.force), what="animation")
         save_path_animation(twin, path_q, args.render, points, held, held_radius)
 
 
@@ -292,16 +294,15 @@ GOAL_RGBA, PICK_RGBA, PLACE_RGBA = (0.1, 0.8, 0.2, 1.0), (0.95, 0.6, 0.1, 1.0), 
 
 
 def cmd_pick_place(args) -> int:
-    from armtwin.io import check_output_path
     from armtwin.rl.pickplace import plan_pick_place, task_stops
     from armtwin.twin import Twin
 
+    check_distinct_outputs(("-o", args.output), ("--render", args.render))
     check_output(args, args.render, what="animation")
+    check_output(args, args.output, what="task file")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     grid = _grid(ps, args.bins)
-    if args.output:
-        check_output_path(args.output, force=getattr(args, "force", False), what="task file")
     t0 = time.perf_counter()
     with Twin(ps, scene) as twin:
         plan = plan_pick_place(twin, args.pick, args.place, home=args.home, bins=grid, tolerance=args.tolerance,
