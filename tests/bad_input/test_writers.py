@@ -93,32 +93,25 @@ def test_the_second_of_two_runs_into_one_new_output_fails(cli, tmp_path, monkeyp
     """The other run finishes while this one works (deterministically: its file appears in the
     middle of this run); this run then refuses instead of replacing it."""
     out = tmp_path / ("fit.toml" if command == "identify" else "p.npz")
-    once = []
     if command == "identify":
-        import armtwin.identify as ident
+        import armtwin.identify as module
 
-        real = ident.identify
-
-        def meanwhile(*a, **kw):
-            if not once:
-                once.append(out.write_text(THEIRS))
-            return real(*a, **kw)
-
-        monkeypatch.setattr(ident, "identify", meanwhile)
+        name = "identify"
         argv = ["identify", "hebi-rrr", _measurements(tmp_path), "--write-params", out]
     else:
-        import armtwin.rl.uncertainty as unc
+        import armtwin.rl.uncertainty as module
 
-        real = unc.fill_tables
-
-        def meanwhile(*a, **kw):
-            if not once:
-                once.append(out.write_text(THEIRS))
-            return real(*a, **kw)
-
-        monkeypatch.setattr(unc, "fill_tables", meanwhile)
+        name = "fill_tables"
         argv = ["train", "hebi-rrr", "--goal", "0.3", "0.0", "0.2", "--bins", "8", "--tolerance", "0.15", "-o", out,
                 "--no-cache"]
+    real, once = getattr(module, name), []
+
+    def meanwhile(*a, **kw):
+        if not once:
+            once.append(out.write_text(THEIRS))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(module, name, meanwhile)
     _, err = cli(*argv)
     assert "appeared while this command ran" in err and out.read_text() == THEIRS
     out.unlink()
