@@ -237,6 +237,36 @@ MAX_TOML_BYTES = 1 << 20
 MAX_CSV_BYTES = 1 << 30
 
 
+def parse_toml(text: str, source: str) -> dict:
+    """TOML text as a dict, or one line naming ``source``: not TOML, an integer too long to read
+    (Python reads at most 4300 digits), or nesting too deep for the parser (it recurses)."""
+    import tomllib
+
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ArmtwinError(f"{source}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ArmtwinError(f"{source}: not valid TOML (arrays or tables nested too deeply); expected a flat "
+                           "description of a few levels") from None
+    except ValueError as exc:        # "Exceeds the limit (4300 digits) for integer string conversion"
+        raise ArmtwinError(f"{source}: not valid TOML ({str(exc).split(';')[0]}); expected numbers of a few "
+                           "digits") from None
+
+
+def parse_json(text: str, source: str):
+    """JSON text as Python data, or one line naming ``source``: not JSON, nested too deeply, an
+    integer too long to read."""
+    import json
+
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise ArmtwinError(f"{source}: not valid JSON (nested too deeply)") from None
+    except ValueError as exc:          # json.JSONDecodeError is a ValueError; so is a 5000-digit int
+        raise ArmtwinError(f"{source}: not valid JSON ({str(exc).split(';')[0]})") from None
+
+
 def builtin_names(package: str, folder: str, suffix: str = ".toml") -> list[str]:
     """Names of the files shipped in ``<package>/<folder>/`` (without ``suffix``)."""
     root = resources.files(package) / folder

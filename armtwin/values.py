@@ -15,25 +15,41 @@ import numpy as np
 from .errors import ArmtwinError
 
 
-def finite(value: Any, what: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    """``value`` as a finite float (a bool is not a number); ``positive``: > 0, ``nonnegative``: >= 0."""
+#: m: the largest coordinate or distance armtwin takes from a user (a goal point, a tolerance, a
+#: measured TCP); anything farther from a small arm's base is a typo or a unit mix-up
+MAX_DISTANCE_M = 100.0
+
+
+def shown_number(value: Any) -> str:
+    """``repr(value)``, shortened: a number of hundreds of digits prints as its digit count."""
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}... ({len(text)} characters)"
+
+
+def finite(value: Any, what: str, *, positive: bool = False, nonnegative: bool = False,
+           limit: float | None = None) -> float:
+    """``value`` as a finite float (a bool is not a number); ``positive``: > 0, ``nonnegative``: >= 0,
+    ``limit``: ``|value| <= limit``."""
     if isinstance(value, (bool, np.bool_)):
         raise ArmtwinError(f"{what} must be a number; got {value!r}")
     try:
         x = float(value)
-    except (TypeError, ValueError):
-        raise ArmtwinError(f"{what} must be a number; got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ArmtwinError(f"{what} must be a finite number; got {shown_number(value)}") from None
     if not math.isfinite(x):
-        raise ArmtwinError(f"{what} must be a finite number; got {value!r}")
+        raise ArmtwinError(f"{what} must be a finite number; got {shown_number(value)}")
     if positive and not x > 0:
         raise ArmtwinError(f"{what} must be > 0; got {value!r}")
     if nonnegative and not x >= 0:
         raise ArmtwinError(f"{what} must be >= 0; got {value!r}")
+    if limit is not None and not abs(x) <= limit:
+        raise ArmtwinError(f"{what} = {x:g} is implausible; expected at most {limit:g} in magnitude")
     return x
 
 
-def vec3(value: Any, what: str, *, unit: str = "m", positive: bool = False) -> np.ndarray:
-    """Three finite numbers as a float array (3,): a sequence of numbers or numeric strings.
+def vec3(value: Any, what: str, *, unit: str = "m", positive: bool = False, limit: float | None = None) -> np.ndarray:
+    """Three finite numbers as a float array (3,): a sequence of numbers or numeric strings
+    (``limit``: each at most that in magnitude).
 
     ``unit`` only shapes the message (``"m"``: x y z in metres; ``"joint"``: joint values base
     to tip).
@@ -44,13 +60,17 @@ def vec3(value: Any, what: str, *, unit: str = "m", positive: bool = False) -> n
     items = list(value)
     if len(items) != 3:
         raise ArmtwinError(f"{what} must be three finite numbers ({meaning}); got {len(items)} values {value!r}")
+    if isinstance(value, np.ndarray) and value.dtype.kind not in "iuf":
+        raise ArmtwinError(f"{what} must be three finite numbers ({meaning}); got an array of {value.dtype}")
     out = np.empty(3)
     for i, v in enumerate(items):
         try:
             out[i] = finite(v, what, positive=positive)
         except ArmtwinError:
             raise ArmtwinError(f"{what} must be three finite numbers ({meaning}"
-                               f"{', each > 0' if positive else ''}); got {value!r}") from None
+                               f"{', each > 0' if positive else ''}); got {shown_number(value)}") from None
+    if limit is not None and np.any(np.abs(out) > limit):
+        raise ArmtwinError(f"{what} {fmt_vec(out)} is implausible; expected each value at most {limit:g} in magnitude")
     return out
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+from armtwin.values import MAX_DISTANCE_M
 
 __all__ = ["Measurements", "read_measurements", "REQUIRED_COLUMNS", "SIGMA_COLUMNS"]
 
@@ -68,55 +69,179 @@ def _unit(family, j: int) -> str:
     return "m" if types[j] == "prismatic" else "rad"
 
 
+#: the longest line a measurement file may hold (a row of numbers is about 150 characters)
+MAX_LINE_CHARS = 65_536
+#: rows parsed at once (numpy's C parser on a chunk; a bad chunk is read again row by row for the message)
+CHUNK_ROWS = 50_000
+#: m: the smallest and largest standard deviation a measurement may carry (below a nanometre the
+#: weights overflow the fit; a metre is no measurement)
+SIGMA_RANGE_M = (1e-9, 1.0)
+
+
+def _cell_text(cell: str) -> str:
+    return repr(cell) if len(cell) <= 40 else repr(cell[:20] + "...") + f" ({len(cell)} characters)"
+
+
+class _Reader:
+    """The checks of one measurement file, row by row (the precise messages) or a chunk at once."""
+
+    def __init__(self, name, family, header, hrow, wanted, sig_present, lim):
+        self.name, self.family, self.header, self.hrow = name, family, header, hrow
+        self.wanted, self.sig_present, self.lim = wanted, sig_present, lim
+        self.index = [header.index(c) for c in wanted]
+
+    def row_values(self, row: int, cells: list[str]) -> list[float]:
+        name, header = self.name, self.header
+        if len(cells) != len(header):
+            raise ArmtwinError(
+                f"{name}, row {row}, column {header[min(len(cells), len(header) - 1)]!r}: "
+                f"the row has {len(cells)} cells; expected {len(header)} (one per header column)")
+        vals = []
+        for col, i in zip(self.wanted, self.index):
+            cell = cells[i].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise ArmtwinError(
+                    f"{name}, row {row}, column {col!r}: {_cell_text(cell)} is not a number; expected "
+                    f"a finite decimal value") from None
+            if not math.isfinite(v):
+                raise ArmtwinError(f"{name}, row {row}, column {col!r}: {_cell_text(cell)} is not "
+                                   f"finite; expected a finite decimal value")
+            if col in SIGMA_COLUMNS and not SIGMA_RANGE_M[0] <= v <= SIGMA_RANGE_M[1]:
+                raise ArmtwinError(f"{name}, row {row}, column {col!r}: standard deviation "
+                                   f"{v:g} m; expected a value in {SIGMA_RANGE_M[0]:g}..{SIGMA_RANGE_M[1]:g} m")
+            if col in ("x", "y", "z") and not abs(v) <= MAX_DISTANCE_M:
+                raise ArmtwinError(f"{name}, row {row}, column {col!r}: {v:g} m is implausible for a TCP "
+                                   f"position; expected at most {MAX_DISTANCE_M:g} m from the base")
+            vals.append(v)
+        lim = self.lim
+        if lim is not None:
+            for j in range(3):
+                v = vals[j]
+                slack = LIMIT_SLACK * (lim[1][j] - lim[0][j])
+                if not (lim[0][j] - slack <= v <= lim[1][j] + slack):
+                    u = _unit(self.family, j)
+                    raise ArmtwinError(
+                        f"{name}, row {row}, column 'q{j + 1}': {v:g} {u} is outside the joint "
+                        f"limits [{lim[0][j]:g}, {lim[1][j]:g}] {u} of this robot; expected a "
+                        f"joint state of this robot (family {self.family.name})")
+        return vals
+
+    def slow(self, rows: list[int], lines: list[str]) -> np.ndarray:
+        out = np.empty((len(lines), len(self.wanted)))
+        for k, (row, line) in enumerate(zip(rows, lines)):
+            try:
+                cells = next(csv.reader([line]))
+            except csv.Error as exc:
+                raise ArmtwinError(f"{self.name}, row {row}: not a CSV row ({exc}); expected numbers separated "
+                                   "by commas") from None
+            out[k] = self.row_values(row, cells)
+        return out
+
+    def fast(self, lines: list[str]) -> np.ndarray | None:
+        """The chunk's values, or None when any check fails (the slow path then names it)."""
+        if any('"' in line for line in lines):
+            return None
+        if any(line.count(",") != len(self.header) - 1 for line in lines):
+            return None
+        try:
+            arr = np.loadtxt(lines, delimiter=",", usecols=self.index, ndmin=2, dtype=np.float64, comments=None)
+        except ValueError:
+            return None
+        if arr.shape != (len(lines), len(self.wanted)) or not np.all(np.isfinite(arr)):
+            return None
+        if np.any(np.abs(arr[:, 3:6]) > MAX_DISTANCE_M):
+            return None
+        if self.sig_present and (np.any(arr[:, 6:9] < SIGMA_RANGE_M[0]) or np.any(arr[:, 6:9] > SIGMA_RANGE_M[1])):
+            return None
+        if self.lim is not None:
+            lower, upper = self.lim
+            slack = LIMIT_SLACK * (upper - lower)
+            if np.any(arr[:, :3] < lower - slack) or np.any(arr[:, :3] > upper + slack):
+                return None
+        return arr
+
+
+def _numbered_lines(f, name):
+    """``(line number, line)`` of a text file, each line at most :data:`MAX_LINE_CHARS` long."""
+    number = 0
+    while True:
+        try:
+            line = f.readline(MAX_LINE_CHARS + 1)
+        except UnicodeDecodeError as exc:
+            raise ArmtwinError(f"measurement file {name} is not UTF-8 text ({exc.reason} after row {number}); "
+                               f"expected a UTF-8 CSV with header {','.join(REQUIRED_COLUMNS)}") from None
+        if not line:
+            return
+        number += 1
+        if len(line) > MAX_LINE_CHARS and not line.endswith("\n"):
+            raise ArmtwinError(f"{name}, row {number}: the row is longer than {MAX_LINE_CHARS} characters; expected "
+                               f"rows of numbers ({','.join(REQUIRED_COLUMNS)}, ...)")
+        yield number, line.rstrip("\r\n")
+
+
 def read_measurements(path, family, *, limits=None) -> Measurements:
     """Read a measurement CSV for a robot of ``family``.
 
     ``limits`` is ``(lower, upper)`` (each (3,)) or an object with ``.lower``/``.upper`` (a
     ParameterSet); joint values outside them raise ArmtwinError. Raises ArmtwinError, one line
     naming file, row and column, for: a missing file, an empty file, a missing column, a
-    non-numeric / NaN / infinite cell, a row with the wrong number of cells, a non-positive
-    sigma, a joint outside the limits, and a file whose rows do not fit ``family``.
+    non-numeric / NaN / infinite cell, a row with the wrong number of cells, a line longer than
+    :data:`MAX_LINE_CHARS`, a sigma outside :data:`SIGMA_RANGE_M`, a TCP farther than
+    :data:`~armtwin.values.MAX_DISTANCE_M`, a joint outside the limits, and a file whose rows do
+    not fit ``family``. The file is streamed in chunks: its memory is that of the arrays it
+    gives (a few tens of bytes per row), not of its text.
     """
-    from armtwin.io import MAX_CSV_BYTES, read_text_file
+    from pathlib import Path
+
+    from armtwin.io import MAX_CSV_BYTES, check_regular_file
 
     name = os.fspath(path)
     if not os.path.lexists(name):
         raise ArmtwinError(f"{name}: no such measurement file; expected a CSV with header "
                            f"{','.join(REQUIRED_COLUMNS)}")
+    hint = f"a UTF-8 CSV with header {','.join(REQUIRED_COLUMNS)}"
     try:
-        # a regular UTF-8 file (a byte-order mark is dropped); a folder or device is named as such
-        text = read_text_file(name, "measurement file", limit=MAX_CSV_BYTES)
+        # a regular file of at most MAX_CSV_BYTES; a folder or device is named as such
+        check_regular_file(Path(name), "measurement file", MAX_CSV_BYTES)
+        f = open(name, encoding="utf-8-sig", newline="")
     except ArmtwinError as exc:
         msg = str(exc)
-        hint = f"a UTF-8 CSV with header {','.join(REQUIRED_COLUMNS)}"
         raise ArmtwinError(msg.replace("expected a file", f"expected {hint}") if "expected" in msg
                            else f"{msg}; expected {hint}") from None
+    except OSError as exc:
+        raise ArmtwinError(f"cannot read measurement file {name}: {exc.strerror or exc}") from None
+    with f:
+        return _read(name, family, _limits_of(limits), _numbered_lines(f, name))
 
-    lines = text.splitlines()
+
+def _read(name, family, lim, lines) -> Measurements:
     declared = None
-    header_row = None
-    for i, line in enumerate(lines):
+    header_line = None
+    hrow = 0
+    for number, line in lines:
         stripped = line.strip()
         if not stripped:
             continue
         if stripped.startswith("#"):
             m = re.match(r"#\s*family\s*[:=]\s*(\S+)", stripped)
             if m:
-                declared = (i + 1, m.group(1))
+                declared = (number, m.group(1))
             continue
-        header_row = i
+        header_line, hrow = line, number
         break
-    if header_row is None:
+    if header_line is None:
         raise ArmtwinError(f"{name}: the file is empty; expected a header row "
                            f"{','.join(REQUIRED_COLUMNS)} and at least one data row")
     if declared is not None and declared[1] != family.name:
         raise ArmtwinError(
             f"{name}, row {declared[0]}, column 'family': the file declares family "
             f"{declared[1]!r}; expected {family.name!r} for this robot")
-
-    reader = csv.reader(lines[header_row:])
-    header = [h.strip() for h in next(reader)]
-    hrow = header_row + 1
+    try:
+        header = [h.strip() for h in next(csv.reader([header_line]))]
+    except csv.Error as exc:
+        raise ArmtwinError(f"{name}, row {hrow}: the header is not a CSV row ({exc})") from None
     seen = set()
     for h in header:
         if h in seen:
@@ -127,63 +252,49 @@ def read_measurements(path, family, *, limits=None) -> Measurements:
         if col not in header:
             raise ArmtwinError(
                 f"{name}, row {hrow}, column {col!r}: missing column; expected a header with "
-                f"{','.join(REQUIRED_COLUMNS)} (extra columns allowed), got {','.join(header)}")
+                f"{','.join(REQUIRED_COLUMNS)} (extra columns allowed), got {','.join(header)[:200]}")
     sig_present = [c for c in SIGMA_COLUMNS if c in header]
     if sig_present and len(sig_present) != 3:
         missing = [c for c in SIGMA_COLUMNS if c not in header][0]
         raise ArmtwinError(f"{name}, row {hrow}, column {missing!r}: missing column; the "
                            f"standard deviations sx,sy,sz come together")
     wanted = list(REQUIRED_COLUMNS) + (list(SIGMA_COLUMNS) if sig_present else [])
-    index = {c: header.index(c) for c in wanted}
-    lim = _limits_of(limits)
+    reader = _Reader(name, family, header, hrow, wanted, bool(sig_present), lim)
 
-    values, rows = [], []
-    for offset, cells in enumerate(reader):
-        row = hrow + 1 + offset
-        if not cells or all(not c.strip() for c in cells):
-            continue
-        if cells[0].lstrip().startswith("#"):
-            continue
-        if len(cells) != len(header):
-            raise ArmtwinError(
-                f"{name}, row {row}, column {header[min(len(cells), len(header) - 1)]!r}: "
-                f"the row has {len(cells)} cells; expected {len(header)} (one per header column)")
-        vals = []
-        for col in wanted:
-            cell = cells[index[col]].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise ArmtwinError(
-                    f"{name}, row {row}, column {col!r}: {cell!r} is not a number; expected "
-                    f"a finite decimal value") from None
-            if not math.isfinite(v):
-                raise ArmtwinError(f"{name}, row {row}, column {col!r}: {cell!r} is not "
-                                   f"finite; expected a finite decimal value")
-            if col in SIGMA_COLUMNS and v <= 0:
-                raise ArmtwinError(f"{name}, row {row}, column {col!r}: standard deviation "
-                                   f"{v:g} m; expected a value > 0")
-            vals.append(v)
-        if lim is not None:
-            for j in range(3):
-                v = vals[j]
-                slack = LIMIT_SLACK * (lim[1][j] - lim[0][j])
-                if not (lim[0][j] - slack <= v <= lim[1][j] + slack):
-                    u = _unit(family, j)
-                    raise ArmtwinError(
-                        f"{name}, row {row}, column 'q{j + 1}': {v:g} {u} is outside the joint "
-                        f"limits [{lim[0][j]:g}, {lim[1][j]:g}] {u} of this robot; expected a "
-                        f"joint state of this robot (family {family.name})")
-        values.append(vals)
-        rows.append(row)
-    if not values:
+    parts: list[np.ndarray] = []
+    row_parts: list[np.ndarray] = []
+    chunk_rows: list[int] = []
+    chunk: list[str] = []
+
+    def flush():
+        if not chunk:
+            return
+        arr = reader.fast(chunk)
+        parts.append(arr if arr is not None else reader.slow(chunk_rows, chunk))
+        row_parts.append(np.asarray(chunk_rows, dtype=np.int64))
+        chunk.clear()
+        chunk_rows.clear()
+
+    for number, line in lines:
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#") or not stripped.strip(","):
+            continue                    # blank lines, comments and rows of empty cells are not rows
+        chunk.append(line)
+        chunk_rows.append(number)
+        if len(chunk) >= CHUNK_ROWS:
+            flush()
+    flush()
+    if not parts:
         raise ArmtwinError(f"{name}: the file has a header but no data rows; expected at "
                            f"least one measured pose")
-    arr = np.asarray(values, dtype=float)
+    arr = np.concatenate(parts) if len(parts) > 1 else parts[0]
+    del parts
+    rows = tuple(np.concatenate(row_parts).tolist())
     q, tcp = arr[:, 0:3].copy(), arr[:, 3:6].copy()
     sigma = arr[:, 6:9].copy() if sig_present else None
+    del arr
     _check_family(name, family, q, tcp, rows)
-    return Measurements(q=q, tcp=tcp, sigma=sigma, path=name, rows=tuple(rows))
+    return Measurements(q=q, tcp=tcp, sigma=sigma, path=name, rows=rows)
 
 
 def _check_family(name, family, q, tcp, rows) -> None:

@@ -58,6 +58,8 @@ class Identification:
     residuals: np.ndarray | None = None
     #: the lengths' covariance (m^2) in the family's parameter order (None: no standard errors)
     covariance: np.ndarray | None = None
+    #: what the user should know about the result (why there are no standard errors)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def p(self) -> np.ndarray:
@@ -84,7 +86,16 @@ class Identification:
         }
 
 
+#: m: the standard deviations a fit takes (below a nanometre the weights overflow the fit; a
+#: metre is no measurement) and the largest TCP coordinate (armtwin.values.MAX_DISTANCE_M)
+SIGMA_RANGE_M = (1e-9, 1.0)
+#: a residual RMS this small (m) is rounding, not measurement noise: it gives no standard errors
+EXACT_FIT_M = 1e-12
+
+
 def _as_inputs(q, tcp, sigma):
+    from armtwin.values import MAX_DISTANCE_M
+
     q = np.atleast_2d(np.asarray(q, dtype=float))
     tcp = np.atleast_2d(np.asarray(tcp, dtype=float))
     if q.ndim != 2 or q.shape[1] != 3 or tcp.shape != q.shape:
@@ -92,11 +103,33 @@ def _as_inputs(q, tcp, sigma):
                            f"{q.shape} and {tcp.shape}")
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(tcp))):
         raise ArmtwinError("joint states and TCP positions must be finite numbers")
+    if np.any(np.abs(tcp) > MAX_DISTANCE_M) or np.any(np.abs(q) > 1e3):
+        raise ArmtwinError(f"TCP positions must lie within {MAX_DISTANCE_M:g} m of the base and joint values "
+                           "within 1000 (rad or m); got implausible values")
     if sigma is not None:
         sigma = np.broadcast_to(np.asarray(sigma, dtype=float), q.shape).copy()
-        if not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
-            raise ArmtwinError("standard deviations sigma must be finite and > 0 (m)")
+        lo, hi = SIGMA_RANGE_M
+        if not np.all(np.isfinite(sigma)) or np.any(sigma < lo) or np.any(sigma > hi):
+            raise ArmtwinError(f"standard deviations sigma must be finite and within {lo:g}..{hi:g} m; got "
+                               f"{float(np.min(sigma)):g}..{float(np.max(sigma)):g}")
     return q, tcp, sigma
+
+
+def _residual_scale(names, rows_distinct: int, cost: float, n_rows: int) -> tuple[float | None, list[str]]:
+    """The variance of unit weight from the residual (``cost`` = sum of squares over ``n_rows``
+    rows), or None with the reason: the distinct poses leave no redundancy (repeated poses only
+    repeat their equations: their scatter says nothing about the lengths), or the fit is exact to
+    rounding (a residual of 1e-17 m would claim lengths known to 1e-17 m)."""
+    dof = rows_distinct - len(names)
+    if dof <= 0:
+        return None, [f"{rows_distinct} equations of distinct poses for {len(names)} unknowns: the fit is "
+                      "determined exactly, its residual says nothing, so there are no standard errors (repeated "
+                      "poses add no information); measure more distinct poses or give sx,sy,sz"]
+    if n_rows == 0 or np.sqrt(cost / n_rows) < EXACT_FIT_M:
+        return None, [f"the fit is exact to rounding (residual RMS {np.sqrt(cost / max(n_rows, 1)):.1e} m): the "
+                      "data hold no measurement noise to estimate standard errors from, so there are none; give "
+                      "sx,sy,sz or measure on the arm"]
+    return cost / dof, []
 
 
 def stack_rows(family, q, tcp, zero_x=None, sigma=None):
@@ -223,8 +256,10 @@ def identify(family, q, tcp, *, zero_x=None, sigma=None, method="lstsq", nominal
         raise ArmtwinError(f"unknown identification method {method!r}; expected one of "
                            f"{', '.join(METHODS)}")
     q, tcp, sigma = _as_inputs(q, tcp, sigma)
-    if zero_x is not None and not np.isfinite(float(zero_x)):
-        raise ArmtwinError(f"zero_x must be a finite length in metres; got {zero_x}")
+    if zero_x is not None:
+        from armtwin.values import MAX_DISTANCE_M, finite
+
+        zero_x = finite(zero_x, "zero_x (the TCP's x at the all-zero pose, m)", limit=MAX_DISTANCE_M)
     names = tuple(family.param_names)
     nominal_d = None
     if nominal is not None:
@@ -248,25 +283,26 @@ def _lstsq(family, q, tcp, zero_x, sigma, limits, cond_limit) -> Identification:
     reg = regressor_for(family)
     names = tuple(family.param_names)
     A, b, w = stack_rows(family, q, tcp, zero_x, sigma)
-    cond = check_identifiable(names, A, n_poses=len(q), n_distinct=_distinct_count(q),
+    distinct = _distinct_count(q)
+    cond = check_identifiable(names, A, n_poses=len(q), n_distinct=distinct,
                               jac_of_q=lambda qn: reg.Y(qn), limits=limits,
                               cond_limit=cond_limit)
     p, _, _, _ = scipy.linalg.lstsq(A, b)
     r = A @ p - b
-    dof = A.shape[0] - A.shape[1]
     ata_inv = scipy.linalg.inv(A.T @ A)
-    cov = None
+    cov, warnings = None, []
     if sigma is not None:
         cov = ata_inv
-    elif dof > 0:
-        cov = ata_inv * (float(r @ r) / dof)
+    else:
+        scale, warnings = _residual_scale(names, 3 * distinct + (zero_x is not None), float(r @ r), len(r))
+        cov = None if scale is None else ata_inv * scale
     std = {} if cov is None else dict(zip(names, np.sqrt(np.diag(cov))))
     resid = tcp - reg.tcp(q, p)
     return Identification(
         method="lstsq", n_points=len(q), parameters=dict(zip(names, map(float, p))),
         std={k: float(v) for k, v in std.items()}, per_point=[],
         residual_rms_m=float(np.sqrt(np.mean(resid ** 2))), condition_number=cond,
-        residuals=resid, covariance=_symmetric(cov))
+        residuals=resid, covariance=_symmetric(cov), warnings=warnings)
 
 
 def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> Identification:
@@ -317,11 +353,12 @@ def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> 
     cond = check_identifiable(labels, sol.R, n_poses=n, n_distinct=distinct,
                               jac_of_q=lambda qn: rows(qn, sol.x[:npar]), limits=limits, cond_limit=cond_limit,
                               what="lengths and joint offsets")
-    dof = sol.rows - len(sol.x)
     r_inv = scipy.linalg.solve_triangular(sol.R, np.eye(len(sol.x)))
     cov = r_inv @ r_inv.T                                     # inv(J^T J) = inv(R) inv(R)^T
+    warnings: list[str] = []
     if sigma is None:
-        cov = cov * (sol.cost / dof) if dof > 0 else None
+        scale, warnings = _residual_scale(labels, 3 * distinct + (zero_x is not None), float(sol.cost), sol.rows)
+        cov = None if scale is None else cov * scale
     sd = np.sqrt(np.diag(cov)) if cov is not None else None
     p, dq = unpack(sol.x)
     resid = tcp - reg.tcp(q + dq, p)
@@ -331,7 +368,7 @@ def _nonlinear(family, q, tcp, zero_x, sigma, limits, cond_limit, nominal_d) -> 
         method="nonlinear", n_points=n, parameters=dict(zip(names, map(float, p))), std=std,
         per_point=[], residual_rms_m=float(np.sqrt(np.mean(resid ** 2))), condition_number=cond,
         offsets={f"q{j + 1}": float(dq[j]) for j in free}, offsets_std=off_std,
-        residuals=resid, covariance=None if cov is None else _symmetric(cov[:npar, :npar]))
+        residuals=resid, covariance=None if cov is None else _symmetric(cov[:npar, :npar]), warnings=warnings)
 
 
 def _symmetric(cov: np.ndarray | None) -> np.ndarray | None:

@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from armtwin.errors import ArmtwinError
-from armtwin.values import vec3
+from armtwin.values import MAX_DISTANCE_M, vec3
 
 from . import derive
 from .grid import Grid
@@ -132,10 +132,10 @@ class Table:
 def goal_states(table: Table, goal_xyz, tolerance) -> np.ndarray:
     """(S,) bool: free (non-colliding) states whose TCP lies within ``tolerance`` (m) of
     ``goal_xyz``. Raises ArmtwinError naming the nearest reachable TCP distance if none does."""
-    goal = vec3(goal_xyz, "goal")
+    goal = vec3(goal_xyz, "goal", limit=MAX_DISTANCE_M)
     tolerance = float(tolerance)
-    if not tolerance > 0 or not np.isfinite(tolerance):
-        raise ArmtwinError(f"tolerance must be a positive distance (m); got {tolerance}")
+    if not 0 < tolerance <= MAX_DISTANCE_M:
+        raise ArmtwinError(f"tolerance must be a positive distance of at most {MAX_DISTANCE_M:g} m; got {tolerance}")
     g32 = goal.astype(np.float32)
     tol2 = np.float32(tolerance) ** 2
     # squared distances in float32, summed x + y + z as np.sum does, for the states whose x

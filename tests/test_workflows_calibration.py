@@ -81,6 +81,6 @@ def test_identify_warns_on_an_exact_fit(campaign, tmp_path, capsys):
     code = main(["identify", robot, str(two), "--zero-x", str(TRUE[robot][1]), "--method", "nonlinear"])
     err = capsys.readouterr().err
     if robot == "hebi-rrr":        # 7 equations, 4 lengths + 3 joint offsets
-        assert code == 0 and "7 equations for 7 unknowns" in err and "no standard errors" in err
+        assert code == 0 and "7 equations of distinct poses for 7 unknowns" in err and "no standard errors" in err
     else:                          # the rrp linear axis' offset is held: 7 equations, 6 unknowns
         assert "equations for" not in err

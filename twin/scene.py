@@ -30,14 +30,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from armtwin.errors import ArmtwinError
-from armtwin.io import builtin_names, file_sha256, read_builtin_or_file
+from armtwin.io import builtin_names, file_sha256, parse_toml, read_builtin_or_file
 from armtwin.values import finite
 
 SHAPES = ("box", "sphere", "cylinder", "mesh")
@@ -176,10 +175,7 @@ def load_scene(spec: "str | Path | Scene | None", family: str | None = None) -> 
 
 
 def parse_scene(text: str, source: str = "<string>", base_dir: Path | None = None) -> Scene:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ArmtwinError(f"{source}: not valid TOML ({exc})") from None
+    data = parse_toml(text, source)
     unknown = sorted(set(data) - {"name", "ground", "obstacle", "description"})
     if unknown:
         raise ArmtwinError(f"{source}: unknown key {unknown[0]!r}; expected name, description, [ground], [[obstacle]]")

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Mapping
@@ -41,6 +40,8 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+from armtwin.io import parse_toml
+
 from .families import Family, get_family
 from .toml_fields import need_keys, need_table, read_float, read_str, read_text, read_vec, toml_list, toml_num, toml_str
 from .uncertainty import LengthUncertainty, check_uncertainty, parse_uncertainty
@@ -226,10 +227,7 @@ def _read_source(robot: str) -> tuple[str, str]:
 
 def parse_robot_toml(text: str, source: str = "<string>") -> ParameterSet:
     """Parse and validate parameter-set TOML text."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ArmtwinError(f"{source}: not valid TOML ({exc})") from None
+    data = parse_toml(text, source)
     where = source
     need_keys(data, _TOP_KEYS, {"name", "family", "lengths", "limits", "geometry"}, where)
     try:

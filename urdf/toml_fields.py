@@ -39,7 +39,10 @@ def read_text(value, where: str) -> str:
 def read_float(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ArmtwinError(f"{where} must be a number; got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:            # an integer of hundreds of digits
+        raise ArmtwinError(f"{where} must be a finite number; got an integer of {len(str(abs(value)))} digits") from None
     if not math.isfinite(value):
         raise ArmtwinError(f"{where} must be finite; got {value}")
     return value

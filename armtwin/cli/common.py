@@ -95,6 +95,9 @@ positive_int = _Number("positive_int", integer=True, ge=1)
 seed_int = _Number("seed", integer=True, ge=0, le=2**63 - 1)
 port_int = _Number("port", integer=True, ge=0, le=65535)
 open_unit_float = _Number("open_unit_float", gt=0.0, lt=1.0)
+#: a coordinate (m) of a point for the arm, and a distance (m): within armtwin.values.MAX_DISTANCE_M
+coordinate = _Number("coordinate", ge=-100.0, le=100.0)
+distance = _Number("distance", gt=0.0, le=100.0)
 
 
 def int_range(low: int, high: int, name: str = "int_range") -> _Number:

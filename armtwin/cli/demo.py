@@ -12,7 +12,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 
-from .common import (add_force_arg, add_scene_arg, check_grid_cost, finite_float, nonnegative_float, port_int,
+from .common import (add_force_arg, add_scene_arg, check_grid_cost, coordinate, distance, nonnegative_float, port_int,
                      positive_float, positive_int, print_json, seed_int)
 
 
@@ -34,9 +34,9 @@ def register(sub) -> None:
                    help="grid bins, one value or one per joint (default per family)")
     p.add_argument("--targets", type=positive_int, default=4, metavar="K",
                    help="how many of the default pick/place targets to visit (default 4)")
-    p.add_argument("--target", nargs=3, type=finite_float, action="append", metavar=("X", "Y", "Z"),
+    p.add_argument("--target", nargs=3, type=coordinate, action="append", metavar=("X", "Y", "Z"),
                    help="a target point (m, base frame) instead of the defaults (repeatable)")
-    p.add_argument("--tolerance", type=positive_float, default=None, metavar="M",
+    p.add_argument("--tolerance", type=distance, default=None, metavar="M",
                    help="goal tolerance of the planner (m; default: half the grid resolution)")
     p.add_argument("--poses", type=positive_int, default=12, metavar="K", help="measurement poses (default 12)")
     p.add_argument("--noise", type=nonnegative_float, default=0.001, metavar="M",

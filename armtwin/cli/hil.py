@@ -5,7 +5,8 @@ import sys
 
 import numpy as np
 
-from armtwin.cli.common import (_Number, add_force_arg, add_robot_args, add_scene_arg, check_output, finite_float,
+from armtwin.cli.common import (_Number, add_force_arg, add_robot_args, add_scene_arg, check_output, coordinate,
+                                finite_float,
                                 interrupted_status, positive_float, positive_int, require_file,
                                 robot_from_args, scene_from_args, seed_int)
 from armtwin.values import fmt_vec
@@ -84,7 +85,7 @@ def register(sub) -> None:
     add_robot_args(p, positional=False)
     add_scene_arg(p)
     _add_backend_args(p)
-    p.add_argument("--goal", nargs=3, type=finite_float, metavar=("X", "Y", "Z"),
+    p.add_argument("--goal", nargs=3, type=coordinate, metavar=("X", "Y", "Z"),
                    help="goal TCP (m) to report the final distance to")
     from .arm_task import add_gripper_arg
 

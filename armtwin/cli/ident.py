@@ -10,7 +10,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
 
-from .common import (add_command, add_force_arg, check_grid_cost, check_output, finite_float, int_range,
+from .common import (add_command, add_force_arg, check_grid_cost, check_output, coordinate, int_range,
                      positive_int, print_json, require_file, robot_from_args, scene_from_args, seed_int)
 
 
@@ -23,7 +23,7 @@ def register(sub) -> None:
         "nonlinear (lengths plus joint zero offsets). A joint value outside the robot's limits is "
         "an error. Nothing is written when the fit fails.")
     p.add_argument("measurements", metavar="MEASUREMENTS.csv", help="measurement CSV file")
-    p.add_argument("--zero-x", type=finite_float, metavar="METRES",
+    p.add_argument("--zero-x", type=coordinate, metavar="METRES",
                    help="TCP_x measured at the all-zero joint state (m)")
     p.add_argument("--method", choices=("per-point", "lstsq", "nonlinear"), default="lstsq",
                    help="identification method (default lstsq)")
@@ -63,7 +63,7 @@ def register(sub) -> None:
     p.add_argument("policy", metavar="POLICY.npz", help="policy file (armtwin train)")
     p.add_argument("--samples", type=int_range(1, 100_000), default=10, help="poses to sample (default 10)")
     p.add_argument("--measurements", metavar="CSV", help="measurements taken on the real arm")
-    p.add_argument("--zero-x", type=finite_float, metavar="METRES",
+    p.add_argument("--zero-x", type=coordinate, metavar="METRES",
                    help="TCP_x at the all-zero pose (default: measured in the twin; required "
                    "with --measurements)")
     p.add_argument("--seed", type=seed_int, default=0, help="seed for the start states (default 0)")
@@ -116,11 +116,8 @@ def cmd_identify(args) -> int:
     res = identify(fam, meas.q, meas.tcp, zero_x=args.zero_x, sigma=meas.sigma,
                    method=args.method, nominal=ps.lengths, limits=(ps.lower, ps.upper))
     res.robot = ps.name
-    unknowns = len(res.parameters) + len(res.offsets)
-    equations = 3 * res.n_points + (args.zero_x is not None)
-    if equations <= unknowns:
-        sys.stderr.write(f"armtwin: warning: {equations} equations for {unknowns} unknowns: the fit is exact, so its "
-                         "residual says nothing and there are no standard errors; measure more poses\n")
+    for text in res.warnings:          # why there are no standard errors (none is better than a tiny one)
+        sys.stderr.write(f"armtwin: warning: {text}\n")
     urdf_src = args.urdf if args.urdf else ps.urdf()
     fitted = identified_params(ps, res.parameters, offsets=res.offsets, covariance=res.covariance)
     outs = []

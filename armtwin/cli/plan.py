@@ -8,7 +8,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-from .common import (_Number, add_force_arg, add_robot_args, add_scene_arg, check_distinct_outputs,
+from .common import (_Number, add_force_arg, coordinate, distance, add_robot_args, add_scene_arg, check_distinct_outputs,
                      check_grid_cost, check_output,
                      finite_float, fmt_vec, int_range, open_unit_float, positive_float, positive_int, print_json,
                      require_file, robot_from_args, scene_from_args, seed_int)
@@ -20,7 +20,7 @@ def register(sub) -> None:
     p = sub.add_parser("train", help="fill the twin's transition table and plan a policy to a goal point")
     add_robot_args(p)
     add_scene_arg(p)
-    p.add_argument("--goal", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"), help="target TCP (m)")
+    p.add_argument("--goal", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"), help="target TCP (m)")
     _grid_args(p, per_joint=True)
     p.add_argument("--planner", choices=("value", "policy", "shortest"), default="shortest",
                    help="value iteration, policy iteration or exact shortest path (default: shortest)")
@@ -45,12 +45,12 @@ def register(sub) -> None:
                        "the safety layer and its gripper. Exit 0 only when the whole sequence completed.")
     add_robot_args(p)
     add_scene_arg(p)
-    p.add_argument("--pick", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
-    p.add_argument("--place", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("--pick", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("--place", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"))
     p.add_argument("--home", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"))
-    p.add_argument("--held-radius", type=positive_float, default=None,
+    p.add_argument("--held-radius", type=distance, default=None,
                    help="held sphere radius (m) (default: the robot family's, 0.02 for rrr, 0.01 for rrp)")
-    p.add_argument("--approach", type=positive_float, default=0.04, metavar="M",
+    p.add_argument("--approach", type=distance, default=0.04, metavar="M",
                    help="height of the pre-grasp and pre-place points above the pick and place points (m, default "
                    "0.04; shortened when out of reach)")
     _grid_args(p)
@@ -105,7 +105,7 @@ def _grid_args(p, per_joint: bool = False):
                        help=f"grid bins per joint: one value, or one per joint (default {DEFAULT_BINS})")
     else:
         p.add_argument("--bins", type=positive_int, default=DEFAULT_BINS, help=f"grid bins per joint (default {DEFAULT_BINS})")
-    p.add_argument("--tolerance", type=positive_float, default=None,
+    p.add_argument("--tolerance", type=distance, default=None,
                    help="goal radius (m) (default: the robot family's, 0.03 for rrr, 0.015 for rrp)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the table cache")
 
