@@ -22,6 +22,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Iterable
 
+import numpy as np
+
 from .errors import ArmtwinError
 
 PathLike = str | os.PathLike
@@ -265,6 +267,166 @@ def parse_json(text: str, source: str):
         raise ArmtwinError(f"{source}: not valid JSON (nested too deeply)") from None
     except ValueError as exc:          # json.JSONDecodeError is a ValueError; so is a 5000-digit int
         raise ArmtwinError(f"{source}: not valid JSON ({str(exc).split(';')[0]})") from None
+
+
+# --------------------------------------------------------------------------- npz archives
+#: the entry of an armtwin npz file that holds the sha256 over all its other arrays
+CHECKSUM_ENTRY = "checksum"
+#: entries an npz file armtwin reads may hold, and the bytes they may inflate to (a file's reader
+#: sets a tighter budget from what the file claims, e.g. a policy's grid)
+MAX_NPZ_ENTRIES = 64
+MAX_NPZ_BYTES = 1 << 30
+_NPZ_KINDS = "biufUS"          # plain numbers and text: never objects (pickles) or records
+
+
+def arrays_checksum(arrays) -> str:
+    """``sha256:<hex>`` over every array of ``arrays`` (a mapping name -> array) except the
+    checksum entry: each one's name, dtype, shape and bytes, in name order. It catches accidental
+    damage (a flipped bit, a truncated or re-saved entry), not a deliberate edit: anyone can
+    compute it again (it is not a signature)."""
+    h = hashlib.sha256(b"armtwin-arrays-1\0")
+    for name in sorted(arrays):
+        if name == CHECKSUM_ENTRY:
+            continue
+        a = np.ascontiguousarray(np.asarray(arrays[name]))
+        if a.dtype.hasobject:
+            raise TypeError(f"array {name!r} holds Python objects; expected numbers or text")
+        head = f"{name}\0{a.dtype.str}\0{a.shape}\0".encode()
+        data = a.tobytes()
+        h.update(len(head).to_bytes(8, "little") + head + len(data).to_bytes(8, "little"))
+        h.update(data)
+    return "sha256:" + h.hexdigest()
+
+
+def npz_bytes(arrays, *, compress: bool = True) -> bytes:
+    """An npz archive of ``arrays`` (name -> array) with their checksum (:func:`arrays_checksum`)
+    as one more entry, ready for :func:`atomic_write`."""
+    import io as _io
+
+    out = {k: np.asarray(v) for k, v in arrays.items() if k != CHECKSUM_ENTRY}
+    out[CHECKSUM_ENTRY] = np.array(arrays_checksum(out))
+    buf = _io.BytesIO()
+    (np.savez_compressed if compress else np.savez)(buf, **out)
+    return buf.getvalue()
+
+
+class NpzArchive:
+    """An npz file opened for reading what it claims before it is inflated: its directory is
+    read first (how many entries, their names, the bytes each inflates to), every entry's array
+    header before its data (numbers or text only, a shape its bytes can hold), and any damage —
+    not a zip, a bad CRC, a truncated entry — is one :class:`ArmtwinError` naming the file, what it
+    should be (``what``) and who makes it (``made_by``). Use as a context manager."""
+
+    def __init__(self, path: PathLike, what: str, made_by: str, *, limit: int = MAX_NPZ_BYTES):
+        import zipfile
+
+        self.path, self.what, self.made_by = Path(path), what, made_by
+        check_regular_file(self.path, what, limit)
+        try:
+            self.zip = zipfile.ZipFile(self.path)
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError, NotImplementedError) as exc:
+            raise self._damaged(exc) from None
+        infos = self.zip.infolist()
+        if len(infos) > MAX_NPZ_ENTRIES:
+            self.close()
+            raise ArmtwinError(f"{self.path}: {len(infos)} entries; a {what} holds at most {MAX_NPZ_ENTRIES} "
+                               f"(expected {made_by})")
+        self.infos: dict[str, object] = {}
+        for info in infos:
+            name = info.filename[:-4] if info.filename.endswith(".npy") else None
+            if name is None or name in self.infos:
+                self.close()
+                raise ArmtwinError(f"{self.path}: entry {info.filename[:80]!r} is not one array of an npz file "
+                                   f"(expected {made_by})")
+            self.infos[name] = info
+        self.check_size(limit, f"at most {limit} bytes")
+
+    def _damaged(self, exc: BaseException, entry: str | None = None) -> ArmtwinError:
+        where = f" (entry {entry!r})" if entry else ""
+        why = (str(exc).splitlines() or [""])[0][:160]
+        return ArmtwinError(f"{self.path} is not a readable {self.what}{where}: {type(exc).__name__}"
+                            f"{': ' + why if why else ''}; expected {self.made_by}")
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.infos)
+
+    def inflated(self, names=None) -> int:
+        """The bytes the entries (default: all) inflate to, as the zip directory says."""
+        return sum(int(getattr(self.infos[n], "file_size")) for n in (self.infos if names is None else names))
+
+    def check_entries(self, allowed) -> None:
+        """One line naming the first entry not in ``allowed`` (before anything is inflated)."""
+        extra = sorted(set(self.infos) - set(allowed))
+        if extra:
+            raise ArmtwinError(f"{self.path}: damaged {self.what} (unknown entries {', '.join(e[:40] for e in extra[:5])}); "
+                               f"expected {self.made_by}")
+
+    def check_size(self, budget: int, why: str) -> None:
+        total = self.inflated()
+        if total > budget:
+            raise ArmtwinError(f"{self.path}: its entries inflate to {total:,} bytes; a {self.what} holds {why} "
+                               f"({budget:,} bytes): refusing to inflate it (expected {self.made_by})")
+
+    def read(self, name: str, *, limit: int | None = None) -> np.ndarray:
+        """One entry's array, its header checked before its data is read (``limit``: bytes)."""
+        import struct
+        import zipfile
+        import zlib
+
+        info = self.infos[name]
+        size = int(getattr(info, "file_size"))
+        if limit is not None and size > limit:
+            raise ArmtwinError(f"{self.path}: entry {name!r} inflates to {size:,} bytes; expected at most {limit:,} "
+                               f"in a {self.what} ({self.made_by})")
+        fmt = np.lib.format
+        try:
+            with self.zip.open(info) as fh:      # type: ignore[arg-type]
+                version = fmt.read_magic(fh)
+                header = fmt.read_array_header_1_0(fh) if version == (1, 0) else fmt.read_array_header_2_0(fh)
+                shape, _, dtype = header
+                count = 1
+                for n in shape:
+                    count *= int(n)
+                if dtype.hasobject or dtype.kind not in _NPZ_KINDS or dtype.fields is not None:
+                    raise ArmtwinError(f"{self.path}: entry {name!r} holds {dtype}; expected numbers or text "
+                                       f"(a {self.what} never holds Python objects)")
+                if count * dtype.itemsize > size:
+                    raise ArmtwinError(f"{self.path}: entry {name!r} claims {count * dtype.itemsize:,} bytes of data "
+                                       f"but inflates to {size:,}; damaged {self.what} (expected {self.made_by})")
+            with self.zip.open(info) as fh:      # type: ignore[arg-type]
+                return fmt.read_array(fh, allow_pickle=False)
+        except ArmtwinError:
+            raise
+        except (zipfile.BadZipFile, zlib.error, struct.error, OSError, ValueError, EOFError, NotImplementedError,
+                KeyError, TypeError, RuntimeError, SyntaxError) as exc:
+            raise self._damaged(exc, name) from None
+
+    def read_all(self) -> dict[str, np.ndarray]:
+        return {name: self.read(name) for name in self.infos}
+
+    def verify(self, arrays, *, required: bool) -> None:
+        """Check the stored checksum over ``arrays`` (the entries read); ``required``: a file
+        without one is refused too."""
+        if CHECKSUM_ENTRY not in arrays:
+            if required:
+                raise ArmtwinError(f"{self.path}: damaged {self.what} (no checksum entry); expected {self.made_by}")
+            return
+        stored = arrays[CHECKSUM_ENTRY]
+        if stored.dtype.kind != "U" or stored.shape != () or arrays_checksum(arrays) != str(stored):
+            raise ArmtwinError(f"{self.path}: damaged {self.what}: its checksum does not match its arrays (a byte "
+                               f"changed after it was written); expected the file as {self.made_by} wrote it")
+
+    def close(self) -> None:
+        zf = getattr(self, "zip", None)
+        if zf is not None:
+            zf.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def builtin_names(package: str, folder: str, suffix: str = ".toml") -> list[str]:

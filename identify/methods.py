@@ -185,7 +185,7 @@ def _r_factor(A: np.ndarray) -> np.ndarray:
     ``full_matrices=True`` builds a rows x rows matrix: 65 TiB for 10^6 poses)."""
     if A.shape[0] <= A.shape[1]:
         return A
-    return np.linalg.qr(A, mode="r")
+    return np.asarray(np.linalg.qr(A, mode="r"))
 
 
 def check_identifiable(names, A, *, n_poses, n_distinct, jac_of_q, limits=None,
@@ -287,7 +287,7 @@ def _lstsq(family, q, tcp, zero_x, sigma, limits, cond_limit) -> Identification:
     cond = check_identifiable(names, A, n_poses=len(q), n_distinct=distinct,
                               jac_of_q=lambda qn: reg.Y(qn), limits=limits,
                               cond_limit=cond_limit)
-    p, _, _, _ = scipy.linalg.lstsq(A, b)
+    p = np.asarray(scipy.linalg.lstsq(A, b)[0])       # type: ignore[index]
     r = A @ p - b
     ata_inv = scipy.linalg.inv(A.T @ A)
     cov, warnings = None, []

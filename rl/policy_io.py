@@ -1,6 +1,7 @@
 """Policy files (.npz): everything needed to check a trained policy offline, in a few MB.
 
-Format ``armtwin-policy-2`` (compressed npz; every entry is validated on load):
+Format ``armtwin-policy-3`` (compressed npz; every entry is validated on load; the archive's
+directory, entry names and sizes are checked before anything is inflated):
 
 - ``meta``: a JSON object: format, robot, URDF and scene hashes, planner, gamma, rewards,
   tolerance, iterations;
@@ -17,24 +18,29 @@ Format ``armtwin-policy-2`` (compressed npz; every entry is validated on load):
 - trained with ``--samples K``: ``collision_probability`` (S,) and ``motion_collision_probability``
   (S, 6), float32 in 0..1 (:mod:`armtwin.rl.uncertainty`), and in ``meta`` the ``samples``, their
   ``seed`` and the ``robust`` threshold the plan treated as failure above. The table stays the
-  nominal twin's; the robust plan's outcomes are stored.
+  nominal twin's; the robust plan's outcomes are stored;
+- ``checksum``: sha256 over all the other arrays (:func:`armtwin.io.arrays_checksum`): a flipped
+  bit, a truncated or re-saved entry is refused. It is not a signature: whoever edits a file on
+  purpose can compute it again; then only the semantic checks stand (hashes of the parameter set
+  and the scene, outcomes that follow from the table, ranges and shapes), and a ``collides`` entry
+  edited consistently to call a colliding state free is not caught on load — ``execute``'s
+  safety twin still checks every command on the arm.
 
-Files of the older format ``armtwin-policy-1`` are refused with a message to retrain.
+Files of the older formats ``armtwin-policy-1`` and ``-2`` (no checksum) are refused with a
+message to retrain.
 """
 
 from __future__ import annotations
 
 import hashlib
-import io
 import json
-import zipfile
 from functools import cached_property, partial
 from pathlib import Path
 
 import numpy as np
 
 from armtwin.errors import ArmtwinError
-from armtwin.io import atomic_write
+from armtwin.io import CHECKSUM_ENTRY, NpzArchive, atomic_write, npz_bytes, parse_json
 from armtwin.urdf.params import parse_robot_toml
 
 from .derive import grid_tcp, pack, unpack
@@ -42,8 +48,12 @@ from .grid import Grid
 from .planners import FAILURE, NEUTRAL, PLANNERS, SUCCESS
 from .transitions import Table, outcomes
 
-FORMAT = "armtwin-policy-2"
-OLD_FORMATS = ("armtwin-policy-1",)
+FORMAT = "armtwin-policy-3"
+OLD_FORMATS = ("armtwin-policy-1", "armtwin-policy-2")
+#: bytes a policy file's entries may inflate to per grid state (the largest: next states, TCPs,
+#: outcomes and collision probabilities stored, about 100 B), plus its texts (parameter set, scene)
+POLICY_BYTES_PER_STATE, POLICY_TEXT_BYTES = 128, 16 << 20
+MADE_BY = "an .npz written by 'armtwin train'"
 _REQUIRED = {"meta", "ps_toml", "scene", "lower", "upper", "bins", "goal", "collides", "goal_states", "policy"}
 _OPTIONAL = {"motion_up", "motion_collides", "next_state", "tcp", "outcome", "value", "value_levels", "value_code",
              "collision_probability", "motion_collision_probability"}
@@ -204,31 +214,40 @@ def save_policy(path, *, ps, scene, table, goal, tolerance, outcome, result, gam
         arrays["motion_collision_probability"] = np.asarray(probabilities.motion, dtype=np.float32)
         meta["uncertainty"] = {"samples": int(probabilities.samples), "seed": int(probabilities.seed),
                                "robust": float(0.0 if robust is None else robust)}
-    buf = io.BytesIO()
-    np.savez_compressed(buf, meta=np.array(json.dumps(meta)), ps_toml=np.array(ps.to_toml()),
-                        scene=np.array(json.dumps(scene_data(scene))), lower=g.lower, upper=g.upper,
-                        bins=g.bins.astype(np.int64), goal=np.asarray(goal, dtype=np.float64), **arrays)
-    atomic_write(path, buf.getvalue())
+    atomic_write(path, npz_bytes(dict(meta=np.array(json.dumps(meta)), ps_toml=np.array(ps.to_toml()),
+                                      scene=np.array(json.dumps(scene_data(scene))), lower=g.lower, upper=g.upper,
+                                      bins=g.bins.astype(np.int64), goal=np.asarray(goal, dtype=np.float64), **arrays)))
 
 
 # --------------------------------------------------------------------------- reading
+def grid_states(bins) -> int:
+    """The states of a grid of ``bins`` as a file stores them (three whole numbers >= 2), or a
+    ValueError."""
+    b = np.asarray(bins)
+    if b.dtype.kind not in "iu" or b.shape != (3,) or np.any(b < 2) or np.any(b > 2**31):
+        raise ValueError(f"bins holds {b.dtype} of shape {b.shape}; expected three whole numbers >= 2")
+    n = 1
+    for v in b.tolist():
+        n *= int(v)
+    return n
+
+
 def _read(path) -> dict:
-    try:
-        z = np.load(path, allow_pickle=False)
-        if not hasattr(z, "files"):
-            raise ValueError("not an npz archive")
-        with z:
-            return {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise ArmtwinError(f"policy file {path} not found") from None
-    except IsADirectoryError:
-        raise ArmtwinError(f"policy file {path} is a folder; expected an .npz written by 'armtwin train'") from None
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zipfile.LargeZipFile, RuntimeError) as exc:
-        raise ArmtwinError(f"{path} is not a readable policy file ({type(exc).__name__}); "
-                           f"expected an .npz written by 'armtwin train'") from None
-    except Exception as exc:   # zlib.error, struct.error and friends from a damaged archive
-        raise ArmtwinError(f"{path} is not a readable policy file ({type(exc).__name__}); "
-                           f"expected an .npz written by 'armtwin train'") from None
+    """The arrays of a policy file, its directory checked first: known entries only, and no more
+    bytes than a policy of the grid it claims holds (a zip bomb is refused before it inflates)."""
+    with NpzArchive(path, "policy file", MADE_BY) as z:
+        z.check_entries(_REQUIRED | _OPTIONAL | {CHECKSUM_ENTRY})
+        if "bins" in z.names:
+            try:
+                states = grid_states(z.read("bins", limit=4096))
+            except ValueError as exc:
+                raise ArmtwinError(f"{path}: damaged policy file ({exc}); expected {MADE_BY}") from None
+            z.check_size(POLICY_BYTES_PER_STATE * states + POLICY_TEXT_BYTES,
+                         f"at most {POLICY_BYTES_PER_STATE} B per state of its {states:,}-state grid and "
+                         f"{POLICY_TEXT_BYTES >> 20} MiB of text")
+        data = z.read_all()
+        z.verify(data, required=False)        # load_policy requires one of the current format
+    return data
 
 
 _KIND_NAMES = {"f": "floats", "i": "integers", "u": "unsigned integers", "iu": "integers"}
@@ -262,7 +281,7 @@ def _parse(path, data: dict, ps):
     missing, extra = sorted(_REQUIRED - keys), sorted(keys - _REQUIRED - _OPTIONAL)
     if missing or extra:
         raise ValueError(f"{'missing entries ' + ', '.join(missing) if missing else 'unknown entries ' + ', '.join(extra)}")
-    meta = json.loads(_text(data, "meta"))
+    meta = parse_json(_text(data, "meta"), "meta")
     if not isinstance(meta, dict):
         raise ValueError(f"meta (a JSON {type(meta).__name__}, expected an object)")
     grid = Grid(_array(data, "lower", "f", (3,)), _array(data, "upper", "f", (3,)), _array(data, "bins", "iu", (3,)))
@@ -286,7 +305,7 @@ def _parse(path, data: dict, ps):
     if ps is not None and ps.urdf_hash() != urdf_hash:
         raise ArmtwinError(f"{path} was trained for robot {file_ps.name!r} (URDF {urdf_hash[:12]}); "
                            f"expected one for {ps.name!r} (URDF {ps.urdf_hash()[:12]})")
-    scene = json.loads(_text(data, "scene"))
+    scene = parse_json(_text(data, "scene"), "scene")
     if not isinstance(scene, dict):
         raise ValueError(f"scene is a JSON {type(scene).__name__}; expected an object")
     collides = unpack(data["collides"], (S,), "collides")
@@ -396,17 +415,21 @@ def load_policy(path, ps=None) -> PolicyFile:
     fmt, what = None, "no meta entry"
     if "meta" in data and data["meta"].dtype.kind == "U" and data["meta"].shape == ():
         try:
-            meta = json.loads(str(data["meta"]))
+            meta = parse_json(str(data["meta"]), "meta")
             fmt = meta.get("format") if isinstance(meta, dict) else None
-            what = f"format {fmt!r}" if isinstance(meta, dict) else f"its meta is a JSON {type(meta).__name__}, not an object"
-        except ValueError:
-            what = "its meta is not JSON"
+            what = f"format {str(fmt)[:40]!r}" if isinstance(meta, dict) else \
+                f"its meta is a JSON {type(meta).__name__}, not an object"
+        except ArmtwinError as exc:
+            what = f"its meta is not JSON: {str(exc).split(': ', 1)[-1]}"
     if fmt in OLD_FORMATS:
         raise ArmtwinError(f"{path} is a policy file of the older format {fmt}; expected {FORMAT}: "
                            "retrain it with 'armtwin train'")
     if fmt != FORMAT:
         raise ArmtwinError(f"{path}: not a policy file of format {FORMAT} ({what}); "
                            "expected an .npz written by 'armtwin train'")
+    if CHECKSUM_ENTRY not in data:
+        raise ArmtwinError(f"{path}: damaged policy file (no checksum entry); expected {MADE_BY}")
+    data = {k: v for k, v in data.items() if k != CHECKSUM_ENTRY}
     try:
         pf = _parse(path, data, ps)
         scene_from_data(pf.scene_data, pf.scene_hash, files=False)    # the scene must rebuild

@@ -230,7 +230,7 @@ def test_older_policy_format_asks_to_retrain(tmp_path):
     path.write_bytes(buf.getvalue())
     with pytest.raises(ArmtwinError, match="older format armtwin-policy-1.*retrain"):
         load_policy(path)
-    assert FORMAT == "armtwin-policy-2"
+    assert FORMAT == "armtwin-policy-3"
 
 
 def test_policy_scene_without_a_name_rebuilds(tmp_path):

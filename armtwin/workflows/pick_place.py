@@ -82,9 +82,11 @@ def run_task(arm, gripper, pieces, *, held_radius: float | None, pick=None, plac
             "final_q": [float(v) for v in arm.read().q]}
 
 
-#: the ``format`` entry of a task file; files of ``TASK_FORMATS`` are read
-TASK_FORMAT = "armtwin-task-2"
-TASK_FORMATS = ("armtwin-task-1", TASK_FORMAT)
+#: the ``format`` entry of a task file; files of ``TASK_FORMATS`` are read, older ones (without
+#: the checksum over their arrays) are refused with a request to plan again
+TASK_FORMAT = "armtwin-task-3"
+TASK_FORMATS = (TASK_FORMAT,)
+OLD_TASK_FORMATS = ("armtwin-task-1", "armtwin-task-2")
 
 
 def save_task(path, plan, ps, scene) -> None:
@@ -92,18 +94,17 @@ def save_task(path, plan, ps, scene) -> None:
     takes: ``path_q`` (N, 3), the parameter set (TOML), the scene as data with its hash (mesh
     files by absolute path and checksum, as a policy file holds it:
     :func:`armtwin.rl.policy_io.scene_data`), the gripper events (``gripper_index``,
-    ``gripper_action``), ``held_radius``, ``pick`` and ``place`` (atomic)."""
-    import io
+    ``gripper_action``), ``held_radius``, ``pick`` and ``place``, and the checksum over them
+    (:func:`armtwin.io.npz_bytes`; atomic)."""
     import json
 
-    from armtwin.io import atomic_write
+    from armtwin.io import atomic_write, npz_bytes
     from armtwin.rl.policy_io import scene_data
 
     events = plan.gripper_events()
-    buf = io.BytesIO()
-    np.savez(buf, format=np.array(TASK_FORMAT), path_q=plan.path_q(), robot=np.array(ps.name),
-             ps_toml=np.array(ps.to_toml()), scene=np.array(json.dumps(scene_data(scene))),
-             scene_hash=np.array(scene.hash()), gripper_index=np.array([i for i, _ in events], dtype=np.int64),
-             gripper_action=np.array([a for _, a in events]), held_radius=np.array(plan.held_radius),
-             pick=plan.pick, place=plan.place)
-    atomic_write(path, buf.getvalue())
+    atomic_write(path, npz_bytes(dict(
+        format=np.array(TASK_FORMAT), path_q=plan.path_q(), robot=np.array(ps.name),
+        ps_toml=np.array(ps.to_toml()), scene=np.array(json.dumps(scene_data(scene))),
+        scene_hash=np.array(scene.hash()), gripper_index=np.array([i for i, _ in events], dtype=np.int64),
+        gripper_action=np.array([a for _, a in events]), held_radius=np.array(float(plan.held_radius)),
+        pick=np.asarray(plan.pick, dtype=float), place=np.asarray(plan.place, dtype=float)), compress=False))

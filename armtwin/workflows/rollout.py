@@ -121,31 +121,52 @@ class PathFile:
     place: np.ndarray | None = None
 
 
+#: the entries a path or task file may hold (a task file nothing else), and what they inflate to at most
+PATH_ENTRIES = ("path_q", "robot", "format", "ps_toml", "scene", "scene_hash", "scene_toml", "gripper_index",
+                "gripper_action", "held_radius", "pick", "place", "checksum")
+MAX_PATH_FILE_BYTES = 64 << 20
+PATH_MADE_BY = ("a policy file from 'armtwin train', a task file from 'armtwin pick-place -o' or an .npz with a "
+                "joint path 'path_q' (N, 3)")
+
+
 def load_path(path: str, start=None) -> PathFile:
     """The joint path stored in ``path``: a policy file from ``armtwin train`` (rolled out from
     ``start``, default the robot's home) or an ``.npz`` with a joint path ``path_q`` (N, 3) and
-    optionally the ``robot``."""
-    import os
+    optionally the ``robot``. The archive's directory is read first: a task file (it names its
+    ``format``) holds only its own entries, of at most :data:`MAX_PATH_FILE_BYTES`, with the
+    checksum over them; a plain path file's other entries are never read."""
+    from armtwin.io import NpzArchive
+    from armtwin.workflows.pick_place import OLD_TASK_FORMATS
 
-    if not os.path.isfile(path):
-        raise ArmtwinError(f"policy file {path} not found")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            files = list(data.files)
-            path_q = np.asarray(data["path_q"], dtype=float) if "path_q" in files else None
-            robot = str(data["robot"]) if "robot" in files else None
-            extra = {k: data[k] for k in ("format", "ps_toml", "scene", "scene_hash", "scene_toml", "gripper_index",
-                                          "gripper_action", "held_radius", "pick", "place") if k in files}
-    except (OSError, ValueError, EOFError) as exc:
-        raise ArmtwinError(f"cannot read {path} as an .npz file ({type(exc).__name__}); expected a policy "
-                           "file from 'armtwin train' or a joint path") from None
-    if path_q is not None:
-        if path_q.ndim != 2 or path_q.shape[1] != 3 or len(path_q) == 0 or not np.all(np.isfinite(path_q)):
-            raise ArmtwinError(f"{path}: path_q must be finite joint states of shape (N, 3); got shape {path_q.shape}")
-        return _task_file(path, path_q, robot, extra)
-    if "policy" not in files:
+    data: dict = {}
+    with NpzArchive(path, "path file", PATH_MADE_BY) as z:
+        names = z.names
+        if "path_q" in names:
+            known = [n for n in names if n in PATH_ENTRIES]
+            if "format" in names:
+                z.check_entries(PATH_ENTRIES)
+            if z.inflated(known) > MAX_PATH_FILE_BYTES:
+                raise ArmtwinError(f"{path}: its entries inflate to {z.inflated(known):,} bytes; a path file holds "
+                                   f"at most {MAX_PATH_FILE_BYTES:,}: refusing to inflate it")
+            data = {n: z.read(n) for n in known}
+            fmt = _entry_text(path, data, "format") if "format" in data else None
+            if fmt in OLD_TASK_FORMATS:
+                raise ArmtwinError(f"{path}: a task file of the older format {fmt} (no checksum over its arrays); "
+                                   "expected a task file of the current format: plan it again with "
+                                   "'armtwin pick-place ... -o'")
+            z.verify(data, required=fmt is not None)
+    if "path_q" in names:
+        path_q = data["path_q"]
+        if path_q.dtype.kind not in "iuf" or path_q.ndim != 2 or path_q.shape[1] != 3 or len(path_q) == 0 \
+                or not np.all(np.isfinite(path_q)):
+            raise ArmtwinError(f"{path}: path_q must be finite joint states of shape (N, 3); got {path_q.dtype} of "
+                               f"shape {path_q.shape}")
+        robot = _entry_text(path, data, "robot") if "robot" in data else None
+        extra = {k: v for k, v in data.items() if k not in ("path_q", "robot", "checksum")}
+        return _task_file(path, path_q.astype(float), robot, extra)
+    if "policy" not in names:
         raise ArmtwinError(f"{path} has neither a policy nor a 'path_q' array; expected a policy file from "
-                           f"'armtwin train' or a planned joint path (N, 3) (found {', '.join(files) or 'nothing'})")
+                           f"'armtwin train' or a planned joint path (N, 3) (found {', '.join(names) or 'nothing'})")
     from armtwin.rl.policy_io import load_policy
 
     pf = load_policy(path)
@@ -155,33 +176,55 @@ def load_path(path: str, start=None) -> PathFile:
     return PathFile(run.path_q, ps, pf.scene(), np.asarray(pf.goal, dtype=float))
 
 
+def _entry_text(path, data, name) -> str:
+    a = data[name]
+    if a.dtype.kind != "U" or a.shape != ():
+        raise ArmtwinError(f"{path}: {name} holds {a.dtype} of shape {a.shape}; expected text")
+    return str(a)
+
+
+def _entry(path, data, name, kinds: str, shape: tuple | None = None, ndim: int | None = None) -> np.ndarray:
+    a = data[name]
+    if a.dtype.kind not in kinds or (shape is not None and a.shape != shape) or (ndim is not None and a.ndim != ndim):
+        want = {"iu": "whole numbers", "f": "numbers", "fiu": "numbers", "U": "text"}.get(kinds, kinds)
+        form = f" of shape {shape}" if shape is not None else f" in {ndim} dimension(s)" if ndim is not None else ""
+        raise ArmtwinError(f"{path}: {name} holds {a.dtype} of shape {a.shape}; expected {want}{form}")
+    return a
+
+
 def _task_file(path, path_q, robot, extra) -> PathFile:
     """A joint path file, with what a task file from ``armtwin pick-place -o`` adds."""
-    from armtwin.values import vec3
+    from armtwin.values import MAX_DISTANCE_M, vec3
 
     from armtwin.workflows.pick_place import TASK_FORMATS
 
     ps = robot
-    fmt = str(extra["format"]) if "format" in extra else None
+    fmt = _entry_text(path, extra, "format") if "format" in extra else None
     if fmt is not None and fmt not in TASK_FORMATS:
-        raise ArmtwinError(f"{path}: task file format {fmt!r}; expected one of {', '.join(TASK_FORMATS)} "
+        raise ArmtwinError(f"{path}: task file format {fmt[:40]!r}; expected one of {', '.join(TASK_FORMATS)} "
                            "(written by 'armtwin pick-place -o')")
+    for name in ("ps_toml", "scene", "scene_hash", "scene_toml"):
+        if name in extra:
+            _entry_text(path, extra, name)
     if "ps_toml" in extra:
         from armtwin.urdf.params import parse_robot_toml
 
         ps = parse_robot_toml(str(extra["ps_toml"]), f"{path} (robot)")
     scene = _stored_scene(path, extra)
-    index = np.asarray(extra.get("gripper_index", np.zeros(0)), dtype=np.int64).reshape(-1)
-    action = [str(a) for a in np.asarray(extra.get("gripper_action", np.zeros(0, dtype=str))).reshape(-1)]
+    index = _entry(path, extra, "gripper_index", "iu", ndim=1) if "gripper_index" in extra else np.zeros(0, np.int64)
+    action = _entry(path, extra, "gripper_action", "U", ndim=1) if "gripper_action" in extra else np.zeros(0, str)
+    index, action = index.astype(np.int64), [str(a) for a in action]
     if len(index) != len(action) or any(a not in ("close", "open") for a in action) or \
             np.any((index < 0) | (index >= len(path_q))):
         raise ArmtwinError(f"{path}: gripper events must pair indices into path_q with 'close' or 'open'; got "
-                           f"{index.tolist()} and {action}")
-    held = float(extra["held_radius"]) if "held_radius" in extra else None
-    if held is not None and not (np.isfinite(held) and held > 0):
-        raise ArmtwinError(f"{path}: held_radius must be > 0 m; got {held}")
-    pick = vec3(extra["pick"], f"{path}: pick") if "pick" in extra else None
-    place = vec3(extra["place"], f"{path}: place") if "place" in extra else None
+                           f"{index.tolist()[:10]} and {[a[:10] for a in action[:10]]}")
+    held = float(_entry(path, extra, "held_radius", "fiu", shape=())) if "held_radius" in extra else None
+    if held is not None and not (np.isfinite(held) and 0 < held <= 1.0):
+        raise ArmtwinError(f"{path}: held_radius must be > 0 m and at most 1 m; got {held}")
+    pick = vec3(_entry(path, extra, "pick", "fiu", shape=(3,)), f"{path}: pick", limit=MAX_DISTANCE_M) \
+        if "pick" in extra else None
+    place = vec3(_entry(path, extra, "place", "fiu", shape=(3,)), f"{path}: place", limit=MAX_DISTANCE_M) \
+        if "place" in extra else None
     return PathFile(path_q, ps, scene, place, tuple(zip(index.tolist(), action)), held, pick, place)
 
 
@@ -189,14 +232,13 @@ def _stored_scene(path, extra: dict):
     """The scene a path file carries: as data with its hash (mesh files by absolute path and
     checksum, checked), or as the TOML text older task files held (without mesh obstacles: their
     relative paths would resolve against the folder ``execute`` runs in); None without one."""
-    import json
-
     if "scene" in extra:
+        from armtwin.io import parse_json
         from armtwin.rl.policy_io import scene_from_data
 
         try:
-            data = json.loads(str(extra["scene"]))
-        except ValueError:
+            data = parse_json(str(extra["scene"]), "scene")
+        except ArmtwinError:
             data = None
         if not isinstance(data, dict) or "scene_hash" not in extra:
             raise ArmtwinError(f"{path}: the task file's scene is damaged; expected the scene data and scene_hash "
@@ -208,13 +250,13 @@ def _stored_scene(path, extra: dict):
     text = str(extra.get("scene_toml", ""))
     if not text:
         return None
-    import tomllib
-
     from armtwin.twin import parse_scene
 
+    from armtwin.io import parse_toml
+
     try:
-        raw = tomllib.loads(text).get("obstacle", [])
-    except tomllib.TOMLDecodeError:
+        raw = parse_toml(text, f"{path} (scene)").get("obstacle", [])
+    except ArmtwinError:
         raw = []                            # parse_scene names the error
     if isinstance(raw, list) and any(isinstance(o, dict) and o.get("shape") == "mesh" for o in raw):
         raise ArmtwinError(f"{path}: an older task file whose scene has mesh obstacles (their files are not "

@@ -196,7 +196,7 @@ def test_identify_json_to_a_full_stdout(files, tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(sys, "stdout", Full())
     assert main(["identify", "hebi-rrr", str(files / "m.csv"), "--json"]) == 2
-    err = capsys.readouterr().err
+    err = capsys.readouterr().err.splitlines()[-1]        # after the warning that the noise-free fit is exact
     assert err.startswith("armtwin: error: cannot write standard output: No space left on device")
 
 
