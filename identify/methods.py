@@ -127,7 +127,7 @@ def _residual_scale(names, rows_distinct: int, cost: float, n_rows: int) -> tupl
                       "poses add no information); measure more distinct poses or give sx,sy,sz"]
     if n_rows == 0 or np.sqrt(cost / n_rows) < EXACT_FIT_M:
         return None, [f"the fit is exact to rounding (residual RMS {np.sqrt(cost / max(n_rows, 1)):.1e} m): the "
-                      "data hold no measurement noise to estimate standard errors from, so there are none; give "
+                      "data hold no measurement noise to estimate them from, so there are no standard errors; give "
                       "sx,sy,sz or measure on the arm"]
     return cost / dof, []
 

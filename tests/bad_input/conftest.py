@@ -8,15 +8,15 @@ import pytest
 @pytest.fixture
 def cli(capsys):
     """``cli(*argv, status=2)`` runs ``armtwin.cli.main(argv)`` in this process and returns
-    ``(stdout, stderr)``; it asserts the exit status and, for status 2, that stderr is exactly
+    ``(stdout, stderr)``; it asserts the exit status (``status=None``: any) and, for status 2, that stderr is exactly
     one ``armtwin: error: ...`` line (no traceback, no library log lines)."""
     from armtwin.cli import main
 
-    def run(*argv, status: int = 2):
+    def run(*argv, status: int | None = 2):
         capsys.readouterr()
         code = main([str(a) for a in argv])
         out, err = capsys.readouterr()
-        assert code == status, (argv, code, out, err)
+        assert status is None or code == status, (argv, code, out, err)     # None: any status
         if status == 2:
             lines = err.splitlines()
             assert len(lines) == 1 and lines[0].startswith("armtwin: error: "), err
