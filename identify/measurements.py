@@ -72,7 +72,7 @@ def _unit(family, j: int) -> str:
 #: the longest line a measurement file may hold (a row of numbers is about 150 characters)
 MAX_LINE_CHARS = 65_536
 #: rows parsed at once (numpy's C parser on a chunk; a bad chunk is read again row by row for the message)
-CHUNK_ROWS = 50_000
+CHUNK_ROWS = 16_384
 #: m: the smallest and largest standard deviation a measurement may carry (below a nanometre the
 #: weights overflow the fit; a metre is no measurement)
 SIGMA_RANGE_M = (1e-9, 1.0)
@@ -290,9 +290,8 @@ def _read(name, family, lim, lines) -> Measurements:
     arr = np.concatenate(parts) if len(parts) > 1 else parts[0]
     del parts
     rows = tuple(np.concatenate(row_parts).tolist())
-    q, tcp = arr[:, 0:3].copy(), arr[:, 3:6].copy()
-    sigma = arr[:, 6:9].copy() if sig_present else None
-    del arr
+    q, tcp = arr[:, 0:3], arr[:, 3:6]               # views of one array: no copy
+    sigma = arr[:, 6:9] if sig_present else None
     _check_family(name, family, q, tcp, rows)
     return Measurements(q=q, tcp=tcp, sigma=sigma, path=name, rows=rows)
 

@@ -86,7 +86,7 @@ class Grid:
             raise ArmtwinError(f"bin indices must end in a dimension of {N_JOINTS}; got shape {idx.shape}")
         if np.any(idx < 0) or np.any(idx >= self.bins):
             raise ArmtwinError(f"bin index outside the grid; expected 0 <= idx < {self.shape}")
-        return np.ravel_multi_index(tuple(np.moveaxis(idx, -1, 0)), self.shape).astype(np.int64)
+        return np.asarray(np.ravel_multi_index(tuple(np.moveaxis(idx, -1, 0)), self.shape), dtype=np.int64)
 
     def decode(self, s) -> np.ndarray:
         """Flat states ``(...)`` -> per-joint bin indices ``(..., 3)`` (int64)."""
@@ -136,7 +136,7 @@ class Grid:
         idx = np.rint((q - self.lower) / self.step_size).astype(np.int64)
         idx = np.clip(idx, 0, self.bins - 1)
         s = self.encode(idx)
-        return s if s.ndim else int(s)
+        return s if s.ndim else int(s)      # pyright: ignore[reportReturnType]  (one state: an int)
 
     # -- transitions ---------------------------------------------------------------------
     def strides(self) -> np.ndarray:
@@ -193,13 +193,75 @@ def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BY
             f"(half this machine's memory); expected {fewer}")
 
 
-def check_table_grid(ps, grid: Grid) -> None:
+#: what a fill costs besides its 400 B per state: B per state times the square of the interior
+#: motion samples per state of the joint that needs the most (long moves: many samples, each one
+#: harder to prune, held for every state at once), and s per check of one motion sample against
+#: one obstacle or the ground on one core. Upper bounds measured on the shipped arms
+#: (benchmarks/bench_fill_cost.py prints estimate / measured).
+FILL_BYTES_PER_SQUARED_SAMPLES = 24
+FILL_SECONDS_PER_CHECK = 10e-6
+#: B a fill holds whatever its grid (the arm's model, the obstacle field, the twins)
+FILL_FIXED_BYTES = 32 << 20
+#: the most sample-obstacle checks one fill may take (about 3 h on one core, as estimated)
+MAX_FILL_CHECKS = 1_000_000_000
+#: m added to a parameter set's summed lengths: how far any point of the arm (link radii, the
+#: gripper) lies from a joint's axis at most
+REACH_MARGIN_M = 0.1
+
+
+def motion_samples_per_state(ps, grid: Grid, motion_resolution: float = 0.02) -> np.ndarray:
+    """(3,) interior motion samples per grid state of each joint's moves, on average (a state
+    at the upper end of a joint has no move up it): a move of one grid step displaces a point at
+    most the step times the arm's reach (a revolute joint) or the step (a prismatic one), and the
+    fill samples it every ``motion_resolution`` (:mod:`armtwin.rl.motion`)."""
+    reach = float(sum(abs(float(v)) for v in ps.lengths.values())) + REACH_MARGIN_M
+    types = getattr(ps.family, "joint_types", ("revolute",) * N_JOINTS)
+    out = np.zeros(N_JOINTS)
+    for j in range(N_JOINTS):
+        D = float(grid.step_size[j]) * (1.0 if types[j] == "prismatic" else reach)
+        n = max(0, int(np.ceil(D / motion_resolution)) - 1)
+        out[j] = n * (grid.bins[j] - 1) / grid.bins[j]
+    return out
+
+
+def fill_cost(ps, grid: Grid, obstacles: int = 0) -> dict:
+    """What filling ``grid``'s table for ``ps`` among ``obstacles`` obstacles costs, estimated
+    before any work: ``bytes`` (peak memory), ``checks`` (motion samples times obstacles and the
+    ground), ``seconds`` (on one core) and ``samples`` (per state and joint)."""
+    n = motion_samples_per_state(ps, grid)
+    S = int(grid.n_states)
+    per_state = TABLE_BYTES_PER_STATE + FILL_BYTES_PER_SQUARED_SAMPLES * float(n.max()) ** 2
+    checks = S * (1.0 + float(n.sum())) * (int(obstacles) + 1)
+    return {"bytes": int(S * per_state) + FILL_FIXED_BYTES, "bytes_per_state": int(per_state), "checks": int(checks),
+            "seconds": checks * FILL_SECONDS_PER_CHECK, "samples": n}
+
+
+def check_fill_cost(ps, grid: Grid, obstacles: int = 0, what: str | None = None, *, tables: int = 1) -> dict:
+    """Refuse, before any work, a fill that would not fit in memory (:func:`check_grid_cost` with
+    the estimated bytes per state, ``tables`` fills at once) or that would take more than
+    :data:`MAX_FILL_CHECKS` checks; returns the estimate (:func:`fill_cost`)."""
+    what = what or f"bins {' x '.join(map(str, grid.shape))}"
+    cost = fill_cost(ps, grid, obstacles)
+    check_grid_cost(grid.n_states, what, bytes_per_state=max(TABLE_BYTES_PER_STATE, cost["bytes_per_state"]),
+                    tables=tables)
+    if cost["checks"] > MAX_FILL_CHECKS:
+        hours = cost["seconds"] / 3600
+        raise ArmtwinError(
+            f"{what}: filling {grid.n_states:,} states among {obstacles:,} obstacles takes about {cost['checks']:.2g} "
+            f"checks of a motion sample against an obstacle ({hours:.1f} h on one core); the limit is "
+            f"{MAX_FILL_CHECKS:.0e} checks; expected fewer obstacles (merge small ones), fewer states, or more bins "
+            "on the coarse joints (shorter moves need fewer samples)")
+    return cost
+
+
+def check_table_grid(ps, grid: Grid, obstacles: int = 0) -> None:
     """What every table fill checks before any work (build_table, the sampled fills, the
-    environments through them): the grid within ``ps``'s joint limits and a table that fits."""
+    environments through them): the grid within ``ps``'s joint limits and a fill that fits and
+    ends (:func:`check_fill_cost`; ``obstacles``: how many the scene holds)."""
     if np.any(grid.lower < ps.lower - 1e-9) or np.any(grid.upper > ps.upper + 1e-9):
         raise ArmtwinError(f"grid {grid.lower.tolist()}..{grid.upper.tolist()} exceeds the joint limits "
                            f"{ps.lower.tolist()}..{ps.upper.tolist()}")
-    check_grid_cost(grid.n_states, f"bins {' x '.join(map(str, grid.shape))}")
+    check_fill_cost(ps, grid, obstacles)
 
 
 def _memory_limit_bytes() -> int:

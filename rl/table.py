@@ -40,7 +40,7 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
     ``motions=False`` skips the motion checks (no motion collides but at colliding ends; never
     cached)."""
     ps = twin.params
-    check_table_grid(ps, grid)
+    check_table_grid(ps, grid, len(twin.scene.obstacles))
     if not motion_resolution > 0:
         raise ArmtwinError(f"motion_resolution must be > 0 m; got {motion_resolution}")
     tcp_fn = partial(grid_tcp, ps, grid)

@@ -155,7 +155,7 @@ def collision_probabilities(ps, scene, grid: Grid, samples: int, *, seed: int = 
     from .cluster import run_tasks
 
     scene = load_scene(scene, family=ps.family.name)
-    check_table_grid(ps, grid)
+    check_table_grid(ps, grid, len(scene.obstacles))
     tasks = sample_tasks(ps, scene, grid, samples, seed, held_radius=held_radius, motion_resolution=motion_resolution)
     add, result = accumulate(grid)
     for _, fill in run_tasks(run_fill, tasks, client, progress=progress, desc="sampled twins",
@@ -184,7 +184,7 @@ def fill_tables(twin, grid: Grid, samples: int = 0, *, uncertainty=None, seed: i
     ps = twin.params
     if samples and uncertainty is None and ps.uncertainty is None:
         draw_lengths(ps, samples)                       # the error that says how to give one
-    check_table_grid(ps, grid)
+    check_table_grid(ps, grid, len(twin.scene.obstacles))
     if client is None and not samples:
         return build_table(twin, grid, cache_dir=cache_dir, progress=progress), None
     key = table_key(twin, grid, MOTION_RESOLUTION)

@@ -112,6 +112,13 @@ def check_grid_cost(n_states: int, what: str, **options) -> None:
     check(n_states, what, **options)
 
 
+def check_fill_cost(ps, grid, obstacles: int, what: str, **options) -> None:
+    """:func:`armtwin.rl.grid.check_fill_cost` (imported when a command needs it)."""
+    from armtwin.rl.grid import check_fill_cost as check
+
+    check(ps, grid, obstacles, what, **options)
+
+
 def add_force_arg(parser: argparse.ArgumentParser, what: str = "existing output files") -> None:
     parser.add_argument("--force", action="store_true", help=f"allow overwriting {what} (never an input)")
 

@@ -12,7 +12,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 
-from .common import (add_force_arg, add_scene_arg, check_grid_cost, coordinate, distance, nonnegative_float, port_int,
+from .common import (add_force_arg, add_scene_arg, check_fill_cost, check_grid_cost, coordinate, distance, nonnegative_float, port_int,
                      positive_float, positive_int, print_json, seed_int)
 
 
@@ -80,8 +80,12 @@ def cmd_demo(args) -> int:
     true_ps, twin_ps, targets, bins = demo_setup(args.robot, true_set=args.true_set, twin_set=args.twin_set,
                                                  targets=args.target, n_targets=args.targets, bins=args.bins)
     n_states = int(np.prod(np.broadcast_to(np.asarray(bins), (3,))))
-    check_grid_cost(n_states, f"--bins {' '.join(str(b) for b in bins)}")
+    what = f"--bins {' '.join(str(b) for b in np.atleast_1d(bins))}"
+    check_grid_cost(n_states, what)
     scene = load_scene(args.scene, family=true_ps.family.name)
+    from armtwin.rl import Grid
+
+    check_fill_cost(true_ps, Grid.for_robot(true_ps, bins), len(scene.obstacles), what)
     views = []
 
     def make_view(loop):

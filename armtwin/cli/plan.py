@@ -9,7 +9,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 from .common import (_Number, add_force_arg, coordinate, distance, add_robot_args, add_scene_arg, check_distinct_outputs,
-                     check_grid_cost, check_output,
+                     check_fill_cost, check_grid_cost, check_output,
                      finite_float, fmt_vec, int_range, open_unit_float, positive_float, positive_int, print_json,
                      require_file, robot_from_args, scene_from_args, seed_int)
 
@@ -95,7 +95,8 @@ def _cluster(args, grid):
     # default with --samples: the cores, but no more processes than fills (the nominal one and K)
     n = args.workers if args.workers is not None else (min(os.cpu_count() or 1, args.samples + 1) if args.samples else 1)
     if n > 1:       # each local worker holds one fill while this process holds the nominal table
-        check_grid_cost(grid.n_states, f"bins {' x '.join(map(str, grid.shape))} on {n} local workers", tables=n + 1)
+        check_fill_cost(args.ps, grid, args.obstacles, f"bins {' x '.join(map(str, grid.shape))} on {n} local workers",
+                        tables=n + 1)
     return open_client(workers=n, quiet=True) if n > 1 else contextlib.nullcontext(None)
 
 
@@ -119,7 +120,9 @@ def _out_args(p):
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
-def _grid(ps, bins):
+def _grid(ps, bins, scene=None):
+    """The grid of ``--bins``, its fill's memory and time checked before any work (among the
+    obstacles of ``scene``)."""
     from armtwin.rl import Grid
 
     if isinstance(bins, list):
@@ -129,8 +132,11 @@ def _grid(ps, bins):
     if np.min(bins) < 2:
         raise ArmtwinError(f"bins must be >= 2 per joint; got {bins}")
     n = int(np.prod(bins)) if isinstance(bins, tuple) else int(bins) ** 3
-    check_grid_cost(n, f"--bins {' '.join(map(str, np.atleast_1d(bins)))}")   # before any work: refuse what cannot fit
-    return Grid.for_robot(ps, bins)
+    what = f"--bins {' '.join(map(str, np.atleast_1d(bins)))}"
+    check_grid_cost(n, what)   # before any work: refuse what cannot fit
+    grid = Grid.for_robot(ps, bins)
+    check_fill_cost(ps, grid, 0 if scene is None else len(scene.obstacles), what)
+    return grid
 
 
 def cmd_train(args) -> int:
@@ -152,7 +158,8 @@ def cmd_train(args) -> int:
     if args.samples and ps.uncertainty is None:
         raise ArmtwinError(f"--samples: {ps.name} has no [uncertainty]; expected the lengths' standard errors "
                            "(identify --write-params writes them; --set uncertainty.std.l2=0.002 sets one by hand)")
-    grid = _grid(ps, args.bins)
+    grid = _grid(ps, args.bins, scene)
+    args.ps, args.obstacles = ps, len(scene.obstacles)        # for the local workers' check
     tolerance = ps.family.task_tolerance if args.tolerance is None else args.tolerance
     t0 = time.perf_counter()
     with Twin(ps.with_uncertainty(None), scene) as twin:    # the table does not depend on the uncertainty
@@ -302,7 +309,7 @@ def cmd_pick_place(args) -> int:
     check_output(args, args.output, what="task file")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
-    grid = _grid(ps, args.bins)
+    grid = _grid(ps, args.bins, scene)
     t0 = time.perf_counter()
     with Twin(ps, scene) as twin:
         plan = plan_pick_place(twin, args.pick, args.place, home=args.home, bins=grid, tolerance=args.tolerance,
