@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 
 
-def edited_npz(source, out, *, reseal: bool = True, **changes) -> Path:
+def edited_npz(source, out, edits: dict | None = None, *, reseal: bool = True, **changes) -> Path:
     """Write to ``out`` the arrays of ``source`` (an npz path, or a dict of its arrays) with
-    ``changes``: name -> new array, or None to drop it. ``out`` may be ``source`` itself.
+    ``edits`` and ``changes``: name -> new array, or None to drop it. ``out`` may be ``source`` itself.
     ``reseal``: compute the file's checksum again over the edited arrays, as a deliberate edit
     would (so what is tested is the loader's other checks); False leaves the old checksum, as
     accidental damage does."""
@@ -18,6 +18,7 @@ def edited_npz(source, out, *, reseal: bool = True, **changes) -> Path:
     else:
         with np.load(source) as z:
             data = {k: z[k] for k in z.files}
+    changes = {**(edits or {}), **changes}
     for k, v in changes.items():
         if v is None:
             data.pop(k)

@@ -111,7 +111,7 @@ def test_an_array_header_that_claims_more_than_its_entry_holds(files, cli, tmp_p
 
 def test_too_many_entries(files, cli, tmp_path):
     extra = {f"e{i}": np.zeros(1) for i in range(80)}
-    bad = edited_npz(files / "path.npz", tmp_path / "many.npz", **extra)
+    bad = edited_npz(files / "path.npz", tmp_path / "many.npz", extra)
     _, err = cli("execute", bad, "--backend", "sim", "--fast")
     assert "81 entries" not in err and "entries; a path file holds at most 64" in err
 

@@ -129,7 +129,7 @@ def test_wrong_shapes_and_types_in_a_task_file_are_one_line(files, cli, tmp_path
     with np.load(d / "t.npz") as z:
         n = len(z["path_q"])
     for i, (name, (changes, needle)) in enumerate(_task_edits(n).items()):
-        bad = edited_npz(d / "t.npz", tmp_path / f"edit{i}.npz", **changes)
+        bad = edited_npz(d / "t.npz", tmp_path / f"edit{i}.npz", changes)
         _, err = cli("execute", bad, "--backend", "sim", "--fast")
         assert needle in err, (name, err)
 
@@ -150,7 +150,7 @@ def test_damaged_entries_of_a_policy_are_one_line(files, cli, tmp_path):
     with np.load(d / "p.npz") as z:
         meta = json.loads(str(z["meta"]))
     for i, (name, (changes, needle)) in enumerate(_policy_edits(meta).items()):
-        bad = edited_npz(d / "p.npz", tmp_path / f"p{i}.npz", **changes)
+        bad = edited_npz(d / "p.npz", tmp_path / f"p{i}.npz", changes)
         for argv in (["run", bad], ["execute", bad, "--backend", "sim", "--fast"]):
             _, err = cli(*argv)
             assert needle in err, (name, argv, err)
@@ -172,7 +172,7 @@ def test_a_robot_toml_with_odd_numbers_is_one_line(tmp_path, cli, edit, needle):
     src = tmp_path / "r.toml"
     text = PS.to_toml()
     assert edit[0] in text
-    src.write_text(text.replace(*edit, 1))
+    src.write_text(text.replace(edit[0], edit[1], 1))
     for argv in (["fk", src, "0", "0", "0"], ["train", src, "--goal", "0.3", "0", "0.2", "-o", tmp_path / "p.npz"]):
         _, err = cli(*argv)
         assert needle in err, err
@@ -235,7 +235,7 @@ def test_the_library_refuses_what_the_files_would(tmp_path):
     for kw, needle in (({"sigma": 1e-300}, "within 1e-09..1 m"), ({"sigma": np.inf}, "within"),
                        ({"zero_x": 1e308}, "is implausible"), ({"zero_x": float("nan")}, "finite")):
         with pytest.raises(ArmtwinError, match=needle):
-            identify(PS.family, q, tcp, **kw)
+            identify(PS.family, q, tcp, sigma=kw.get("sigma"), zero_x=kw.get("zero_x"))
     with pytest.raises(ArmtwinError, match="within 100 m"):
         identify(PS.family, q, tcp * 1e300)
 
