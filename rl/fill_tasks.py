@@ -22,8 +22,13 @@ from .derive import motion_verdicts, pack, unpack
 from .grid import Grid
 from .motion import MOTION_RESOLUTION
 
-__all__ = ["FillTask", "PackedFill", "SLAB_MIN_STATES", "assemble_slabs", "run_fill", "slab_count", "slab_rows",
-           "slab_tasks"]
+__all__ = ["FillTask", "PackedFill", "RECHECK_MOVES", "RECHECK_STATES", "SLAB_MIN_STATES", "assemble_slabs",
+           "check_fill", "recheck_fill", "run_fill", "slab_count", "slab_rows", "slab_tasks"]
+
+#: of every fill a Dask worker returns, this many states and claimed-free moves are checked again
+#: on this machine (sampled along a move at RECHECK_STEPS interior points) before the fill is used
+RECHECK_STATES, RECHECK_MOVES, RECHECK_STEPS = 64, 64, 16
+TRUST = "a scheduler and its workers must be trusted like code (docs/planning.md)"
 
 #: a smaller fill is one task (a slab repeats the plane-state work, and starting a task costs too)
 SLAB_MIN_STATES = 100_000
@@ -161,3 +166,76 @@ def assemble_slabs(grid: Grid, tasks: list[FillTask], results: dict[int, PackedF
         raise ArmtwinError(f"the slabs leave joint-1 rows {np.flatnonzero(~done).tolist()} unfilled")
     meta["slabs"] = len(tasks)
     return collides, motion_up, meta
+
+
+def check_fill(task: FillTask, result) -> None:
+    """Refuse a worker's result for ``task`` that is not its packed table: another type, another
+    task's index or size, verdicts of the wrong dtype or length (one ArmtwinError)."""
+    S = task.grid.n_states
+    what = f"fill task {task.index + 1}"
+    if not isinstance(result, PackedFill):
+        raise ArmtwinError(f"a Dask worker returned {type(result).__name__} for {what}; expected its packed table of "
+                           f"{S} states ({TRUST})")
+    if not (isinstance(result.index, (int, np.integer)) and int(result.index) == task.index
+            and isinstance(result.n_states, (int, np.integer)) and int(result.n_states) == S):
+        raise ArmtwinError(f"a Dask worker returned the table of task {result.index!r} with {result.n_states!r} states "
+                           f"for {what}; expected task {task.index} with {S} states ({TRUST})")
+    for name, n in (("collides_bits", (S + 7) // 8), ("motion_up_bits", (3 * S + 7) // 8)):
+        a = getattr(result, name)
+        if not isinstance(a, np.ndarray) or a.dtype != np.uint8 or a.shape != (n,):
+            got = f"{a.dtype} of shape {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
+            raise ArmtwinError(f"a Dask worker's {what} holds {name} as {got}; expected {n} packed bytes ({TRUST})")
+    if not isinstance(result.meta, dict):
+        raise ArmtwinError(f"a Dask worker's {what} carries meta of type {type(result.meta).__name__}; expected a dict "
+                           f"({TRUST})")
+
+
+def recheck_fill(task: FillTask, fill: PackedFill, twin=None, *, seed: int = 0) -> None:
+    """Check :data:`RECHECK_STATES` states and :data:`RECHECK_MOVES` moves the worker calls free
+    of a remote ``fill`` again on this machine (``twin``: the task's own, else built from its spec):
+    any disagreement is one ArmtwinError and the fill is not used. A worker that calls many
+    colliding states free is caught; one flipped verdict among many may not be (the cluster is
+    trusted; this catches broken or foreign workers, not a careful liar)."""
+    grid = task.grid
+    S = grid.n_states
+    collides, motion_up = fill.collides(), fill.motion_up()
+    rng = np.random.default_rng([seed, task.index])
+    own = twin is None
+    twin = task.spec.build() if own else twin       # type: ignore[attr-defined]
+    try:
+        states = np.sort(rng.choice(S, size=min(S, RECHECK_STATES), replace=False))
+        mine = twin.check_batch(grid.q(states))[0]
+        wrong = states[mine != collides[states]]
+        if len(wrong):
+            s = int(wrong[0])
+            raise ArmtwinError(
+                f"a Dask worker's fill task {task.index + 1} disagrees with this machine's twin at {len(wrong)} of "
+                f"{len(states)} states checked again (state {s} at q={np.round(grid.q(s), 4).tolist()}: the worker "
+                f"says {'collides' if collides[s] else 'free'}, the twin {'collides' if mine[states == s][0] else 'free'}); "
+                f"its table is not used ({TRUST})")
+        idx = grid.decode(np.arange(S))
+        strides = grid.strides()
+        moves = []
+        for j in range(3):
+            up = np.flatnonzero((idx[:, j] < grid.bins[j] - 1) & ~motion_up[:, j])
+            up = up[~collides[up] & ~collides[up + strides[j]]]
+            moves += [(int(a), j) for a in up]
+        if not moves:
+            return
+        pick = rng.choice(len(moves), size=min(len(moves), RECHECK_MOVES), replace=False)
+        t = np.arange(1, RECHECK_STEPS + 1) / (RECHECK_STEPS + 1)
+        Q = []
+        for k in pick:
+            a, j = moves[int(k)]
+            qa, qb = grid.q(a), grid.q(a + int(strides[j]))
+            Q.append(qa[None, :] + t[:, None] * (qb - qa)[None, :])
+        hit = twin.check_batch(np.concatenate(Q))[0].reshape(len(pick), RECHECK_STEPS).any(axis=1)
+        if hit.any():
+            a, j = moves[int(pick[int(np.flatnonzero(hit)[0])])]
+            raise ArmtwinError(
+                f"a Dask worker's fill task {task.index + 1} calls free {int(hit.sum())} of {len(pick)} moves checked "
+                f"again that collide on this machine's twin (from state {a} along joint {j + 1}); its table is not "
+                f"used ({TRUST})")
+    finally:
+        if own:
+            twin.close()

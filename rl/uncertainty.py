@@ -36,7 +36,7 @@ from .motion import MOTION_RESOLUTION
 from .transitions import Table
 
 __all__ = ["CollisionProbabilities", "MAX_SAMPLES", "accumulate", "collision_probabilities", "draw_lengths",
-           "fill_tables", "path_probabilities", "robust_table", "sample_tasks", "sampled_sets", "state_probabilities",
+           "fill_tables", "path_probabilities", "remote_check", "robust_table", "sample_tasks", "sampled_sets", "state_probabilities",
            "uncertain_count"]
 
 #: at most this many sampled twins (the counts are uint16)
@@ -159,9 +159,25 @@ def collision_probabilities(ps, scene, grid: Grid, samples: int, *, seed: int = 
     tasks = sample_tasks(ps, scene, grid, samples, seed, held_radius=held_radius, motion_resolution=motion_resolution)
     add, result = accumulate(grid)
     for _, fill in run_tasks(run_fill, tasks, client, progress=progress, desc="sampled twins",
-                             **({"keep": True} if client is not None else {})):
+                             check=remote_check(None, seed), **({"keep": True} if client is not None else {})):
         add(fill)
     return result(len(tasks), seed, draw_lengths(ps, samples, seed))
+
+
+def remote_check(twin, seed: int = 0):
+    """``check(task, fill)`` for :func:`~armtwin.rl.cluster.run_tasks`: a worker's fill is its
+    task's packed table (:func:`~armtwin.rl.fill_tasks.check_fill`), and a sample of its verdicts
+    holds on this machine (:func:`~armtwin.rl.fill_tasks.recheck_fill`, on ``twin`` for the
+    tasks of its spec, on a twin built from the spec for the others)."""
+    from .fill_tasks import check_fill, recheck_fill
+
+    spec = None if twin is None else twin.spec()
+
+    def check(task, fill) -> None:
+        check_fill(task, fill)
+        recheck_fill(task, fill, twin if spec is not None and task.spec == spec else None, seed=seed)
+
+    return check
 
 
 def fill_tables(twin, grid: Grid, samples: int = 0, *, uncertainty=None, seed: int = 0, client=None,
@@ -199,7 +215,7 @@ def fill_tables(twin, grid: Grid, samples: int = 0, *, uncertainty=None, seed: i
     add, result = accumulate(grid)
     parts: dict[int, PackedFill] = {}
     for i, fill in run_tasks(run_fill, nominal + extra, client, progress=progress, desc="table fills",
-                             **({"keep": True} if client is not None else {})):
+                             check=remote_check(twin, seed), **({"keep": True} if client is not None else {})):
         if i < len(nominal):
             parts[fill.index] = fill
         else:

@@ -80,7 +80,12 @@ def _uncertainty_args(p):
                        help="fill on a Dask LocalCluster of N processes (default with --samples: the cores, at "
                        "most one per fill; 1: in this process)")
     where.add_argument("--scheduler", metavar="ADDR",
-                       help="fill on an existing Dask cluster: its scheduler tcp://HOST:PORT, or a scheduler file")
+                       help="fill on an existing Dask cluster: its scheduler tcp://HOST:PORT or tls://HOST:PORT, or a "
+                       "scheduler file (it must be trusted like code: Dask ships pickles; see docs/planning.md)")
+    for flag, what in (("--tls-ca-file", "the CA certificate that signed the cluster's certificates"),
+                       ("--tls-cert", "this client's certificate"), ("--tls-key", "this client's private key")):
+        g.add_argument(flag, metavar="PEM", help=f"with a tls:// --scheduler: {what} (default: Dask's "
+                       "distributed.comm.tls configuration)")
 
 
 def _cluster(args, grid):
@@ -90,8 +95,14 @@ def _cluster(args, grid):
 
     from armtwin.rl.cluster import open_client
 
+    tls = (args.tls_ca_file, args.tls_cert, args.tls_key)
+    if any(t is not None for t in tls) and args.scheduler is None:
+        raise ArmtwinError("--tls-ca-file, --tls-cert and --tls-key go with a tls:// --scheduler")
     if args.scheduler is not None:
-        return open_client(scheduler=args.scheduler, quiet=True)
+        from armtwin.rl.cluster import tls_security
+
+        security = tls_security(*tls) if any(t is not None for t in tls) else None
+        return open_client(scheduler=args.scheduler, quiet=True, security=security)
     # default with --samples: the cores, but no more processes than fills (the nominal one and K)
     n = args.workers if args.workers is not None else (min(os.cpu_count() or 1, args.samples + 1) if args.samples else 1)
     if n > 1:       # each local worker holds one fill while this process holds the nominal table
