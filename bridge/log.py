@@ -51,13 +51,17 @@ def log_format(path: str, fmt: str | None = None) -> str:
 
 
 def _csv_cell(v) -> str:
+    """A CSV cell: numbers as they are, text (flags, which a device may name) through
+    :func:`armtwin.text.csv_text` (no formula for a spreadsheet, control characters escaped)."""
+    from armtwin.text import csv_text
+
     if isinstance(v, bool):
         return "1" if v else "0"
-    if isinstance(v, float):
+    if isinstance(v, (float, int)):
         return repr(v)
     if isinstance(v, (list, tuple)):
-        return "|".join(str(x) for x in v)
-    return str(v)
+        return csv_text("|".join(str(x) for x in v))
+    return csv_text(v)
 
 
 class SampleLog:

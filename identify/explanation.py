@@ -70,7 +70,9 @@ class ExplainResult:
         """The paper's Table 1 layout as text."""
         names = list(self.lengths)
         w = 12
-        head = f"{self.robot} ({self.n_samples} samples from the {self.source})"
+        from armtwin.text import shown
+
+        head = f"{shown(self.robot)} ({self.n_samples} samples from the {shown(self.source)})"
         lines = [head, f"{'':<15}" + "".join(f"{k:>{w}}" for k in names)]
         lines.append(f"{'Robot len.[m]':<15}" + "".join(f"{self.lengths[k]:>{w}.6g}" for k in names))
         lines.append(f"{'Avg. dev.[m]':<15}" + "".join(f"{self.avg_dev_m[k]:>{w}.3g}" for k in names))

@@ -14,7 +14,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = {"urdf": ROOT / "urdf", "twin": ROOT / "twin", "rl": ROOT / "rl", "identify": ROOT / "identify",
             "bridge": ROOT / "bridge", "workflows": ROOT / "armtwin" / "workflows",
             "view": ROOT / "armtwin" / "view", "cli": ROOT / "armtwin" / "cli"}
-ROOT_MODULES = [ROOT / "armtwin" / f for f in ("__init__.py", "__main__.py", "errors.py", "io.py", "values.py")]
+ROOT_MODULES = [ROOT / "armtwin" / f for f in ("__init__.py", "__main__.py", "errors.py", "io.py", "values.py",
+                                                "text.py")]
 
 
 def _modules():

@@ -113,8 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     """
     parser = build_parser()
     _quiet_libraries()
-    stdout = sys.stdout
+    stdout, stderr = sys.stdout, sys.stderr
     sys.stdout = _TaggedStdout(stdout)       # a failing stdout is named as such in the message
+    sys.stderr = _Guarded(stderr, "\n\t\r")  # control characters from user strings shown escaped
     try:
         try:
             args = parser.parse_args(argv)
@@ -149,18 +150,40 @@ def main(argv: list[str] | None = None) -> int:
                          "writable destination\n" if target else f"armtwin: error: {_one_line(why)}\n")
         return 2
     finally:
-        sys.stdout = stdout
+        sys.stdout, sys.stderr = stdout, stderr
 
 
-class _TaggedStdout:
-    """stdout, with every OSError it raises marked ``exc.stdout = True``."""
+class _Guarded:
+    """A text stream whose writes go through :func:`armtwin.text.terminal_safe` (control
+    characters escaped but ``keep``); ``raw`` is the stream itself, for the status line's own
+    terminal codes."""
 
-    def __init__(self, stream):
+    def __init__(self, stream, keep: str = "\n\t"):
         self._stream = stream
+        self._keep = keep
+
+    @property
+    def raw(self):
+        return self._stream
+
+    def write(self, text):
+        from armtwin.text import terminal_safe
+
+        return self._stream.write(terminal_safe(text, self._keep) if isinstance(text, str) else text)
+
+    def flush(self):
+        return self._stream.flush()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+class _TaggedStdout(_Guarded):
+    """stdout (guarded), with every OSError it raises marked ``exc.stdout = True``."""
 
     def write(self, text):
         try:
-            return self._stream.write(text)
+            return super().write(text)
         except OSError as exc:
             exc.stdout = True     # type: ignore[attr-defined]
             raise

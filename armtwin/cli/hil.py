@@ -11,6 +11,7 @@ from armtwin.cli.common import (_Number, add_force_arg, add_robot_args, add_scen
                                 robot_from_args, scene_from_args, seed_int)
 from armtwin.values import fmt_vec
 from armtwin.errors import ArmtwinError
+from armtwin.text import shown
 from armtwin.urdf import apply_overrides, load_robot
 
 #: grid bins of the table that measure (and suggest-poses) plan the arm's paths on
@@ -156,8 +157,9 @@ def _status_printer():
     tty = sys.stderr.isatty()
 
     def show(text):
-        sys.stderr.write(("\r" + text[:150] + "\x1b[K") if tty else text + "\n")
-        sys.stderr.flush()
+        out = getattr(sys.stderr, "raw", sys.stderr)      # the status line's own codes, the device's text escaped
+        out.write(("\r" + shown(text[:150]) + "\x1b[K") if tty else shown(text) + "\n")
+        out.flush()
 
     return show
 
@@ -219,9 +221,9 @@ def cmd_measure(args) -> int:
                               tcp_source=lambda done: tcp_source_for(args.tcp, args.backend, backend, done),
                               on_row=on_row, log=lambda text: sys.stderr.write(text + "\n"))
     if result["new"] == 0 and result["done"] >= len(poses):
-        print(f"{args.output} already holds {result['done']} rows for {len(poses)} poses; nothing to do")
+        print(f"{shown(args.output)} already holds {result['done']} rows for {len(poses)} poses; nothing to do")
     else:
-        print(f"wrote {result['new']} rows to {args.output} ({result['total']} in total)")
+        print(f"wrote {result['new']} rows to {shown(args.output)} ({result['total']} in total)")
     return 0
 
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
+from armtwin.text import shown
 
 from .common import (add_command, add_force_arg, check_grid_cost, check_output, coordinate, int_range,
                      positive_int, print_json, require_file, robot_from_args, scene_from_args, seed_int)
@@ -117,7 +118,7 @@ def cmd_identify(args) -> int:
                    method=args.method, nominal=ps.lengths, limits=(ps.lower, ps.upper))
     res.robot = ps.name
     for text in res.warnings:          # why there are no standard errors (none is better than a tiny one)
-        sys.stderr.write(f"armtwin: warning: {text}\n")
+        sys.stderr.write(f"armtwin: warning: {shown(text)}\n")
     urdf_src = args.urdf if args.urdf else ps.urdf()
     fitted = identified_params(ps, res.parameters, offsets=res.offsets, covariance=res.covariance)
     outs = []
@@ -130,12 +131,12 @@ def cmd_identify(args) -> int:
     if args.json:
         print_json(res.to_json())
     else:
-        sys.stdout.write(f"{ps.name} ({fam.name}) from {meas.path}\n")
+        sys.stdout.write(f"{shown(ps.name)} ({fam.name}) from {shown(meas.path)}\n")
         sys.stdout.write(_table(res, fam.param_names))
     for path, data, what in outs:
         atomic_write(path, data)
         log = sys.stderr if args.json else sys.stdout
-        log.write(f"wrote {what} {path}\n")
+        log.write(f"wrote {what} {shown(path)}\n")
         for line in format_changes(ps.lengths, res.parameters):
             log.write(line + "\n")
         if what == "parameter set" and fitted.uncertainty is not None:
@@ -175,7 +176,7 @@ def cmd_suggest_poses(args) -> int:
     text = "\n".join(lines) + "\n"
     if args.output:
         atomic_write(args.output, text)
-        sys.stderr.write(f"wrote {len(idx)} poses to {args.output} (from {len(cand)} "
+        sys.stderr.write(f"wrote {len(idx)} poses to {shown(args.output)} (from {len(cand)} "
                          f"collision-free and reachable from home of {len(Q)} grid states)\n")
     else:
         sys.stdout.write(text)
@@ -209,7 +210,7 @@ def cmd_explain(args) -> int:
             raise ArmtwinError("explain --measurements needs --zero-x METRES (TCP_x measured on "
                                "the real arm at the all-zero pose)")
         meas = read_measurements(args.measurements, ps.family, limits=ps)
-        res = explain(ps, meas.q, meas.tcp, zero_x=args.zero_x, source=f"real arm ({meas.path})")
+        res = explain(ps, meas.q, meas.tcp, zero_x=args.zero_x, source=f"real arm ({shown(meas.path)})")
     else:
         from armtwin.twin import Twin
         from armtwin.workflows.rollout import sample_policy_poses
@@ -230,7 +231,7 @@ def cmd_explain(args) -> int:
 
         plot_explain(res, ps, args.plot)
     for text in res.warnings:
-        sys.stderr.write(f"armtwin: warning: {text}\n")
+        sys.stderr.write(f"armtwin: warning: {shown(text)}\n")
     if args.json:
         print_json(dict(res.to_json(), uncertain_path_states=risk))
     else:
@@ -242,5 +243,5 @@ def cmd_explain(args) -> int:
         sys.stdout.write(f"largest average deviation {worst:.3g} %" + (f" (paper, {paper})" if paper else "") + "\n")
         sys.stdout.write(_risk_line(risk) + "\n")
     if args.plot:
-        sys.stderr.write(f"wrote plot {args.plot}\n")
+        sys.stderr.write(f"wrote plot {shown(args.plot)}\n")
     return 0

@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+from armtwin.text import shown
 
 from .common import (_Number, add_force_arg, coordinate, distance, add_robot_args, add_scene_arg, check_distinct_outputs,
                      check_fill_cost, check_grid_cost, check_output,
@@ -182,7 +183,7 @@ def cmd_train(args) -> int:
             if client is not None and workers == 0:
                 import sys
 
-                sys.stderr.write(f"armtwin: warning: the Dask scheduler {args.scheduler} has no workers yet; "
+                sys.stderr.write(f"armtwin: warning: the Dask scheduler {shown(args.scheduler)} has no workers yet; "
                                  "the fills wait for them (start some with: dask worker ADDRESS)\n")
             table, probs = fill_tables(twin, grid, args.samples or 0, uncertainty=ps.uncertainty,
                                        seed=args.seed or 0, client=client, chunks=slab_count(grid, workers) if client else 1,
@@ -219,17 +220,17 @@ def cmd_train(args) -> int:
     if args.json:
         print_json(summary)
     else:
-        print(f"{ps.name} in scene {scene.name}: {grid.n_states} states ({grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}), "
+        print(f"{shown(ps.name)} in scene {shown(scene.name)}: {grid.n_states} states ({grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}), "
               f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region "
               f"(within {1000 * tolerance:g} mm)")
         if probs is not None:
             print(f"{probs.samples} sampled twins (seed {probs.seed}): {summary['uncertain_states']} states collide in "
                   f"some of them; the plan treats {summary['avoided_states']} more states (probability > {robust:g}) "
                   "and their moves as collisions")
-        where = "" if client is None else (f" on {workers} Dask workers" + (f" ({args.scheduler})" if args.scheduler else ""))
+        where = "" if client is None else (f" on {workers} Dask workers" + (f" ({shown(args.scheduler)})" if args.scheduler else ""))
         print(f"table {summary['table_seconds']:.3f} s{where}, {res.planner} planner {summary['plan_seconds']:.3f} s "
               f"({res.iterations} iterations); goal reachable from {summary['reachable_states']} states")
-        print(f"wrote {args.output}")
+        print(f"wrote {shown(args.output)}")
     return 0
 
 
@@ -304,7 +305,7 @@ def cmd_run(args) -> int:
         state = "reached the goal" if result["reached"] else ("collided" if result["collided"] else "did not reach the goal")
         print(f"{result['steps']} steps, {state}; final TCP {fmt_vec(tcp)} m, {dist:.4f} m from the goal {fmt_vec(pf.goal)}")
         if args.render:
-            print(f"wrote {args.render}")
+            print(f"wrote {shown(args.render)}")
     return 0 if result["reached"] else 1
 
 
@@ -363,7 +364,7 @@ def cmd_pick_place(args) -> int:
                   + ", ".join(f"{e['action']} at {e['t']:.2f} s" for e in result["gripper"])
                   + f"; {result['seconds']:.2f} s" + ("" if result["ok"] else "; the gripper closed on nothing"))
         if args.render:
-            print(f"wrote {args.render}")
+            print(f"wrote {shown(args.render)}")
         if args.output:
-            print(f"wrote {args.output}")
+            print(f"wrote {shown(args.output)}")
     return 0 if result["ok"] else 1

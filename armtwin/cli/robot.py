@@ -8,6 +8,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
+from armtwin.text import shown
 
 from .common import (
     add_command,
@@ -59,7 +60,7 @@ def cmd_urdf(args) -> int:
     text = ps.urdf()
     if args.output:
         atomic_write(args.output, text)
-        print(f"wrote {args.output} ({ps.name}, {len(text)} bytes)", file=sys.stderr)
+        print(f"wrote {shown(args.output)} ({shown(ps.name)}, {len(text)} bytes)", file=sys.stderr)
     else:
         sys.stdout.write(text)
     return 0
@@ -78,7 +79,7 @@ def cmd_fk(args) -> int:
         print_json({"robot": ps.name, "q": q, "tcp_symbolic_m": sym, "tcp_twin_m": bullet, "max_abs_difference_m": diff})
         return 0
     units = [ps.family.joint_unit(j) for j in range(3)]
-    print(f"{ps.name} ({ps.family.name}) at q = " + ", ".join(f"{v:g} {u}" for v, u in zip(q, units)))
+    print(f"{shown(ps.name)} ({ps.family.name}) at q = " + ", ".join(f"{v:g} {u}" for v, u in zip(q, units)))
     print(f"{'':10s}{'x [m]':>12s}{'y [m]':>12s}{'z [m]':>12s}")
     for label, v in (("symbolic", sym), ("twin", bullet)):
         print(f"{label:10s}" + "".join(f"{c:12.6f}" for c in v))
@@ -94,10 +95,10 @@ def cmd_check(args) -> int:
     scene = scene_from_args(args, ps)
     with Twin(ps, scene) as twin:
         results = self_test(twin, samples=args.samples)
-    print(f"{ps.name} ({ps.family.name}) in scene {scene.name}: {len(scene.obstacles)} obstacles"
+    print(f"{shown(ps.name)} ({ps.family.name}) in scene {shown(scene.name)}: {len(scene.obstacles)} obstacles"
           + (f" + ground at z = {scene.ground_z:g} m" if scene.ground_z is not None else ""))
     for r in results:
-        print(f"  [{'ok' if r.ok else 'FAIL'}] {r.name}: {r.detail}")
+        print(f"  [{'ok' if r.ok else 'FAIL'}] {shown(r.name)}: {shown(r.detail)}")
     failed = [r for r in results if not r.ok]
     print("check passed" if not failed else f"check FAILED ({len(failed)} of {len(results)})")
     return 1 if failed else 0
@@ -120,6 +121,6 @@ def cmd_render(args) -> int:
         rgb = twin.render(q, width=w, height=h)
         hits = twin.contacts()
     save_png(rgb, args.output)
-    print(f"wrote {args.output} ({w}x{h}); TCP {fmt_vec(ps.tcp(q))} m; "
+    print(f"wrote {shown(args.output)} ({w}x{h}); TCP {fmt_vec(ps.tcp(q))} m; "
           + (f"in collision: {hits}" if hits else "collision-free"), file=sys.stderr)
     return 0

@@ -112,7 +112,7 @@ def test_csv_log_cells_are_quoted_and_json_lines_strict(tmp_path):
         log.put(sample)
     rows = list(csv.reader(io.StringIO((tmp_path / "s.csv").read_text())))
     assert rows[0] == list(SAMPLE_COLUMNS) and len(rows) == 2 and len(rows[1]) == len(SAMPLE_COLUMNS)
-    assert rows[1][-1] == "|".join(flags)
+    assert rows[1][-1] == "|".join(flags).replace("\n", "\\n")          # control characters escaped
 
     with SampleLog(tmp_path / "s.jsonl") as log:
         log.put(sample)
