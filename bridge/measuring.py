@@ -21,6 +21,8 @@ from armtwin.errors import ArmtwinError
 from armtwin.values import vec3
 
 MEASURE_COLUMNS = ("q1", "q2", "q3", "x", "y", "z", "t")
+#: the longest line a TCP source may send (x,y,z is a few tens of characters)
+MAX_TCP_LINE = 4096
 
 
 def _xyz(values, what: str) -> np.ndarray:
@@ -71,7 +73,10 @@ def stream_tcp_source(stream, skip: int = 0):
 
     def next_xyz():
         while True:
-            line = f.readline()
+            line = f.readline(MAX_TCP_LINE + 1)
+            if len(line) > MAX_TCP_LINE:
+                raise ArmtwinError(f"TCP line {state['n'] + 1} is longer than {MAX_TCP_LINE} characters; expected "
+                                   "one x,y,z line per pose")
             if not line:
                 raise ArmtwinError(f"the TCP stream ended after {state['n']} points; expected one "
                                    "x,y,z line per pose")

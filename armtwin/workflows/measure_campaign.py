@@ -14,11 +14,21 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 
+#: the largest poses file read (a million poses are about 30 MB)
+MAX_POSES_BYTES = 64 << 20
+
+
+def _line(line: str) -> str:
+    from armtwin.text import shown
+
+    return repr(shown(line if len(line) <= 80 else line[:60] + f"... ({len(line)} characters)"))
+
+
 def read_poses(path: str) -> np.ndarray:
     """Joint states (N, 3) from a CSV of ``q1,q2,q3`` lines (a header and ``#`` comments allowed)."""
-    from armtwin.io import MAX_CSV_BYTES, read_text_file
+    from armtwin.io import read_text_file
 
-    text = read_text_file(path, "poses file", limit=MAX_CSV_BYTES)   # missing, a folder, a device: one line
+    text = read_text_file(path, "poses file", limit=MAX_POSES_BYTES)   # missing, a folder, a device: one line
     rows = []
     for n, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
@@ -30,9 +40,9 @@ def read_poses(path: str) -> np.ndarray:
         except ValueError:
             if not rows:
                 continue          # header
-            raise ArmtwinError(f"{path}:{n}: expected q1,q2,q3 numbers; got {line!r}") from None
+            raise ArmtwinError(f"{path}:{n}: expected q1,q2,q3 numbers; got {_line(line)}") from None
         if len(vals) != 3 or not np.all(np.isfinite(vals)):
-            raise ArmtwinError(f"{path}:{n}: expected three finite joint values; got {line!r}")
+            raise ArmtwinError(f"{path}:{n}: expected three finite joint values; got {_line(line)}")
         rows.append(vals)
     if not rows:
         raise ArmtwinError(f"{path} holds no poses; expected lines q1,q2,q3")

@@ -312,3 +312,17 @@ def test_goal_states_refuses_an_overflowing_tolerance():
                 goal_states(table, (0.3, 0.0, 0.2), tol)
         with pytest.raises(ArmtwinError, match="implausible"):
             goal_states(table, (1e308, 0.0, 0.2), 0.1)
+
+
+def test_long_lines_of_poses_and_tcp_files_are_one_short_line(tmp_path):
+    from armtwin.bridge.measuring import stream_tcp_source
+    from armtwin.errors import ArmtwinError
+    from armtwin.workflows.measure_campaign import read_poses
+
+    (tmp_path / "poses.csv").write_text("q1,q2,q3\n0.1,0.2,0.3\n" + "9" * 200_000 + ",0,0\n")
+    with pytest.raises(ArmtwinError, match=r"poses.csv:3: expected three finite joint values; got '9+\.\.\. \(200004 characters\)'") as exc:
+        read_poses(str(tmp_path / "poses.csv"))
+    assert len(str(exc.value)) < 300
+    (tmp_path / "tcp.csv").write_text("x,y,z\n" + "1" * 10_000 + ",0,0\n")
+    with pytest.raises(ArmtwinError, match="TCP line 1 is longer than 4096 characters"):
+        stream_tcp_source(str(tmp_path / "tcp.csv"))(np.zeros(3))
