@@ -117,8 +117,6 @@ def cmd_identify(args) -> int:
     res = identify(fam, meas.q, meas.tcp, zero_x=args.zero_x, sigma=meas.sigma,
                    method=args.method, nominal=ps.lengths, limits=(ps.lower, ps.upper))
     res.robot = ps.name
-    for text in res.warnings:          # why there are no standard errors (none is better than a tiny one)
-        sys.stderr.write(f"armtwin: warning: {shown(text)}\n")
     urdf_src = args.urdf if args.urdf else ps.urdf()
     fitted = identified_params(ps, res.parameters, offsets=res.offsets, covariance=res.covariance)
     outs = []
@@ -145,6 +143,8 @@ def cmd_identify(args) -> int:
         if what == "parameter set" and res.offsets:
             log.write("  mapping.offset: " + ", ".join(f"{v:+.5f}" for v in ps.mapping_offset) + " -> "
                       + ", ".join(f"{v:+.5f}" for v in fitted.mapping_offset) + "\n")
+    for text in res.warnings:   # why there are no standard errors (none is better than a tiny one); last, so
+        sys.stderr.write(f"armtwin: warning: {shown(text)}\n")     # a failed write is its one error line
     return 0
 
 
