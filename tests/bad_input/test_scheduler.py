@@ -247,6 +247,7 @@ def _dask_cluster(tmp_path, *, tls=None, preload=None):
                 p.wait()
 
 
+@pytest.mark.slow
 def test_train_on_a_tls_cluster_writes_the_serial_file(cli, certificates, tmp_path):
     from armtwin.rl import load_policy
 
