@@ -245,6 +245,8 @@ def _read(path) -> dict:
             z.check_size(POLICY_BYTES_PER_STATE * states + POLICY_TEXT_BYTES,
                          f"at most {POLICY_BYTES_PER_STATE} B per state of its {states:,}-state grid and "
                          f"{POLICY_TEXT_BYTES >> 20} MiB of text")
+        else:                  # no grid: what is there is read only to say what the file is (an older format)
+            z.check_size(POLICY_TEXT_BYTES, f"at most {POLICY_TEXT_BYTES >> 20} MiB without a grid")
         data = z.read_all()
         z.verify(data, required=False)        # load_policy requires one of the current format
     return data

@@ -85,7 +85,8 @@ def cmd_demo(args) -> int:
     scene = load_scene(args.scene, family=true_ps.family.name)
     from armtwin.rl import Grid
 
-    check_fill_cost(true_ps, Grid.for_robot(true_ps, bins), len(scene.obstacles), what)
+    per_joint = tuple(int(b) for b in np.broadcast_to(np.asarray(bins), (3,)))
+    check_fill_cost(true_ps, Grid.for_robot(true_ps, per_joint), len(scene.obstacles), what)
     views = []
 
     def make_view(loop):

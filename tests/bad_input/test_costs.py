@@ -64,14 +64,18 @@ def _arrays(path):
     ("p.npz", "value_code", "a policy file holds at most 128 B per state of its 512-state grid"),
     ("p.npz", "extra", "unknown entries extra"),
     ("p.npz", "collides", "a policy file holds at most"),
+    ("no-bins", "policy", "a policy file holds at most 16 MiB without a grid"),
     ("t.npz", "path_q", "a path file holds at most"),
     ("t.npz", "notes", "unknown entries notes"),
     ("path.npz", "path_q", "a path file holds at most"),
 ])
 def test_a_zip_bomb_is_refused_before_it_inflates(files, cli, tmp_path, source, entry, needle):
-    bomb = _bomb(tmp_path / f"bomb-{source}", _arrays(files / source), entry)
+    base = _arrays(files / ("p.npz" if source == "no-bins" else source))
+    if source == "no-bins":
+        base.pop("bins")
+    bomb = _bomb(tmp_path / f"bomb-{source}.npz", base, entry)
     assert bomb.stat().st_size < 2 << 20
-    argv = ["run", bomb] if source == "p.npz" else ["execute", bomb, "--backend", "sim", "--fast"]
+    argv = ["run", bomb] if source in ("p.npz", "no-bins") else ["execute", bomb, "--backend", "sim", "--fast"]
     tracemalloc.start()
     try:
         _, err = cli(*argv)
