@@ -200,10 +200,12 @@ def check_grid_cost(n_states: int, what: str, *, bytes_per_state: int = TABLE_BY
 #: (benchmarks/bench_fill_cost.py prints estimate / measured).
 FILL_BYTES_PER_SQUARED_SAMPLES = 24
 FILL_SECONDS_PER_CHECK = 10e-6
+#: s per state times the square of all interior samples per state (long moves are hard to prune)
+FILL_SECONDS_PER_SQUARED_SAMPLES = 3e-6
 #: B a fill holds whatever its grid (the arm's model, the obstacle field, the twins)
 FILL_FIXED_BYTES = 32 << 20
-#: the most sample-obstacle checks one fill may take (about 3 h on one core, as estimated)
-MAX_FILL_CHECKS = 1_000_000_000
+#: the longest fill armtwin starts (s on one core, as estimated): three hours
+MAX_FILL_SECONDS = 3 * 3600.0
 #: m added to a parameter set's summed lengths: how far any point of the arm (link radii, the
 #: gripper) lies from a joint's axis at most
 REACH_MARGIN_M = 0.1
@@ -232,24 +234,25 @@ def fill_cost(ps, grid: Grid, obstacles: int = 0) -> dict:
     S = int(grid.n_states)
     per_state = TABLE_BYTES_PER_STATE + FILL_BYTES_PER_SQUARED_SAMPLES * float(n.max()) ** 2
     checks = S * (1.0 + float(n.sum())) * (int(obstacles) + 1)
+    seconds = checks * FILL_SECONDS_PER_CHECK + S * FILL_SECONDS_PER_SQUARED_SAMPLES * float(n.sum()) ** 2
     return {"bytes": int(S * per_state) + FILL_FIXED_BYTES, "bytes_per_state": int(per_state), "checks": int(checks),
-            "seconds": checks * FILL_SECONDS_PER_CHECK, "samples": n}
+            "seconds": seconds, "samples": n}
 
 
 def check_fill_cost(ps, grid: Grid, obstacles: int = 0, what: str | None = None, *, tables: int = 1) -> dict:
     """Refuse, before any work, a fill that would not fit in memory (:func:`check_grid_cost` with
     the estimated bytes per state, ``tables`` fills at once) or that would take more than
-    :data:`MAX_FILL_CHECKS` checks; returns the estimate (:func:`fill_cost`)."""
+    :data:`MAX_FILL_SECONDS` on one core; returns the estimate (:func:`fill_cost`)."""
     what = what or f"bins {' x '.join(map(str, grid.shape))}"
     cost = fill_cost(ps, grid, obstacles)
     check_grid_cost(grid.n_states, what, bytes_per_state=max(TABLE_BYTES_PER_STATE, cost["bytes_per_state"]),
                     tables=tables)
-    if cost["checks"] > MAX_FILL_CHECKS:
-        hours = cost["seconds"] / 3600
+    if cost["seconds"] > MAX_FILL_SECONDS:
         raise ArmtwinError(
-            f"{what}: filling {grid.n_states:,} states among {obstacles:,} obstacles takes about {cost['checks']:.2g} "
-            f"checks of a motion sample against an obstacle ({hours:.1f} h on one core); the limit is "
-            f"{MAX_FILL_CHECKS:.0e} checks; expected fewer obstacles (merge small ones), fewer states, or more bins "
+            f"{what}: filling {grid.n_states:,} states among {obstacles:,} obstacles takes about "
+            f"{cost['seconds'] / 3600:.1f} h on one core ({cost['checks']:.2g} checks of a motion sample against an "
+            f"obstacle, {float(cost['samples'].sum()):.0f} motion samples per state); the limit is "
+            f"{MAX_FILL_SECONDS / 3600:g} h; expected fewer obstacles (merge small ones), fewer states, or more bins "
             "on the coarse joints (shorter moves need fewer samples)")
     return cost
 
