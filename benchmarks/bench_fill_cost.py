@@ -22,7 +22,7 @@ QUICK = [GRIDS[0], GRIDS[3], GRIDS[7]]
 
 
 def main() -> None:
-    a = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    a = argparse.ArgumentParser(description="What a table fill costs against armtwin's estimate.")
     a.add_argument("--quick", action="store_true", help="three grids only")
     args = a.parse_args()
     from armtwin.rl import Grid, build_table

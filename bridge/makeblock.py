@@ -101,7 +101,7 @@ class SerialLink:
         With ``deadline`` (``time.monotonic()``), the wait for the line ends by then."""
         ser = self.ser
         if ser is None:
-            raise BridgeFault("disconnected", f"serial port {self.port} is not open")
+            raise _serial().SerialException("the serial link is closed")
         cut = deadline is not None and deadline - time.monotonic() < self.timeout_s
         if cut and deadline is not None:
             ser.timeout = max(deadline - time.monotonic(), 0.0)
@@ -207,6 +207,13 @@ class MakeblockBackend(BaseBackend):
         """Whole servo degrees through the mapping (model units per joint)."""
         return np.radians(1.0) * np.abs(np.asarray(self.mapping.scale, dtype=float))
 
+    @property
+    def joint_speed(self) -> np.ndarray:
+        """The slowest MOVE speed of each servo (``speed_rpm``, else the rpm of the velocity
+        limits) through the mapping (model units per second): a lead-screw axis is slow."""
+        rpm = self.speed_rpm if self.speed_rpm is not None else min(self.ramp_rpm, MAX_SERVO_RPM)
+        return rpm * 2.0 * np.pi / 60.0 * np.abs(np.asarray(self.mapping.scale, dtype=float))
+
     def __init__(self, ps=None, port: str = "", *, mapping: JointMapping | None = None,
                  speed_rpm: float | None = None, watchdog_ms: int = 500, **link_options):
         if mapping is None:
@@ -235,7 +242,8 @@ class MakeblockBackend(BaseBackend):
     def _check_reboot(self) -> None:
         if self.link.rebooted:
             raise BridgeFault("rehome", f"the board on {self.link.port} restarted (READY mid-session); "
-                                        "its servo targets are lost; bring the arm home and call rehome()")
+                                        "its servo targets are lost; bring the arm home (armtwin rehome; in Python "
+                                        "backend.rehome()) before moving it again")
 
     def rehome(self, zero: bool = False) -> None:
         """Acknowledge a firmware restart; with ``zero`` also set the servos' zero here (the arm

@@ -37,7 +37,7 @@ import struct
 import sys
 import threading
 from contextlib import contextmanager
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence, cast
 
 from armtwin.errors import ArmtwinError
 
@@ -323,7 +323,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None, *, qui
                 # no dashboard; the scheduler's HTTP server (health checks) on a free port, so a busy
                 # 8787 (another cluster, a notebook) is no "Port 8787 is already in use" warning
                 cluster = distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                                   processes=True, dashboard_address=None,  # pyright: ignore[reportArgumentType]
+                                                   processes=True, dashboard_address=cast(Any, None),
                                                    scheduler_kwargs={"dashboard": False, "dashboard_address": ":0"},
                                                    silence_logs=logging.CRITICAL if quiet else logging.WARNING)
                 client = distributed.Client(cluster, timeout=timeout)

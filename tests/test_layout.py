@@ -146,6 +146,23 @@ def test_light_entry_points_do_not_start_heavy_libraries():
     assert out.stdout.strip() == "[]"
 
 
+def test_importing_identify_loads_no_heavy_library():
+    """``import armtwin.identify`` (and reading measurements) once cost 5-14 s, mostly yourdfpy that
+    only a URDF rewrite needs: sympy, scipy, yourdfpy, trimesh and PyBullet load where used."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import armtwin.identify\n"
+            "from armtwin.identify import read_measurements, rewrite_urdf\n"
+            "print(sorted(m for m in ('pybullet', 'sympy', 'scipy', 'yourdfpy', 'trimesh', 'lxml') if m in sys.modules))\n"
+            "from armtwin.identify import identify\n"
+            "print(callable(identify), 'scipy' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[:2] == ["[]", "True True"]
+
+
 def test_dask_is_imported_only_inside_functions():
     """The optional extra ``armtwin[cluster]`` (dask, distributed) loads where a cluster is used,
     never at a module's top level (``import armtwin.rl.uncertainty`` works without it)."""
@@ -164,3 +181,59 @@ def test_dask_is_imported_only_inside_functions():
             if any(n.split(".")[0] in ("dask", "distributed") for n in names) and id(node) not in inside:
                 offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert not offenders, f"dask imported at module level: {offenders}"
+
+
+def _pyright_config() -> dict:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pyright"]
+
+
+def _checked_files() -> list[Path]:
+    """The .py files basedpyright's include/exclude select, as pyright walks them: it does not
+    descend into symlinked folders, so a file reached only through a link is never checked."""
+    import fnmatch
+
+    cfg = _pyright_config()
+    exclude = [p.rstrip("/") for p in cfg.get("exclude", [])]
+
+    def excluded(rel: str) -> bool:
+        return any(fnmatch.fnmatch(rel, pat) or rel == pat or rel.startswith(pat + "/") or
+                   fnmatch.fnmatch(rel, pat + "/*") for pat in exclude)
+
+    out = []
+    for inc in cfg["include"]:
+        for path in sorted((ROOT / inc).rglob("*.py")):
+            rel = path.relative_to(ROOT)
+            linked = any((ROOT / Path(*rel.parts[:i])).is_symlink() for i in range(1, len(rel.parts)))
+            if not linked and not excluded(rel.as_posix()):
+                out.append(path)
+    return out
+
+
+def test_every_python_file_is_type_checked_exactly_once():
+    """Every .py file of the repository (the firmware's host tests aside) is in basedpyright's
+    selection once by its real path: the five parts by their own folders, never through
+    ``armtwin/<part>`` links (which pyright would skip, or a second include would check twice)."""
+    checked = [p.resolve() for p in _checked_files()]
+    assert len(checked) == len(set(checked)), "a file is selected twice"
+    every = {p.resolve() for p in ROOT.rglob("*.py")
+             if ".git" not in p.parts and "firmware" not in p.parts and "build" not in p.parts
+             and not any(part.startswith(".") for part in p.relative_to(ROOT).parts)}
+    missing = sorted(str(p.relative_to(ROOT)) for p in every - set(checked))
+    assert not missing, f"never type-checked: {missing}"
+
+
+def test_every_slow_entry_names_a_test():
+    """``tests/conftest.py``'s SLOW_TESTS (tests marked slow in one place) name existing tests."""
+    tree = _tree(ROOT / "tests" / "conftest.py")
+    [SLOW_TESTS] = [ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+                    and any(isinstance(t, ast.Name) and t.id == "SLOW_TESTS" for t in n.targets)]
+    assert SLOW_TESTS
+    missing = []
+    for entry in SLOW_TESTS:
+        file, name = entry.split("::")
+        defined = {n.name for n in ast.walk(_tree(ROOT / "tests" / file)) if isinstance(n, ast.FunctionDef)}
+        if name not in defined:
+            missing.append(entry)
+    assert not missing, f"SLOW_TESTS names tests that no longer exist: {missing}"

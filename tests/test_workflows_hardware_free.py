@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from armtwin.cli import main
+from armtwin.urdf import load_robot
 
 
 def _start_emulator(*args):
@@ -41,6 +42,32 @@ def test_emulate_prints_its_port_first_and_stops_on_sigterm():
         assert proc.stderr is not None
         err = proc.stderr.read()
         assert "fault injected: reboot" in err and "emulator stopped" in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_emulate_hands_its_port_over_in_a_port_file(tmp_path):
+    """``--port-file F``: F appears whole once the board answers (a script waits for it instead of
+    sleeping), a second emulator refuses the same F, and F is gone when the emulator stops."""
+    from armtwin.bridge import SerialGripper
+
+    port_file = tmp_path / "board.port"
+    proc, port = _start_emulator("--gripper", "--port-file", str(port_file))
+    try:
+        deadline = time.monotonic() + 60
+        while not port_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert port_file.read_text() == port + "\n"
+        with SerialGripper(port_file.read_text().strip(), timeout_s=0.2, ready_timeout_s=2.0) as g:
+            assert g.open_grip() == "OPEN"
+        again = subprocess.run([sys.executable, "-m", "armtwin", "emulate", "makeblock", "--port-file",
+                                str(port_file)], capture_output=True, text=True, timeout=30)
+        assert again.returncode == 2 and "exists" in again.stderr and "--force" in again.stderr
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=5) == 0
+        assert not port_file.exists()
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -81,7 +108,8 @@ def test_mirroring_the_simulated_arm_shows_a_collision_free_sweep(robot, tmp_pat
     assert main(["mirror", robot, "--backend", "sim", "--fast", "--duration", "8", "--log", str(log), "--quiet"]) == 0
     with open(log, newline="") as f:
         rows = list(csv.DictReader(f))
-    q = np.array([[float(r["q1"]), float(r["q2"]), float(r["q3"])] for r in rows])
+    names = load_robot(robot).family.joint_names
+    q = np.array([[float(r[n]) for n in names] for r in rows])
     assert len(rows) > 700
     assert np.ptp(q[:, 0]) > 0.3                       # joint 1 swings
     assert not any(r["collision"] in ("1", "True", "true") for r in rows)
@@ -89,7 +117,7 @@ def test_mirroring_the_simulated_arm_shows_a_collision_free_sweep(robot, tmp_pat
     assert main(["mirror", robot, "--backend", "sim", "--fast", "--duration", "1", "--log", str(log), "--quiet",
                  "--motion", "none"]) == 0
     with open(log, newline="") as f:
-        still = np.array([[float(r["q1"]), float(r["q2"]), float(r["q3"])] for r in csv.DictReader(f)])
+        still = np.array([[float(r[n]) for n in names] for r in csv.DictReader(f)])
     assert np.ptp(still, axis=0).max() < 1e-9
 
 

@@ -4,7 +4,7 @@ A scene file (``twin/scenes/*.toml``)::
 
     name = "default-rrr"
 
-    [ground]            # optional: a table plane at height z (m), facing +z
+    [ground]            # optional: a table at height z (m); everything below it is solid
     z = 0.0
 
     [[obstacle]]
@@ -22,6 +22,10 @@ A scene file (``twin/scenes/*.toml``)::
 
     # cylinder: radius, length (along its local z); mesh: file (relative to the TOML), scale
 
+Every obstacle is a solid, and so is everything below the ground plane (the twin makes it a box
+100 m deep). A mesh is a solid when it is closed (every edge shared by exactly two faces), else a
+surface (:mod:`armtwin.twin.solid`); the twin tells which (``Twin.obstacle_kinds``).
+
 The built-in name ``default`` resolves to the robot family's default scene (``default-rrr``,
 ``default-rrp``; ``family.default_scene``).
 """
@@ -32,6 +36,7 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -88,7 +93,8 @@ class Obstacle:
         except Exception as exc:  # trimesh raises many types (IndexError for a face past the vertices)
             raise ArmtwinError(f"{where}: cannot load it ({type(exc).__name__}: {exc}); expected an STL, OBJ "
                                "or PLY triangle mesh") from None
-        return check_mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), where, scale=self.scale)
+        tri = cast("trimesh.Trimesh", mesh)   # force="mesh": one Trimesh
+        return check_mesh(np.asarray(tri.vertices), np.asarray(tri.faces), where, scale=self.scale)
 
 
 def check_mesh(vertices, faces, where: str, *, scale: float = 1.0):

@@ -1,8 +1,9 @@
 """``armtwin emulate makeblock``: the Makeblock firmware emulator on a pseudo-terminal, so every
 Makeblock command can be tried without a board (:class:`armtwin.bridge.FirmwareEmulator`).
 
-The first line on stdout is the port to pass as ``--port``; the emulator runs until Ctrl-C or
-SIGTERM. ``--fault KIND --after S`` injects a fault S seconds after start: ``garble`` (the next
+The first line on stdout is the port to pass as ``--port``; ``--port-file F`` also writes it to F,
+atomically, once the pseudo-terminal answers (a script waits for F to appear instead of sleeping;
+F is removed when the emulator stops). The emulator runs until Ctrl-C or SIGTERM. ``--fault KIND --after S`` injects a fault S seconds after start: ``garble`` (the next
 replies fail their checksum), ``silent`` (no more answers), ``reboot`` (READY again, as after a
 brown-out), ``unplug`` (the port disappears), ``age`` (READ replies report ``--age MS`` as the
 angles' age: negative claims the future, huge the distant past, any text such as ``nan`` is sent
@@ -19,7 +20,7 @@ import threading
 import time
 
 
-from .common import add_command, int_range, nonnegative_float
+from .common import add_command, add_force_arg, check_output, int_range, nonnegative_float
 
 FAULTS = ("garble", "silent", "reboot", "unplug", "age", "clock-wrap")
 #: replies corrupted by --fault garble
@@ -54,6 +55,10 @@ def register(sub) -> None:
                    help="how many replies the fault affects (default: garble 5, age and clock-wrap all)")
     p.add_argument("--then", choices=("silent", "garble"),
                    help="with --count: once the faulty replies are spent, the board goes silent or garbles every reply")
+    p.add_argument("--port-file", metavar="FILE",
+                   help="also write the port to FILE (atomically, once the board answers; removed when the "
+                   "emulator stops): a script waits for FILE instead of sleeping")
+    add_force_arg(p, "an existing --port-file (a stale one of an emulator killed hard)")
     p.add_argument("--watchdog-ms", type=int_range(0, 60000, "watchdog-ms"), default=500, metavar="MS",
                    help="the firmware's default watchdog (the host sets its own at connect; default 500)")
 
@@ -73,12 +78,24 @@ def _inject(emu, kind: str, args) -> None:
         emu.unplug()
 
 
+def _remove(path: str) -> None:
+    import os
+
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
 def cmd_emulate(args) -> int:
     from armtwin.bridge import FirmwareEmulator
     from armtwin.errors import ArmtwinError
 
     if args.then is not None and (args.count is None or args.fault not in ("age", "clock-wrap")):
         raise ArmtwinError("--then follows a limited lie: expected --fault age or clock-wrap with --count N")
+    from armtwin.io import atomic_write
+
+    check_output(args, args.port_file, what="port file")
     stop = threading.Event()
 
     def on_signal(signum, frame):
@@ -86,8 +103,12 @@ def cmd_emulate(args) -> int:
 
     previous = signal.signal(signal.SIGTERM, on_signal)
     emu = FirmwareEmulator(watchdog_ms=args.watchdog_ms, gripper=args.gripper).start()
+    wrote_port_file = False
     try:
         print(emu.port, flush=True)
+        if args.port_file:
+            atomic_write(args.port_file, emu.port + "\n")     # appears whole, after the pty is up
+            wrote_port_file = True
         sys.stderr.write(f"armtwin: emulating a Makeblock board{' with a gripper' if args.gripper else ''} on "
                          f"{emu.port}; Ctrl-C stops\n")
         t0 = time.monotonic()
@@ -102,6 +123,8 @@ def cmd_emulate(args) -> int:
     finally:
         emu.stop()
         signal.signal(signal.SIGTERM, previous)
+        if wrote_port_file:
+            _remove(args.port_file)
     after = ""
     if emu.lies_sent:          # what the host sent after the first lie (a safe host: a BRAKE, no MOVE)
         tail = [m.verb for m in emu.received[emu.lies_sent[0]:]]

@@ -9,8 +9,8 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 from armtwin.text import shown
 
-from .common import (_Number, add_force_arg, coordinate, distance, add_robot_args, add_scene_arg, check_distinct_outputs,
-                     check_fill_cost, check_grid_cost, check_output,
+from .common import (_Number, add_force_arg, add_q_arg, add_robot_args, add_scene_arg, check_distinct_outputs,
+                     check_fill_cost, check_grid_cost, check_output, coordinate, distance,
                      finite_float, fmt_vec, int_range, open_unit_float, positive_float, positive_int, print_json,
                      require_file, robot_from_args, scene_from_args, seed_int)
 
@@ -34,8 +34,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("run", help="roll a trained policy out in the twin")
     p.add_argument("policy", metavar="POLICY.npz")
-    p.add_argument("--start", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"),
-                   help="start joint state (default: the robot's zero pose, clipped to its limits)")
+    add_q_arg(p, "--start", what="start joint state", default_text="the robot's home pose")
     p.add_argument("--max-steps", type=int_range(1, 10_000_000), default=10_000)
     _out_args(p)
     p.set_defaults(func=cmd_run)
@@ -48,7 +47,7 @@ def register(sub) -> None:
     add_scene_arg(p)
     p.add_argument("--pick", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"))
     p.add_argument("--place", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"))
-    p.add_argument("--home", nargs=3, type=finite_float, metavar=("Q1", "Q2", "Q3"))
+    add_q_arg(p, "--home", what="the task's home joint state (start and end)", default_text="the robot's home pose")
     p.add_argument("--held-radius", type=distance, default=None,
                    help="held sphere radius (m) (default: the robot family's, 0.02 for rrr, 0.01 for rrp)")
     p.add_argument("--approach", type=distance, default=0.04, metavar="M",
@@ -58,9 +57,10 @@ def register(sub) -> None:
     _out_args(p)
     p.add_argument("-o", "--output", metavar="TASK.npz", help="write the planned path and gripper events (execute runs it)")
     from .arm_task import add_gripper_arg
-    from .hil import add_backend_args
+    from .hil import add_backend_args, add_stream_args
 
     add_backend_args(p)
+    add_stream_args(p, output=False)
     add_gripper_arg(p)
     p.set_defaults(func=cmd_pick_place, backend=None)
 
@@ -319,9 +319,24 @@ def cmd_pick_place(args) -> int:
     check_distinct_outputs(("-o", args.output), ("--render", args.render))
     check_output(args, args.render, what="animation")
     check_output(args, args.output, what="task file")
+    if args.backend is not None:
+        from .hil import check_stream_outputs
+
+        if args.backend == "replay":
+            raise ArmtwinError("pick-place commands the arm; a replayed recording cannot be commanded")
+        check_stream_outputs(args, args.output)
+    elif args.log or args.foxglove is not None:
+        raise ArmtwinError("--log and --foxglove record the arm's motion; expected them with --backend")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     grid = _grid(ps, args.bins, scene)
+    backend = None
+    if args.backend is not None:
+        from .hil import backend_from_args, check_arm
+
+        backend = backend_from_args(args, ps, scene)
+        if args.backend != "sim":
+            check_arm(backend, args.backend)      # before the tables: a wrong port or a dead arm fails at once
     t0 = time.perf_counter()
     with Twin(ps, scene) as twin:
         plan = plan_pick_place(twin, args.pick, args.place, home=args.home, bins=grid, tolerance=args.tolerance,
@@ -345,7 +360,7 @@ def cmd_pick_place(args) -> int:
         from .arm_task import run_on_arm
 
         result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
-                            place=plan.place)
+                            place=plan.place, bins=grid, backend=backend)
     _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
         print_json(dict(result, stops=stops, path_length=len(path_q)))
@@ -359,6 +374,9 @@ def cmd_pick_place(args) -> int:
                   f"{', IK refined' if st['refined'] and st['name'] in ('pre-grasp', 'pre-place') else ''})")
         if args.backend is not None:
             where = "true TCP" if args.backend == "sim" else "twin TCP at the measured joints"
+            if result.get("lead_in_points"):
+                print(f"the arm stood off the task's start: joined it with {result['lead_in_points']} path points "
+                      "planned from where it stood")
             print(f"on the arm ({args.backend}, {where}): grasp {1000 * result['pick_error_m']:.1f} mm from the pick "
                   f"point, release {1000 * result['place_error_m']:.1f} mm from the place point; gripper "
                   + ", ".join(f"{e['action']} at {e['t']:.2f} s" for e in result["gripper"])

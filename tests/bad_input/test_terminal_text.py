@@ -147,11 +147,10 @@ def test_a_log_names_what_a_device_said_without_a_formula(tmp_path):
 
 
 def test_the_status_line_escapes_what_a_device_says(capsys):
-    from armtwin.bridge.mirroring import status_text
     from armtwin.cli.hil import _status_printer
 
     show = _status_printer()
-    show(status_text({"seq": 1, "q1": 0.0, "q2": 0.0, "q3": 0.0, "x": 0.0, "y": 0.0, "z": 0.0, "age": 0.0,
-                      "collision": False, "valid": True, "flags": ["device-error:\x1b]0;x\x07", "\rFAKE"]}))
+    show("seq 1  q=(+0.000,+0.000,+0.000)  ok  device-error:\x1b]0;x\x07,\rFAKE")
     err = capsys.readouterr().err
     _clean(err)
+    assert "\\x1b]0;x\\x07" in err
