@@ -22,10 +22,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
+from armtwin.text import shown
 from armtwin.values import vec3
 
 #: the columns after the joints of a measurement row
 MEASURE_TAIL = ("x", "y", "z", "t")
+#: the longest line a TCP source may send (x,y,z is a few tens of characters)
+MAX_TCP_LINE = 4096
 
 
 def measure_columns(joint_names: Sequence[str]) -> tuple[str, ...]:
@@ -81,7 +84,10 @@ def stream_tcp_source(stream: Any, skip: int = 0) -> Callable[[np.ndarray | None
 
     def next_xyz():
         while True:
-            line = f.readline()
+            line = f.readline(MAX_TCP_LINE + 1)
+            if len(line) > MAX_TCP_LINE:
+                raise ArmtwinError(f"TCP line {state['n'] + 1} is longer than {MAX_TCP_LINE} characters; expected "
+                                   "one x,y,z line per pose")
             if not line:
                 raise ArmtwinError(f"the TCP stream ended after {state['n']} points; expected one "
                                    "x,y,z line per pose")
@@ -120,21 +126,31 @@ def _data_lines(text: str) -> tuple[str | None, list[str]]:
     return header, rows
 
 
+def _short(line: str) -> str:
+    """``line`` for a message: escaped, at most 80 characters shown."""
+    return repr(shown(line if len(line) <= 80 else line[:60] + f"... ({len(line)} characters)"))
+
+
 def _check_text(path: str, text: str, joint_names) -> list[str]:
     """The data rows of an existing measurement file, after checking its header (the robot's
     joint names, or the older q1..qn, then x,y,z) and last line."""
     header, rows = _data_lines(text.lstrip("\ufeff"))
     if header is None:
         return []
-    n = len(joint_names)
-    got = [h.strip() for h in header.split(",")][:n + 3]
-    legacy = [f"q{j + 1}" for j in range(n)]
-    if got not in ([*joint_names, "x", "y", "z"], [*legacy, "x", "y", "z"]):
-        raise ArmtwinError(f"{path} exists but its header is {header[:200]!r}; expected "
-                           f"{','.join(measure_columns(joint_names))} (choose another -o file)")
+    columns = list(measure_columns(joint_names))
+    legacy = [*(f"q{j + 1}" for j in range(len(joint_names))), *MEASURE_TAIL]
+    if [h.strip() for h in header.split(",")] not in (columns, legacy):
+        raise ArmtwinError(f"{path} exists but its header is {_short(header)}; measure appends rows "
+                           f"{shown(','.join(columns))}: expected a file with exactly that header to continue "
+                           "(choose another -o file)")
     if not text.endswith("\n"):
-        raise ArmtwinError(f"{path}: the last row is incomplete ({text.splitlines()[-1]!r}); fix or remove that "
+        raise ArmtwinError(f"{path}: the last row is incomplete ({_short(text.splitlines()[-1])}); fix or remove that "
                            "line and run again to continue")
+    for i, row in enumerate(rows):
+        if len(row.split(",")) != len(columns):
+            raise ArmtwinError(f"{path}: row {i + 1} ({_short(row)}) has {len(row.split(','))} cells; expected "
+                               f"{len(columns)} ({shown(','.join(columns))}) to continue the file "
+                               "(choose another -o file)")
     return rows
 
 

@@ -80,6 +80,11 @@ def parse_drift(spec: Any, names: Sequence[str]) -> dict[str, float]:
     return out
 
 
+#: what a simulated arm takes: feedback noise (the device's joint units), TCP noise (m), feedback
+#: latency (s) and controller rate (Hz)
+MAX_FEEDBACK_NOISE, MAX_TCP_NOISE_M, MAX_LATENCY_S, MAX_RATE_HZ = 1.0, 1.0, 10.0, 10_000.0
+
+
 @dataclass
 class SimFaults:
     """Fault-injection knobs; change them at any time (``backend.faults.drop_feedback = True``).
@@ -89,6 +94,8 @@ class SimFaults:
     and its sequence number, like a hung driver. ``disconnect_after``: the N-th read / write /
     measure call after connect raises ``disconnected``. ``feedback_offset``: added to the
     reported joints (a mis-zeroed encoder). ``stall_joint``: that joint (0-based) stops moving.
+    ``time_offset_s``: added to every sample's measurement time, as a device clock that runs ahead
+    (> 0: samples that claim the future; NaN: a broken clock) or behind (< 0: old samples).
     ``tcp_glitch_rate``: the fraction of TCP measurements that are glitches (a tracker losing its
     marker), each ``tcp_glitch_size`` m off in a random direction.
     """
@@ -99,6 +106,7 @@ class SimFaults:
     disconnect_after: int | None = None
     feedback_offset: np.ndarray | None = None
     stall_joint: int | None = None
+    time_offset_s: float = 0.0
     tcp_glitch_rate: float = 0.0
     tcp_glitch_size: float = 0.05
 
@@ -113,8 +121,12 @@ class SimBackend(BaseBackend):
                  realtime: bool = True, initial_q: ArrayLike | None = None, motion: str | None = None, drift: Any = None):
         if not rate_hz > 0:
             raise BridgeFault("command", f"rate_hz must be > 0; got {rate_hz}")
-        if feedback_noise < 0 or tcp_noise < 0 or latency_s < 0:
-            raise BridgeFault("command", "feedback_noise, tcp_noise and latency_s must be >= 0")
+        for what, value, top in (("feedback_noise", feedback_noise, MAX_FEEDBACK_NOISE),
+                                 ("tcp_noise", tcp_noise, MAX_TCP_NOISE_M), ("latency_s", latency_s, MAX_LATENCY_S)):
+            if not 0 <= value <= top:
+                raise BridgeFault("command", f"{what} must be 0..{top:g}; got {value}")
+        if not rate_hz <= MAX_RATE_HZ:
+            raise BridgeFault("command", f"rate_hz must be at most {MAX_RATE_HZ:g}; got {rate_hz}")
         self.true_ps = true_ps
         self.scene = scene
         self.rate_hz = float(rate_hz)
@@ -245,7 +257,7 @@ class SimBackend(BaseBackend):
         dq = (q_true - prev[1]) * self.rate_hz if prev is not None else np.zeros(self.n_joints)
         if self.faults.feedback_offset is not None:
             meas = meas + np.asarray(self.faults.feedback_offset, dtype=float)
-        state = JointState(k * self.period, meas.copy(), dq, k + 1, True)
+        state = JointState(k * self.period + float(self.faults.time_offset_s), meas.copy(), dq, k + 1, True)
         self._last = state
         return state
 

@@ -85,7 +85,7 @@ def build_table(twin, grid: Grid, *, cache_dir=None, progress=None, workers: int
     cached). ``fill``: "auto", "fast" (the bounds engines; ArmtwinError where they cannot model
     the arm) or "reference" (:mod:`armtwin.rl.fill_reference`; never cached, always computed)."""
     ps = twin.params
-    check_table_grid(ps, grid)
+    check_table_grid(ps, grid, len(twin.scene.obstacles))
     if fill not in FILLS:
         raise ArmtwinError(f"fill must be one of {', '.join(FILLS)}; got {fill!r}")
     fast = fast_fill_applies(twin)

@@ -43,7 +43,7 @@ if TYPE_CHECKING:
     from armtwin.urdf import ParameterSet, Robot
 
 __all__ = ["CollisionProbabilities", "MAX_SAMPLES", "accumulate", "collision_probabilities", "draw_lengths",
-           "fill_tables", "path_probabilities", "robust_table", "sample_tasks", "sampled_sets", "state_probabilities",
+           "fill_tables", "path_probabilities", "remote_check", "robust_table", "sample_tasks", "sampled_sets", "state_probabilities",
            "uncertain_count"]
 
 #: at most this many sampled twins (the counts are uint16)
@@ -162,13 +162,29 @@ def collision_probabilities(ps: "ParameterSet", scene: Any, grid: Grid, samples:
     from .cluster import run_tasks
 
     scene = robot_scene(scene, ps)
-    check_table_grid(ps, grid)
+    check_table_grid(ps, grid, len(scene.obstacles))
     tasks = sample_tasks(ps, scene, grid, samples, seed, held_radius=held_radius, motion_resolution=motion_resolution)
     add, result = accumulate(grid)
     for _, fill in run_tasks(run_fill, tasks, client, progress=progress, desc="sampled twins",
-                             **({"keep": True} if client is not None else {})):
+                             check=remote_check(None, seed), **({"keep": True} if client is not None else {})):
         add(fill)
     return result(len(tasks), seed, draw_lengths(ps, samples, seed))
+
+
+def remote_check(twin: "Twin | None", seed: int = 0) -> Callable:
+    """``check(task, fill)`` for :func:`~armtwin.rl.cluster.run_tasks`: a worker's fill is its
+    task's packed table (:func:`~armtwin.rl.fill_tasks.check_fill`), and a sample of its verdicts
+    holds on this machine (:func:`~armtwin.rl.fill_tasks.recheck_fill`, on ``twin`` for the
+    tasks of its spec, on a twin built from the spec for the others)."""
+    from .fill_tasks import check_fill, recheck_fill
+
+    spec = None if twin is None else twin.spec()
+
+    def check(task, fill) -> None:
+        check_fill(task, fill)
+        recheck_fill(task, fill, twin if spec is not None and task.spec == spec else None, seed=seed)
+
+    return check
 
 
 def fill_tables(twin: "Twin", grid: Grid, samples: int = 0, *, uncertainty: Any = None, seed: int = 0, client: Any = None,
@@ -194,7 +210,7 @@ def fill_tables(twin: "Twin", grid: Grid, samples: int = 0, *, uncertainty: Any 
     fam_ps = require_family(ps, "sampled twins (a family's length uncertainty)") if samples else None
     if fam_ps is not None and uncertainty is None and fam_ps.uncertainty is None:
         draw_lengths(fam_ps, samples)                   # the error that says how to give one
-    check_table_grid(ps, grid)
+    check_table_grid(ps, grid, len(twin.scene.obstacles))
     if client is None and not samples:
         return build_table(twin, grid, cache_dir=cache_dir, progress=progress), None
     key = table_key(twin, grid, MOTION_RESOLUTION)
@@ -209,7 +225,7 @@ def fill_tables(twin: "Twin", grid: Grid, samples: int = 0, *, uncertainty: Any 
     add, result = accumulate(grid)
     parts: dict[int, PackedFill] = {}
     for i, fill in run_tasks(run_fill, nominal + extra, client, progress=progress, desc="table fills",
-                             **({"keep": True} if client is not None else {})):
+                             check=remote_check(twin, seed), **({"keep": True} if client is not None else {})):
         if i < len(nominal):
             parts[fill.index] = fill
         else:

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Iterable, Literal, Mapping, overload
@@ -41,6 +40,8 @@ from typing import TYPE_CHECKING, Iterable, Literal, Mapping, overload
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+from armtwin.io import parse_toml
+
 from .families import Family, get_family
 from .toml_fields import need_keys, need_table, read_float, read_str, read_text, read_vec, toml_list, toml_num, toml_str
 from .uncertainty import LengthUncertainty, check_uncertainty, parse_uncertainty
@@ -312,10 +313,7 @@ def load_params(robot: "str | Path | ParameterSet", overrides: Iterable[str] | M
 
 
 def _toml(text: str, source: str) -> dict:
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ArmtwinError(f"{source}: not valid TOML ({exc})") from None
+    return parse_toml(text, source)
 
 
 def parse_robot_toml(text: str, source: str = "<string>", base_dir: Path | None = None) -> "Robot":

@@ -5,16 +5,23 @@ import sys
 
 import numpy as np
 
-from armtwin.cli.common import (add_force_arg, add_json_arg, add_q_arg, add_robot_args, add_scene_arg, check_output,
-                                finite_float, interrupted_status, json_report, nonnegative_float, port_int,
-                                positive_float, positive_int, print_json, require_file, robot_from_args,
-                                scene_from_args, seed_int)
+from armtwin.cli.common import (_Number, add_force_arg, add_json_arg, add_q_arg, add_robot_args, add_scene_arg,
+                                check_output, coordinate, finite_float, interrupted_status, json_report,
+                                nonnegative_float, port_int, positive_float, positive_int, print_json, require_file,
+                                robot_from_args, scene_from_args, seed_int)
 from armtwin.values import fmt_vec
 from armtwin.errors import ArmtwinError
+from armtwin.text import shown
 from armtwin.urdf import apply_overrides, load_robot
 
 #: grid bins of the table that measure (and suggest-poses) plan the arm's paths on
 PLAN_BINS = 24
+#: the option types of the simulated arm's and the mirror loop's numbers (what the bridge takes:
+#: armtwin.bridge.sim.MAX_*, armtwin.bridge.mirroring.MIN_RATE_HZ / MAX_RATE_HZ)
+FEEDBACK_NOISE = _Number("feedback_noise", ge=0.0, le=1.0)
+TCP_NOISE = _Number("tcp_noise", ge=0.0, le=1.0)
+LATENCY = _Number("latency", ge=0.0, le=10.0)
+RATE = _Number("rate", ge=0.01, le=10_000.0)
 
 
 def _add_backend_args(p) -> None:
@@ -27,11 +34,11 @@ def _add_backend_args(p) -> None:
     p.add_argument("--true-urdf", dest="true_urdf", metavar="REAL.urdf",
                    help="sim: the true arm is this URDF (the same chain as ROBOT's, its origins may differ: a "
                    "URDF robot's 'real' arm)")
-    p.add_argument("--feedback-noise", type=nonnegative_float, default=0.0, metavar="RAD",
+    p.add_argument("--feedback-noise", type=FEEDBACK_NOISE, default=0.0, metavar="RAD",
                    help="sim: joint feedback noise (std)")
-    p.add_argument("--tcp-noise", type=nonnegative_float, default=0.001, metavar="M",
+    p.add_argument("--tcp-noise", type=TCP_NOISE, default=0.001, metavar="M",
                    help="sim: TCP measurement noise (std)")
-    p.add_argument("--latency", type=nonnegative_float, default=0.0, metavar="S", help="sim: feedback latency")
+    p.add_argument("--latency", type=LATENCY, default=0.0, metavar="S", help="sim: feedback latency (0..10 s)")
     p.add_argument("--seed", type=seed_int, default=None, help="sim: random seed (>= 0)")
     add_q_arg(p, "--start", what="sim: the joint state the simulated arm stands in when it connects (every plan "
               "starts where the arm stands)", default_text="the home pose")
@@ -111,7 +118,7 @@ def register(sub) -> None:
     add_robot_args(p)
     add_scene_arg(p)
     _add_backend_args(p)
-    p.add_argument("--rate", type=positive_float, default=100.0, metavar="HZ", help="loop rate (default 100)")
+    p.add_argument("--rate", type=RATE, default=100.0, metavar="HZ", help="loop rate, 0.01..10000 (default 100)")
     add_stream_args(p)
     add_force_arg(p, "an existing log (it is started afresh)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
@@ -155,7 +162,7 @@ def register(sub) -> None:
     add_robot_args(p, positional=False)
     add_scene_arg(p)
     _add_backend_args(p)
-    p.add_argument("--goal", nargs=3, type=finite_float, metavar=("X", "Y", "Z"),
+    p.add_argument("--goal", nargs=3, type=coordinate, metavar=("X", "Y", "Z"),
                    help="goal TCP (m) to report the final distance to")
     from .arm_task import add_gripper_arg
 
@@ -343,8 +350,9 @@ def _status_printer():
     tty = sys.stderr.isatty()
 
     def show(text):
-        sys.stderr.write(("\r" + text[:150] + "\x1b[K") if tty else text + "\n")
-        sys.stderr.flush()
+        out = getattr(sys.stderr, "raw", sys.stderr)      # the status line's own codes, the device's text escaped
+        out.write(("\r" + shown(text[:150]) + "\x1b[K") if tty else shown(text) + "\n")
+        out.flush()
 
     return show
 
@@ -403,7 +411,6 @@ def _print_collisions(stats) -> None:
 
 
 def cmd_measure(args) -> int:
-    from armtwin.io import check_output_path
     from armtwin.twin import Twin
     from armtwin.workflows.measure_campaign import read_poses, run_campaign, tcp_source_for, typed_poses
 
@@ -418,8 +425,7 @@ def cmd_measure(args) -> int:
     args.outputs = [o for o in args.outputs if o is not output]
     tcp_file = args.tcp if args.tcp not in (None, "sim", "prompt", "-") else None
     # an existing file is continued (resumed), but never one of the inputs
-    check_output_path(output, force=True, inputs=(args.robot, args.scene, args.poses, tcp_file),
-                      what="measurement file")
+    check_output(args, output, args.poses, tcp_file, what="measurement file", force=True)
     streams = check_stream_outputs(args, args.poses, tcp_file, output)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
@@ -449,11 +455,11 @@ def cmd_measure(args) -> int:
                                rows_before=result["done"], rows_new=result["new"], rows_total=result["total"]))
         return 0
     if result["new"] == 0 and result["done"] >= len(poses):
-        print(f"{output} already holds {result['done']} rows for {len(poses)} poses; nothing to do")
+        print(f"{shown(output)} already holds {result['done']} rows for {len(poses)} poses; nothing to do")
     else:
-        print(f"wrote {result['new']} rows to {output} ({result['total']} in total)")
+        print(f"wrote {result['new']} rows to {shown(output)} ({result['total']} in total)")
     for path in streams:
-        print(f"wrote {path}")
+        print(f"wrote {shown(path)}")
     return 0
 
 

@@ -10,8 +10,9 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
+from armtwin.text import shown
 
-from .common import (add_command, add_force_arg, add_json_arg, check_grid_cost, check_output, finite_float,
+from .common import (add_command, add_force_arg, add_json_arg, check_grid_cost, check_output, coordinate, finite_float,
                      int_range, json_report, nonnegative_float, positive_int, print_json, require_file,
                      robot_from_args, scene_from_args, seed_int)
 
@@ -36,7 +37,7 @@ def register(sub) -> None:
     p.add_argument("--time-tolerance", type=nonnegative_float, default=None, metavar="S",
                    help="recording: how far apart in time a TCP measurement and its joint state may be (default "
                    "0.02 s)")
-    p.add_argument("--zero-x", type=finite_float, metavar="METRES",
+    p.add_argument("--zero-x", type=coordinate, metavar="METRES",
                    help="TCP_x measured at the all-zero joint state (m)")
     p.add_argument("--method", choices=("per-point", "lstsq", "nonlinear"), default="lstsq",
                    help="identification method (default lstsq)")
@@ -82,7 +83,7 @@ def register(sub) -> None:
     p.add_argument("policy", metavar="POLICY.npz", help="policy file (armtwin train)")
     p.add_argument("--samples", type=int_range(1, 100_000), default=10, help="poses to sample (default 10)")
     p.add_argument("--measurements", metavar="CSV", help="measurements taken on the real arm")
-    p.add_argument("--zero-x", type=finite_float, metavar="METRES",
+    p.add_argument("--zero-x", type=coordinate, metavar="METRES",
                    help="TCP_x at the all-zero pose (default: measured in the twin; required "
                    "with --measurements)")
     p.add_argument("--seed", type=seed_int, default=0, help="seed for the start states (default 0)")
@@ -149,9 +150,9 @@ def cmd_identify(args) -> int:
     )
 
     # Every output is checked before any work, and written only after the fit succeeded.
-    if args.write_urdf and args.write_params and \
-            os.path.abspath(args.write_params) == os.path.abspath(args.write_urdf):
-        raise ArmtwinError("--write-params and --write-urdf name the same file; expected two")
+    from armtwin.io import check_distinct_outputs
+
+    check_distinct_outputs([("--write-urdf", args.write_urdf), ("--write-params", args.write_params)])
     if args.urdf:
         require_file(args.urdf, "URDF file")
     check_output(args, args.write_urdf, args.urdf, args.measurements, what="URDF")
@@ -168,11 +169,6 @@ def cmd_identify(args) -> int:
     res = identify(fam, meas.q, meas.tcp, zero_x=args.zero_x, sigma=meas.sigma,
                    method=args.method, nominal=ps.lengths, limits=(ps.lower, ps.upper))
     res.robot = ps.name
-    unknowns = len(res.parameters) + len(res.offsets)
-    equations = 3 * res.n_points + (args.zero_x is not None)
-    if equations <= unknowns:
-        sys.stderr.write(f"armtwin: warning: {equations} equations for {unknowns} unknowns: the fit is exact, so its "
-                         "residual says nothing and there are no standard errors; measure more poses\n")
     urdf_src = args.urdf if args.urdf else ps.urdf()
     fitted = identified_params(ps, res.parameters, offsets=res.offsets, covariance=res.covariance)
     outs = []
@@ -185,12 +181,12 @@ def cmd_identify(args) -> int:
     if args.json:
         print_json(res.to_json())
     else:
-        sys.stdout.write(f"{ps.name} ({fam.name}) from {meas.path}\n")
+        sys.stdout.write(f"{shown(ps.name)} ({fam.name}) from {shown(meas.path)}\n")
         sys.stdout.write(_table(res, fam.param_names))
     for path, data, what in outs:
         atomic_write(path, data)
         log = sys.stderr if args.json else sys.stdout
-        log.write(f"wrote {what} {path}\n")
+        log.write(f"wrote {what} {shown(path)}\n")
         for line in format_changes(ps.lengths, res.parameters):
             log.write(line + "\n")
         if what == "parameter set" and fitted.uncertainty is not None:
@@ -199,6 +195,8 @@ def cmd_identify(args) -> int:
         if what == "parameter set" and res.offsets:
             log.write("  mapping.offset: " + ", ".join(f"{v:+.5f}" for v in ps.mapping_offset) + " -> "
                       + ", ".join(f"{v:+.5f}" for v in fitted.mapping_offset) + "\n")
+    for text in res.warnings:   # why there are no standard errors (none is better than a tiny one); last, so
+        sys.stderr.write(f"armtwin: warning: {shown(text)}\n")     # a failed write is its one error line
     return 0
 
 
@@ -236,7 +234,7 @@ def cmd_suggest_poses(args) -> int:
     text = "\n".join(lines) + "\n"
     if args.output:
         atomic_write(args.output, text)
-        sys.stderr.write(f"wrote {len(idx)} poses to {args.output} (from {len(cand)} "
+        sys.stderr.write(f"wrote {len(idx)} poses to {shown(args.output)} (from {len(cand)} "
                          f"collision-free and reachable from home of {len(Q)} grid states)\n")
     if args.json:
         print_json(json_report("suggest-poses", ps, scene=scene.name, output=args.output, poses=cand[idx],
@@ -276,7 +274,7 @@ def cmd_explain(args) -> int:
             raise ArmtwinError("explain --measurements needs --zero-x METRES (TCP_x measured on "
                                "the real arm at the all-zero pose)")
         meas = read_measurements(args.measurements, ps, limits=ps)
-        res = explain(ps, meas.q, meas.tcp, zero_x=args.zero_x, source=f"real arm ({meas.path})")
+        res = explain(ps, meas.q, meas.tcp, zero_x=args.zero_x, source=f"real arm ({shown(meas.path)})")
     else:
         from armtwin.twin import Twin
         from armtwin.workflows.rollout import sample_policy_poses
@@ -297,7 +295,7 @@ def cmd_explain(args) -> int:
 
         plot_explain(res, ps, args.plot)
     for text in res.warnings:
-        sys.stderr.write(f"armtwin: warning: {text}\n")
+        sys.stderr.write(f"armtwin: warning: {shown(text)}\n")
     if args.json:
         print_json(dict(res.to_json(), uncertain_path_states=risk))
     else:
@@ -309,5 +307,5 @@ def cmd_explain(args) -> int:
         sys.stdout.write(f"largest average deviation {worst:.3g} %" + (f" (paper, {paper})" if paper else "") + "\n")
         sys.stdout.write(_risk_line(risk) + "\n")
     if args.plot:
-        sys.stderr.write(f"wrote plot {args.plot}\n")
+        sys.stderr.write(f"wrote plot {shown(args.plot)}\n")
     return 0

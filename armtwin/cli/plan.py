@@ -7,8 +7,10 @@ import time
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+from armtwin.text import shown
 
-from .common import (_Number, add_force_arg, add_q_arg, add_robot_args, add_scene_arg, check_grid_cost, check_output,
+from .common import (_Number, add_force_arg, add_q_arg, add_robot_args, add_scene_arg, check_distinct_outputs,
+                     check_fill_cost, check_grid_cost, check_output, coordinate, distance,
                      finite_float, fmt_vec, int_range, open_unit_float, positive_float, positive_int, print_json,
                      require_file, robot_from_args, scene_from_args, seed_int)
 
@@ -19,7 +21,7 @@ def register(sub) -> None:
     p = sub.add_parser("train", help="fill the twin's transition table and plan a policy to a goal point")
     add_robot_args(p)
     add_scene_arg(p)
-    p.add_argument("--goal", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"), help="target TCP (m)")
+    p.add_argument("--goal", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"), help="target TCP (m)")
     _grid_args(p, per_joint=True)
     p.add_argument("--planner", choices=("value", "policy", "shortest"), default="shortest",
                    help="value iteration, policy iteration or exact shortest path (default: shortest)")
@@ -43,12 +45,12 @@ def register(sub) -> None:
                        "the safety layer and its gripper. Exit 0 only when the whole sequence completed.")
     add_robot_args(p)
     add_scene_arg(p)
-    p.add_argument("--pick", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
-    p.add_argument("--place", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("--pick", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("--place", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"))
     add_q_arg(p, "--home", what="the task's home joint state (start and end)", default_text="the robot's home pose")
-    p.add_argument("--held-radius", type=positive_float, default=None,
+    p.add_argument("--held-radius", type=distance, default=None,
                    help="held sphere radius (m) (default: the robot family's, 0.02 for rrr, 0.01 for rrp)")
-    p.add_argument("--approach", type=positive_float, default=0.04, metavar="M",
+    p.add_argument("--approach", type=distance, default=0.04, metavar="M",
                    help="height of the pre-grasp and pre-place points above the pick and place points (m, default "
                    "0.04; shortened when out of reach)")
     _grid_args(p)
@@ -79,7 +81,12 @@ def _uncertainty_args(p):
                        help="fill on a Dask LocalCluster of N processes (default with --samples: the cores, at "
                        "most one per fill; 1: in this process)")
     where.add_argument("--scheduler", metavar="ADDR",
-                       help="fill on an existing Dask cluster: its scheduler tcp://HOST:PORT, or a scheduler file")
+                       help="fill on an existing Dask cluster: its scheduler tcp://HOST:PORT or tls://HOST:PORT, or a "
+                       "scheduler file (it must be trusted like code: Dask ships pickles; see docs/planning.md)")
+    for flag, what in (("--tls-ca-file", "the CA certificate that signed the cluster's certificates"),
+                       ("--tls-cert", "this client's certificate"), ("--tls-key", "this client's private key")):
+        g.add_argument(flag, metavar="PEM", help=f"with a tls:// --scheduler: {what} (default: Dask's "
+                       "distributed.comm.tls configuration)")
 
 
 def _cluster(args, grid):
@@ -89,12 +96,19 @@ def _cluster(args, grid):
 
     from armtwin.rl.cluster import open_client
 
+    tls = (args.tls_ca_file, args.tls_cert, args.tls_key)
+    if any(t is not None for t in tls) and args.scheduler is None:
+        raise ArmtwinError("--tls-ca-file, --tls-cert and --tls-key go with a tls:// --scheduler")
     if args.scheduler is not None:
-        return open_client(scheduler=args.scheduler, quiet=True)
+        from armtwin.rl.cluster import tls_security
+
+        security = tls_security(*tls) if any(t is not None for t in tls) else None
+        return open_client(scheduler=args.scheduler, quiet=True, security=security)
     # default with --samples: the cores, but no more processes than fills (the nominal one and K)
     n = args.workers if args.workers is not None else (min(os.cpu_count() or 1, args.samples + 1) if args.samples else 1)
     if n > 1:       # each local worker holds one fill while this process holds the nominal table
-        check_grid_cost(grid.n_states, f"bins {' x '.join(map(str, grid.shape))} on {n} local workers", tables=n + 1)
+        check_fill_cost(args.ps, grid, args.obstacles, f"bins {' x '.join(map(str, grid.shape))} on {n} local workers",
+                        tables=n + 1)
     return open_client(workers=n, quiet=True) if n > 1 else contextlib.nullcontext(None)
 
 
@@ -105,7 +119,7 @@ def _grid_args(p, per_joint: bool = False):
                        "robot of many joints needs few, or a sub-chain: --tip)")
     else:
         p.add_argument("--bins", type=positive_int, default=DEFAULT_BINS, help=f"grid bins per joint (default {DEFAULT_BINS})")
-    p.add_argument("--tolerance", type=positive_float, default=None,
+    p.add_argument("--tolerance", type=distance, default=None,
                    help="goal radius (m) (default: the robot family's, 0.03 for rrr, 0.015 for rrp)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the table cache")
 
@@ -119,7 +133,9 @@ def _out_args(p):
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
-def _grid(ps, bins):
+def _grid(ps, bins, scene=None):
+    """The grid of ``--bins``, its fill's memory and time checked before any work (among the
+    obstacles of ``scene``)."""
     from armtwin.rl import Grid
 
     if isinstance(bins, list):
@@ -130,8 +146,11 @@ def _grid(ps, bins):
     if np.min(bins) < 2:
         raise ArmtwinError(f"bins must be >= 2 per joint; got {bins}")
     n = int(np.prod(bins)) if isinstance(bins, tuple) else int(bins) ** ps.nq
-    check_grid_cost(n, f"--bins {' '.join(map(str, np.atleast_1d(bins)))}")   # before any work: refuse what cannot fit
-    return Grid.for_robot(ps, bins)
+    what = f"--bins {' '.join(map(str, np.atleast_1d(bins)))}"
+    check_grid_cost(n, what)   # before any work: refuse what cannot fit
+    grid = Grid.for_robot(ps, bins)
+    check_fill_cost(ps, grid, 0 if scene is None else len(scene.obstacles), what)
+    return grid
 
 
 def cmd_train(args) -> int:
@@ -153,7 +172,8 @@ def cmd_train(args) -> int:
     if args.samples and ps.uncertainty is None:
         raise ArmtwinError(f"--samples: {ps.name} has no [uncertainty]; expected the lengths' standard errors "
                            "(identify --write-params writes them; --set uncertainty.std.l2=0.002 sets one by hand)")
-    grid = _grid(ps, args.bins)
+    grid = _grid(ps, args.bins, scene)
+    args.ps, args.obstacles = ps, len(scene.obstacles)        # for the local workers' check
     tolerance = ps.task_tolerance if args.tolerance is None else args.tolerance
     t0 = time.perf_counter()
     with Twin(ps.with_uncertainty(None), scene) as twin:    # the table does not depend on the uncertainty
@@ -165,7 +185,7 @@ def cmd_train(args) -> int:
             if client is not None and workers == 0:
                 import sys
 
-                sys.stderr.write(f"armtwin: warning: the Dask scheduler {args.scheduler} has no workers yet; "
+                sys.stderr.write(f"armtwin: warning: the Dask scheduler {shown(args.scheduler)} has no workers yet; "
                                  "the fills wait for them (start some with: dask worker ADDRESS)\n")
             table, probs = fill_tables(twin, grid, args.samples or 0, uncertainty=ps.uncertainty,
                                        seed=args.seed or 0, client=client, chunks=slab_count(grid, workers) if client else 1,
@@ -203,7 +223,7 @@ def cmd_train(args) -> int:
     if args.json:
         print_json(summary)
     else:
-        print(f"{ps.name} in scene {scene.name}: {grid.n_states} states ({'x'.join(map(str, grid.shape))}), "
+        print(f"{shown(ps.name)} in scene {shown(scene.name)}: {grid.n_states} states ({'x'.join(map(str, grid.shape))}), "
               f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region "
               f"(within {1000 * tolerance:g} mm)")
         refused = summary["moves_refused"]
@@ -217,10 +237,10 @@ def cmd_train(args) -> int:
             print(f"{probs.samples} sampled twins (seed {probs.seed}): {summary['uncertain_states']} states collide in "
                   f"some of them; the plan treats {summary['avoided_states']} more states (probability > {robust:g}) "
                   "and their moves as collisions")
-        where = "" if client is None else (f" on {workers} Dask workers" + (f" ({args.scheduler})" if args.scheduler else ""))
+        where = "" if client is None else (f" on {workers} Dask workers" + (f" ({shown(args.scheduler)})" if args.scheduler else ""))
         print(f"table {summary['table_seconds']:.3f} s{where}, {res.planner} planner {summary['plan_seconds']:.3f} s "
               f"({res.iterations} iterations); goal reachable from {summary['reachable_states']} states")
-        print(f"wrote {args.output}")
+        print(f"wrote {shown(args.output)}")
     return 0
 
 
@@ -256,7 +276,8 @@ def _render(args, twin, path_q, points=(), held=None, held_radius=None):
         from armtwin.io import check_output_path
         from armtwin.workflows.animation import save_path_animation
 
-        check_output_path(args.render, force=True, what="animation")
+        # checked again before the long work's result is written: --force, else it must still be new
+        check_output_path(args.render, force=bool(args.force), what="animation")
         save_path_animation(twin, path_q, args.render, points, held, held_radius)
 
 
@@ -294,7 +315,7 @@ def cmd_run(args) -> int:
         state = "reached the goal" if result["reached"] else ("collided" if result["collided"] else "did not reach the goal")
         print(f"{result['steps']} steps, {state}; final TCP {fmt_vec(tcp)} m, {dist:.4f} m from the goal {fmt_vec(pf.goal)}")
         if args.render:
-            print(f"wrote {args.render}")
+            print(f"wrote {shown(args.render)}")
     return 0 if result["reached"] else 1
 
 
@@ -302,11 +323,12 @@ GOAL_RGBA, PICK_RGBA, PLACE_RGBA = (0.1, 0.8, 0.2, 1.0), (0.95, 0.6, 0.1, 1.0), 
 
 
 def cmd_pick_place(args) -> int:
-    from armtwin.io import check_output_path
     from armtwin.rl.pickplace import plan_pick_place, task_stops
     from armtwin.twin import Twin
 
+    check_distinct_outputs(("-o", args.output), ("--render", args.render))
     check_output(args, args.render, what="animation")
+    check_output(args, args.output, what="task file")
     if args.backend is not None:
         from .hil import check_stream_outputs
 
@@ -317,9 +339,7 @@ def cmd_pick_place(args) -> int:
         raise ArmtwinError("--log and --foxglove record the arm's motion; expected them with --backend")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
-    grid = _grid(ps, args.bins)
-    if args.output:
-        check_output_path(args.output, force=getattr(args, "force", False), what="task file")
+    grid = _grid(ps, args.bins, scene)
     backend = None
     if args.backend is not None:
         from .hil import backend_from_args, check_arm
@@ -372,7 +392,7 @@ def cmd_pick_place(args) -> int:
                   + ", ".join(f"{e['action']} at {e['t']:.2f} s" for e in result["gripper"])
                   + f"; {result['seconds']:.2f} s" + ("" if result["ok"] else "; the gripper closed on nothing"))
         if args.render:
-            print(f"wrote {args.render}")
+            print(f"wrote {shown(args.render)}")
         if args.output:
-            print(f"wrote {args.output}")
+            print(f"wrote {shown(args.output)}")
     return 0 if result["ok"] else 1

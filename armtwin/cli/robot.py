@@ -8,6 +8,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
+from armtwin.text import shown
 
 from .common import (
     add_command,
@@ -76,7 +77,7 @@ def cmd_urdf(args) -> int:
     text = ps.urdf()
     if args.output:
         atomic_write(args.output, text)
-        print(f"wrote {args.output} ({ps.name}, {len(text)} bytes)", file=sys.stderr)
+        print(f"wrote {shown(args.output)} ({shown(ps.name)}, {len(text)} bytes)", file=sys.stderr)
         if args.json:
             import xml.etree.ElementTree as ET
 
@@ -117,7 +118,7 @@ def cmd_fk(args) -> int:
         print_json(json_report("fk", ps, q=q, tcp_model_m=model, **extra, tcp_twin_m=bullet,
                                max_abs_difference_m=diff))
         return 0
-    print(f"{describe(ps)} at q = " + ", ".join(f"{n} {v:g} {u}" for n, v, u in zip(ps.joint_names, q, ps.units)))
+    print(f"{describe(ps)} at q = " + ", ".join(f"{shown(n)} {v:g} {u}" for n, v, u in zip(ps.joint_names, q, ps.units)))
     print(f"{'':10s}{'x [m]':>12s}{'y [m]':>12s}{'z [m]':>12s}")
     for label, v in rows:
         print(f"{label:10s}" + "".join(f"{c:12.6f}" for c in v))
@@ -128,9 +129,9 @@ def cmd_fk(args) -> int:
 def describe(ps) -> str:
     """``name (family rrr)`` or ``name (URDF, 7 joints: base -> tip)``."""
     if ps.kind == "family":
-        return f"{ps.name} ({ps.family.name})"
+        return f"{shown(ps.name)} ({ps.family.name})"
     m = ps.model()
-    return f"{ps.name} (URDF, {ps.nq} joints: {m.base} -> {m.tip})"
+    return f"{shown(ps.name)} (URDF, {ps.nq} joints: {shown(m.base)} -> {shown(m.tip)})"
 
 
 #: the most joint states ``fk ROBOT FILE`` reads (one twin query each)
@@ -218,7 +219,7 @@ def cmd_check(args) -> int:
                                touching_pairs=[list(p) for p in twin.touching_pairs],
                                checks=[{"name": r.name, "ok": bool(r.ok), "detail": r.detail} for r in results]))
         return 1 if failed else 0
-    print(f"{describe(ps)} in scene {scene.name}: {len(scene.obstacles)} obstacles"
+    print(f"{describe(ps)} in scene {shown(scene.name)}: {len(scene.obstacles)} obstacles"
           + (f" + ground at z = {scene.ground_z:g} m" if scene.ground_z is not None else ""))
     if twin.touching_pairs:
         from xml.sax.saxutils import quoteattr
@@ -227,7 +228,7 @@ def cmd_check(args) -> int:
         for a, b in twin.touching_pairs:
             print(f'    <disable_collisions link1={quoteattr(a)} link2={quoteattr(b)} reason="Always"/>')
     for r in results:
-        print(f"  [{'ok' if r.ok else 'FAIL'}] {r.name}: {r.detail}")
+        print(f"  [{'ok' if r.ok else 'FAIL'}] {shown(r.name)}: {shown(r.detail)}")
     print("check passed" if not failed else f"check FAILED ({len(failed)} of {len(results)})")
     return 1 if failed else 0
 
@@ -254,6 +255,6 @@ def cmd_render(args) -> int:
     if args.json:
         print_json(json_report("render", ps, output=args.output, width=w, height=h, scene=scene.name, q=q,
                                tcp_m=ps.tcp(q), collision=bool(hits), contacts=[list(map(str, c)) for c in hits]))
-    print(f"wrote {args.output} ({w}x{h}); TCP {fmt_vec(ps.tcp(q))} m; "
+    print(f"wrote {shown(args.output)} ({w}x{h}); TCP {fmt_vec(ps.tcp(q))} m; "
           + (f"in collision: {hits}" if hits else "collision-free"), file=sys.stderr)
     return 0

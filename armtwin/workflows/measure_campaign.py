@@ -20,15 +20,25 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 
+#: the largest poses file read (a million poses are about 30 MB)
+MAX_POSES_BYTES = 64 << 20
+
+
+def _line(line: str) -> str:
+    from armtwin.text import shown
+
+    return repr(shown(line if len(line) <= 80 else line[:60] + f"... ({len(line)} characters)"))
+
+
 def read_poses(path: str, robot) -> np.ndarray:
     """Joint states (N, nq) of ``robot`` from a CSV of joint values per line (a header naming
     the robot's joints or ``q1 .. qn``, and ``#`` comments, allowed)."""
-    from armtwin.io import MAX_CSV_BYTES, read_text_file
+    from armtwin.io import read_text_file
 
     names = tuple(robot.joint_names)
     n = len(names)
     want = ",".join(names)
-    text = read_text_file(path, "poses file", limit=MAX_CSV_BYTES)   # missing, a folder, a device: one line
+    text = read_text_file(path, "poses file", limit=MAX_POSES_BYTES)   # missing, a folder, a device: one line
     rows: list[list[float]] = []
     order: list[int] | None = None
     for k, line in enumerate(text.splitlines(), 1):
@@ -42,10 +52,10 @@ def read_poses(path: str, robot) -> np.ndarray:
             if not rows and order is None:                     # the header: the columns by name
                 order = _pose_columns(parts, names, f"{path}:{k}")
                 continue
-            raise ArmtwinError(f"{path}:{k}: expected {n} joint values ({want}); got {line[:200]!r}") from None
+            raise ArmtwinError(f"{path}:{k}: expected {n} joint values ({want}); got {_line(line)}") from None
         width = n if order is None else len(parts)
         if len(vals) != width or not np.all(np.isfinite(vals)):
-            raise ArmtwinError(f"{path}:{k}: expected {n} finite joint values ({want}); got {line[:200]!r}")
+            raise ArmtwinError(f"{path}:{k}: expected {n} finite joint values ({want}); got {_line(line)}")
         rows.append(vals if order is None else [vals[i] for i in order])
     if not rows:
         raise ArmtwinError(f"{path} holds no poses; expected lines of {n} joint values ({want})")
