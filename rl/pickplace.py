@@ -1,18 +1,23 @@
 """The paper's pick-and-place task, planned in the twin as a sequence of legs.
 
-1. **pre-grasp**: plan on the grid from home to the states near a point ``approach`` metres
-   above the pick point, then refine onto it with inverse kinematics on the robot's model (the
-   original system's "inaccuracy compensation": scipy least squares on ``ps.family.fk`` within
-   the joint limits, accepted only if the twin finds it collision-free);
-2. **approach**: straight down onto the pick point (IK along the line, every segment checked);
-3. **grip** (close the gripper: a held sphere at the TCP from now on), 4. **lift** back up;
-5. **pre-place**: plan with the held object's table to above the place point, refine;
-6. **lower** onto the place point, 7. **release** (open), 8. **retreat** up, 9. **home**.
+1. **pre-grasp**: plan on the grid from home to exactly the top of a free vertical approach
+   line ``approach`` metres above the pick point (shortened to a half or a quarter when no
+   branch has room for it) — every IK branch of the point is tried, each judged on its own
+   (:mod:`armtwin.rl.pick_approach`);
+2. **approach**: straight down onto the pick point along that branch's line (IK points at most
+   5 mm apart, every segment proven free in the twin);
+3. **grip** (close the gripper: a held sphere at the TCP from now on), 4. **lift** back up the
+   same line, proven free with the object held;
+5. **pre-place**: plan with the held object's table to the top of a free line above the place
+   point; 6. **lower** onto the place point, 7. **release** (open), 8. **retreat** up, 9. **home**.
 
-An approach that the IK or the twin refuses is an error naming the point, never a silent
-"close enough". :func:`plan_pick_place` returns the :class:`TaskPlan` (its legs drive a real
-arm in :mod:`armtwin.workflows.pick_place`); :func:`pick_and_place` runs it in the twin and
-reports every stop.
+The grasp and the release are IK solutions at the points (TCP error within 0.5 mm), not grid
+states near them. A point no branch approaches freely is an error naming the point and the free
+room above it, never a silent "close enough". :func:`plan_pick_place` returns the
+:class:`TaskPlan` (its legs drive a real arm in :mod:`armtwin.workflows.pick_place`);
+:func:`pick_and_place` runs it in the twin and reports every stop. :func:`refine_ik` is the
+original system's "inaccuracy compensation" (scipy least squares on the family's model), kept
+for callers that refine a grid state onto a target.
 """
 
 from __future__ import annotations
@@ -22,11 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armtwin.errors import ArmtwinError
-from armtwin.values import fmt_vec, vec3
+from armtwin.values import vec3
 
 from .grid import Grid
-from .paths import path_to_pose, plan_path
-from .transitions import goal_states
 
 DEFAULT_BINS = 24
 #: m: how far above the pick and place points the approach starts (shortened when out of reach)
@@ -152,50 +155,19 @@ class TaskPlan:
         return out
 
 
-def _line(twin, q_start, p_from, p_to, what: str) -> np.ndarray:
-    """IK joint states (N, 3) moving the TCP straight from ``p_from`` (at ``q_start``) to ``p_to``,
-    every segment checked in the twin; the error names ``what`` when the IK or the twin refuses."""
-    ps = twin.params
-    n = max(1, int(np.ceil(np.linalg.norm(p_to - p_from) / LINE_STEP_M)))
-    seg = segment_checker(twin)
-    out, q = [np.asarray(q_start, float)], np.asarray(q_start, float)
-    for k in range(1, n + 1):
-        p = p_from + (p_to - p_from) * k / n
-        q_new = _ik(ps, q, p)
-        err = float(np.linalg.norm(ps.family.fk(q_new, ps.p) - p))
-        if err > 1e-4:
-            raise ArmtwinError(f"the {what} is refused: the arm cannot follow the straight line through "
-                               f"{fmt_vec(p)} m (IK misses it by {1000 * err:.1f} mm)")
-        if seg(q, q_new):
-            pairs = twin.contacts(q_new) or [("arm", "obstacle")]
-            raise ArmtwinError(f"the {what} is refused: the straight line through {fmt_vec(p)} m collides in the "
-                               f"twin ({', '.join('-'.join(p) for p in pairs)})")
-        out.append(q_new)
-        q = q_new
-    return np.asarray(out)
-
-
-def _above(twin, point, approach, what) -> tuple[np.ndarray, float]:
-    """The point ``approach`` metres above ``point`` (shortened, down to a quarter, while out of
-    reach or colliding) and the height used."""
-    from .targets import REACH_TOL_M, ik_solutions
-
-    ps = twin.params
-    for h in (approach, approach / 2, approach / 4):
-        p = point + np.array([0.0, 0.0, h])
-        q, err = ik_solutions(ps, p, n_starts=8)
-        if err[0] <= REACH_TOL_M and any(not twin.in_collision(qi) for qi in q[err <= REACH_TOL_M]):
-            return p, h
-    raise ArmtwinError(f"no approach point up to {1000 * approach:.0f} mm above the {what} {fmt_vec(point)} m is "
-                       "reachable without a collision; expected room above it (try --approach)")
-
-
 def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int, int] | Grid" = DEFAULT_BINS,
                     tolerance=None, held_radius=None, approach=APPROACH_M, cache_dir=None, planner="shortest",
-                    max_steps=10_000) -> TaskPlan:
+                    max_steps=10_000, legs=None) -> TaskPlan:
     """Plan the task on ``twin`` (see the module docstring); raises ArmtwinError naming the point
     or leg that cannot be done. ``tolerance`` and ``held_radius`` (m) default to the robot
-    family's task defaults (``Family.task_tolerance``, ``Family.task_held_radius``)."""
+    family's task defaults (``Family.task_tolerance``, ``Family.task_held_radius``).
+
+    Every IK branch's vertical approach onto each point is tried
+    (:func:`armtwin.rl.pick_approach.approach_options`), and the legs between them are planned to
+    the exact top of each line: ``legs`` (a :class:`~armtwin.rl.pick_approach.LegPlanner`;
+    default the twin's tables of ``bins``), the first combination of a pick and a place line whose
+    three legs (home to the pick, the carry, back home) all plan wins."""
+    from .pick_approach import HeldSegments, TableLegs, approach_options
     from .table import build_table
     from .targets import check_task_points
 
@@ -210,47 +182,71 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
     if twin.in_collision(home):
         raise ArmtwinError(f"home {np.round(home, 4).tolist()} collides; expected a free joint state")
     check_task_points(twin, pick, place, held_radius)
-    grid = bins if isinstance(bins, Grid) else Grid.for_robot(ps, bins)
-    free_table = build_table(twin, grid, cache_dir=cache_dir)
-    twin.set_held(held_radius)
-    held_table = build_table(twin, grid, cache_dir=cache_dir)
-    twin.set_held(None)
-    legs: list[Leg] = []
-    q = home
-    heights = []
-    for what, point, table, holding in (("pick point", pick, free_table, False), ("place point", place, held_table, True)):
-        twin.set_held(held_radius if holding else None)
-        pre, h = _above(twin, point, approach, what)
-        heights.append(h)
-        seg = segment_checker(twin)
-        path = plan_path(table, goal_states(table, pre, tolerance), q, planner=planner, segment_collides=seg,
-                         max_steps=max_steps)
-        path_q = np.vstack([q, grid.q(path)])
-        q_pre, refined = refine_ik(twin, path_q[-1], pre, max_move=REFINE_STEPS * grid.step_size)
-        if refined:
-            path_q = np.vstack([path_q, q_pre])
-        stage = "pre-grasp" if not holding else "pre-place"
-        legs.append(Leg(stage, path_q, held=holding, target=pre, refined=refined))
-        down = _line(twin, q_pre, twin.tcp(q_pre), point, f"approach to the {what} {fmt_vec(point)} m")
-        legs.append(Leg("approach" if not holding else "lower", down, held=holding, target=point))
-        legs.append(Leg("grip" if not holding else "release", np.zeros((0, 3)), action="close" if not holding else "open",
-                        held=holding, target=point))
-        twin.set_held(None if holding else held_radius)
-        up = down[::-1]
-        seg_up = segment_checker(twin)
-        if any(seg_up(a, b) for a, b in zip(up, up[1:])):
-            raise ArmtwinError(f"the {'lift from' if not holding else 'retreat from'} the {what} {fmt_vec(point)} m "
-                               "collides in the twin; expected room above it")
-        legs.append(Leg("lift" if not holding else "retreat", up, held=not holding, target=twin.tcp(up[-1])))
-        q = up[-1]
-    twin.set_held(None)
-    if free_table.collides[int(grid.nearest(home))]:
-        raise ArmtwinError("the grid state nearest home collides; expected a free home (try more bins)")
-    back = path_to_pose(free_table, q, home, planner=planner, segment_collides=segment_checker(twin),
-                        max_steps=max_steps)
-    legs.append(Leg("home", back, target=ps.tcp(home)))
-    return TaskPlan(legs, pick, place, np.asarray(home, float), float(held_radius), (heights[0], heights[1]),
+    segments = HeldSegments(twin, held_radius)
+    try:
+        picks = approach_options(twin, segments, pick, approach, down_held=False, up_held=True, what="pick point")
+        places = approach_options(twin, segments, place, approach, down_held=True, up_held=False, what="place point")
+        if legs is None:
+            grid = bins if isinstance(bins, Grid) else Grid.for_robot(ps, bins)
+            twin.set_held(None)
+            free_table = build_table(twin, grid, cache_dir=cache_dir)
+            twin.set_held(held_radius)
+            held_table = build_table(twin, grid, cache_dir=cache_dir)
+            legs = TableLegs(segments, free_table, held_table, planner=planner, max_steps=max_steps)
+        chosen = _choose_lines(legs, home, picks, places)
+    finally:
+        twin.set_held(None)
+    (pick_line, to_pick), (place_line, carry, back) = chosen
+    out: list[Leg] = []
+    for line, path, holding in ((pick_line, to_pick, False), (place_line, carry, True)):
+        point = place if holding else pick
+        out.append(Leg("pre-place" if holding else "pre-grasp", path, held=holding, target=ps.tcp(line.top)))
+        out.append(Leg("lower" if holding else "approach", line.q, held=holding, target=point))
+        out.append(Leg("release" if holding else "grip", np.zeros((0, len(home))), action="open" if holding else "close",
+                       held=holding, target=point))
+        out.append(Leg("retreat" if holding else "lift", line.q[::-1].copy(), held=not holding, target=ps.tcp(line.top)))
+    out.append(Leg("home", back, target=ps.tcp(home)))
+    return TaskPlan(out, pick, place, np.asarray(home, float), float(held_radius), (pick_line.height, place_line.height),
                     tolerance)
+
+
+def _choose_lines(legs, home, picks, places):
+    """The first pick line whose leg from home plans and, with it, the first place line whose carry
+    from the pick line's top and whose way back home both plan (place lines nearest the pick
+    line's top first): ``((pick line, home -> its top), (place line, carry, back home))``. The
+    first planning error when no combination plans."""
+    first: ArmtwinError | None = None
+    failed: dict[tuple, ArmtwinError] = {}
+
+    def leg(q_from, q_to, held, what):
+        key = (tuple(q_from), tuple(q_to), held)
+        if key in failed:
+            raise failed[key]
+        try:
+            return legs.to_pose(q_from, q_to, held)
+        except ArmtwinError as exc:
+            failed[key] = ArmtwinError(f"{what}: {exc}")
+            raise failed[key] from None
+
+    backs: dict[int, np.ndarray] = {}
+    for pl in picks:
+        try:
+            to_pick = leg(home, pl.top, False, "the way to the pick point's approach")
+        except ArmtwinError as exc:
+            first = first or exc
+            continue
+        for k in sorted(range(len(places)), key=lambda i: float(np.abs(places[i].top - pl.top).sum())):
+            pp = places[k]
+            try:
+                carry = leg(pl.top, pp.top, True, "the carry to the place point's approach")
+                if k not in backs:
+                    backs[k] = leg(pp.top, home, False, "the way home from the place point")
+            except ArmtwinError as exc:
+                first = first or exc
+                continue
+            return (pl, to_pick), (pp, carry, backs[k])
+    assert first is not None
+    raise first
 
 
 def pick_and_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int, int] | Grid" = DEFAULT_BINS,

@@ -18,6 +18,10 @@ Format ``armtwin-policy-2`` (compressed npz; every entry is validated on load):
   (S, 6), float32 in 0..1 (:mod:`armtwin.rl.uncertainty`), and in ``meta`` the ``samples``, their
   ``seed`` and the ``robust`` threshold the plan treated as failure above. The table stays the
   nominal twin's; the robust plan's outcomes are stored.
+- the exact final approach (:mod:`armtwin.rl.approach`): ``approach_q`` (K, n), the goal's
+  free IK branches, and ``approach_branch`` (one per goal state), the branch each goal state
+  joins on a proven-free straight segment; the branches' TCPs must lie within the IK tolerance
+  of ``goal`` (checked on load with the stored robot's model). Files without them end on the grid.
 
 Files of the older format ``armtwin-policy-1`` are refused with a message to retrain.
 """
@@ -46,7 +50,7 @@ FORMAT = "armtwin-policy-2"
 OLD_FORMATS = ("armtwin-policy-1",)
 _REQUIRED = {"meta", "ps_toml", "scene", "lower", "upper", "bins", "goal", "collides", "goal_states", "policy"}
 _OPTIONAL = {"motion_up", "motion_collides", "next_state", "tcp", "outcome", "value", "value_levels", "value_code",
-             "collision_probability", "motion_collision_probability"}
+             "collision_probability", "motion_collision_probability", "approach_q", "approach_branch"}
 _PROBABILITIES = ("collision_probability", "motion_collision_probability")
 
 
@@ -61,7 +65,8 @@ class PolicyFile:
                  goal: np.ndarray, tolerance: float, planner: str, gamma: float, rewards: tuple,
                  table: Table, goal_mask: np.ndarray, policy: np.ndarray, value: np.ndarray,
                  outcome: np.ndarray | None = None, collision_probability: np.ndarray | None = None,
-                 motion_collision_probability: np.ndarray | None = None, uncertainty: dict | None = None):
+                 motion_collision_probability: np.ndarray | None = None, uncertainty: dict | None = None,
+                 approach=None):
         self.grid, self.ps_toml, self.urdf_hash = grid, ps_toml, urdf_hash
         self.scene_data, self.scene_hash = scene_data, scene_hash
         self.goal, self.tolerance, self.planner, self.gamma, self.rewards = goal, tolerance, planner, gamma, rewards
@@ -69,6 +74,9 @@ class PolicyFile:
         self._outcome = outcome
         self.collision_probability, self.motion_collision_probability = collision_probability, motion_collision_probability
         self.uncertainty = uncertainty
+        #: the exact final approach (:class:`armtwin.rl.approach.Approach`: the IK branch each goal
+        #: state joins); None in files trained without it, whose plans end on the grid
+        self.approach = approach
 
     @cached_property
     def ps(self):
@@ -171,11 +179,12 @@ def _value_arrays(value) -> dict:
 
 
 def save_policy(path, *, ps, scene, table, goal, tolerance, outcome, result, gamma, rewards, goal_mask=None,
-                probabilities=None, robust: float | None = None) -> None:
+                probabilities=None, robust: float | None = None, approach=None) -> None:
     """Write a policy file atomically (``table``: a Table; ``result``: a PlanResult; ``outcome``
     the planner's outcomes; ``goal_mask`` the goal region, else the states its successes enter;
     ``probabilities``: a :class:`~armtwin.rl.uncertainty.CollisionProbabilities` and the
-    ``robust`` threshold the plan used)."""
+    ``robust`` threshold the plan used; ``approach``: the exact final approach,
+    :class:`~armtwin.rl.approach.Approach`, whose goal region is ``goal_mask``)."""
     g = table.grid
     S = g.n_states
     outcome = np.asarray(outcome, dtype=np.int8)
@@ -199,6 +208,10 @@ def save_policy(path, *, ps, scene, table, goal, tolerance, outcome, result, gam
         arrays["tcp"] = table.tcp
     if not np.array_equal(outcomes(table, goal_mask), outcome):
         arrays["outcome"] = outcome
+    if approach is not None:
+        if not np.array_equal(approach.mask, goal_mask):
+            raise ArmtwinError("the exact approach's goal region differs from the policy's goal states")
+        arrays.update(approach.arrays())
     if probabilities is not None:
         arrays["collision_probability"] = np.asarray(probabilities.state, dtype=np.float32)
         arrays["motion_collision_probability"] = np.asarray(probabilities.motion, dtype=np.float32)
@@ -335,11 +348,18 @@ def _parse(path, data: dict, ps):
             raise ValueError(f"outcome holds codes other than {SUCCESS}, {FAILURE}, {NEUTRAL} (success, failure, neutral)")
     if outcome is not None or probabilities:
         outcome = _checked_outcome(table, goal_mask, outcome, probabilities)
+    approach = None
+    if ("approach_q" in data) != ("approach_branch" in data):
+        raise ValueError("the exact approach comes as approach_q with approach_branch; got only one of them")
+    if "approach_q" in data:
+        from .approach import approach_from_arrays
+
+        approach = approach_from_arrays(grid, goal_mask, goal, data["approach_q"], data["approach_branch"], file_ps.tcp)
     return PolicyFile(grid=grid, ps_toml=_text(data, "ps_toml"), urdf_hash=urdf_hash, scene_data=scene,
                       scene_hash=scene_hash, goal=goal, tolerance=_number(meta, "tolerance", 0.0, open_=True),
                       planner=planner, gamma=_number(meta, "gamma", 0.0, 1.0, open_=True), rewards=rewards,
                       table=table, goal_mask=goal_mask, policy=policy.astype(np.int8), value=value, outcome=outcome,
-                      **probabilities)
+                      approach=approach, **probabilities)
 
 
 def _checked_outcome(table: Table, goal_mask: np.ndarray, stored, probabilities: dict) -> np.ndarray:

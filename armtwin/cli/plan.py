@@ -133,7 +133,8 @@ def _grid(ps, bins):
 
 
 def cmd_train(args) -> int:
-    from armtwin.rl import goal_states, outcomes, plan, save_policy
+    from armtwin.rl import outcomes, plan, save_policy
+    from armtwin.rl.approach import max_tcp_error
     from armtwin.rl.fill_tasks import slab_count
     from armtwin.rl.uncertainty import MAX_SAMPLES, fill_tables, robust_table
     from armtwin.twin import Twin
@@ -155,9 +156,10 @@ def cmd_train(args) -> int:
     tolerance = ps.family.task_tolerance if args.tolerance is None else args.tolerance
     t0 = time.perf_counter()
     with Twin(ps.with_uncertainty(None), scene) as twin:    # the table does not depend on the uncertainty
+        from armtwin.rl.approach import exact_region
         from armtwin.rl.targets import check_target
 
-        check_target(twin, args.goal, "goal")
+        reach_q = check_target(twin, args.goal, "goal")
         with _cluster(args, grid) as client:
             workers = 0 if client is None else len(client.scheduler_info()["workers"])
             if client is not None and workers == 0:
@@ -168,28 +170,34 @@ def cmd_train(args) -> int:
             table, probs = fill_tables(twin, grid, args.samples or 0, uncertainty=ps.uncertainty,
                                        seed=args.seed or 0, client=client, chunks=slab_count(grid, workers) if client else 1,
                                        cache_dir=False if args.no_cache else None)
-    t1 = time.perf_counter()
-    robust = args.robust or 0.0
-    planned = table if probs is None else robust_table(table, probs, robust)
-    try:
-        mask = goal_states(planned, args.goal, tolerance)
-    except ArmtwinError:
-        if probs is None:
-            raise
-        n_goal = int(goal_states(table, args.goal, tolerance).sum())    # the nominal error, if that fails too
-        raise ArmtwinError(f"--robust {robust:g}: all {n_goal} free grid states within --tolerance of the goal collide "
-                           f"in more than {robust:g} of the {probs.samples} sampled twins; expected a larger --robust or "
-                           "--tolerance, or smaller standard errors (identify the arm)") from None
-    out = outcomes(planned, mask)
-    rewards = (1.0, -1.0, 0.0)
-    res = plan(args.planner, planned.next_state, out, rewards=rewards, gamma=args.gamma)
+        t1 = time.perf_counter()
+        robust = args.robust or 0.0
+        planned = table if probs is None else robust_table(table, probs, robust)
+        # the exact final approach: the grid states that join a free IK branch of the goal on a
+        # proven-free straight segment are the goal region; every plan ends on the branch
+        try:
+            approach = exact_region(twin, grid, planned.collides, args.goal, extra=reach_q)
+        except ArmtwinError:
+            if probs is None:
+                raise
+            n_goal = exact_region(twin, grid, table.collides, args.goal, extra=reach_q).n_states  # nominal error first
+            raise ArmtwinError(f"--robust {robust:g}: all {n_goal} grid states that join the goal's IK branches "
+                               f"collide in more than {robust:g} of the {probs.samples} sampled twins; expected a larger "
+                               "--robust, or smaller standard errors (identify the arm)") from None
+        mask = approach.mask
+        out = outcomes(planned, mask)
+        rewards = (1.0, -1.0, 0.0)
+        res = plan(args.planner, planned.next_state, out, rewards=rewards, gamma=args.gamma)
+        home_reaches = _home_reaches(twin, planned, res, mask)
     t2 = time.perf_counter()
     save_policy(args.output, ps=ps, scene=scene, table=table, goal=args.goal, tolerance=tolerance,
                 outcome=out, result=res, gamma=args.gamma, rewards=rewards, goal_mask=mask, probabilities=probs,
-                robust=robust if probs is not None else None)
+                robust=robust if probs is not None else None, approach=approach)
     summary = {"output": args.output, "robot": ps.name, "scene": scene.name, "states": grid.n_states,
                "colliding_states": int(table.collides.sum()), "tolerance": tolerance, "goal_states": int(mask.sum()),
-               "reachable_states": int((res.value > 0).sum()), "planner": res.planner,
+               "reachable_states": int((res.value > 0).sum()), "planner": res.planner, "mode": "table",
+               "exact": True, "ik_branches": approach.goal.found, "free_branches": len(approach.goal),
+               "goal_tcp_error_m": max_tcp_error(approach), "home_reaches_goal": home_reaches,
                "iterations": res.iterations, "table_seconds": round(t1 - t0, 3), "plan_seconds": round(t2 - t1, 3)}
     if client is not None or args.samples:
         summary.update(workers=workers, scheduler=args.scheduler, slabs=int(table.meta.get("slabs", 1)))
@@ -201,17 +209,33 @@ def cmd_train(args) -> int:
         print_json(summary)
     else:
         print(f"{ps.name} in scene {scene.name}: {grid.n_states} states ({grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}), "
-              f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region "
-              f"(within {1000 * tolerance:g} mm)")
+              f"{summary['colliding_states']} colliding")
+        print(f"exact final approach: {summary['free_branches']} of the goal's {summary['ik_branches']} IK branches are "
+              f"free; {summary['goal_states']} grid states join one on a proven-free straight segment (the goal "
+              f"region); TCP error at the goal {1000 * summary['goal_tcp_error_m']:.2g} mm (IK tolerance 0.5 mm)")
         if probs is not None:
             print(f"{probs.samples} sampled twins (seed {probs.seed}): {summary['uncertain_states']} states collide in "
                   f"some of them; the plan treats {summary['avoided_states']} more states (probability > {robust:g}) "
                   "and their moves as collisions")
         where = "" if client is None else (f" on {workers} Dask workers" + (f" ({args.scheduler})" if args.scheduler else ""))
         print(f"table {summary['table_seconds']:.3f} s{where}, {res.planner} planner {summary['plan_seconds']:.3f} s "
-              f"({res.iterations} iterations); goal reachable from {summary['reachable_states']} states")
+              f"({res.iterations} iterations); goal reachable from {summary['reachable_states']} states"
+              + ("" if home_reaches else "; not from the home pose"))
         print(f"wrote {args.output}")
     return 0
+
+
+def _home_reaches(twin, table, res, goal_mask) -> bool:
+    """Whether the plan reaches the goal from the robot's home pose (joined on a proven-free segment)."""
+    from armtwin.rl import entry_state
+    from armtwin.rl.pickplace import segment_checker
+
+    reach = goal_mask | (res.value > 0)
+    try:
+        entry_state(table, twin.params.home, segment_checker(twin), reachable=reach)
+    except ArmtwinError:
+        return False
+    return True
 
 
 def _play(args, ps, scene, path_q, points, risk=None):
@@ -271,7 +295,8 @@ def cmd_run(args) -> int:
         _render(args, twin, run.path_q, points=[(pf.goal, GOAL_RGBA)])
     dist = float(np.linalg.norm(tcp - pf.goal))
     result = {"steps": run.steps, "final_q": run.path_q[-1], "final_tcp": tcp, "goal": pf.goal,
-              "distance": dist, "reached": bool(run.succeeded and dist <= pf.tolerance + 1e-9),
+              "distance": dist, "tcp_error_m": dist, "exact": run.exact_q is not None,
+              "reached": bool(run.succeeded and dist <= pf.tolerance + 1e-9),
               "collided": collided or run.failed, "path": run.path_q if args.json else None}
     from armtwin.workflows.risk import plan_risk
 
@@ -282,7 +307,9 @@ def cmd_run(args) -> int:
         print_json(result)
     else:
         state = "reached the goal" if result["reached"] else ("collided" if result["collided"] else "did not reach the goal")
-        print(f"{result['steps']} steps, {state}; final TCP {fmt_vec(tcp)} m, {dist:.4f} m from the goal {fmt_vec(pf.goal)}")
+        how = " (exact final approach: TCP error " + f"{1000 * dist:.2g} mm)" if run.exact_q is not None else ""
+        print(f"{result['steps']} steps, {state}{how}; final TCP {fmt_vec(tcp)} m, {dist:.4f} m from the goal "
+              f"{fmt_vec(pf.goal)}")
         if args.render:
             print(f"wrote {args.render}")
     return 0 if result["reached"] else 1

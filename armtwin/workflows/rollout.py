@@ -27,12 +27,14 @@ class Rollout:
     """A policy followed from ``start_q``: the grid ``states`` visited (the entry state first),
     ``path_q`` (``start_q`` then the joint states of ``states``), and the outcome of the last
     transition (``SUCCESS``, ``FAILURE`` or ``NEUTRAL`` when it stopped on a loop or the step
-    limit)."""
+    limit). ``exact_q``: the IK branch at the goal that a policy with an exact final approach
+    ends on (the last row of ``path_q``), None when the path ends on the grid."""
 
     start_q: np.ndarray
     states: np.ndarray
     path_q: np.ndarray
     last_outcome: int
+    exact_q: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -57,18 +59,30 @@ def rollout_from(pf, start_q, *, max_steps: int | None = None, segment_collides=
     ``start_q``: join the grid at the nearest free state within a few grid steps reachable on a
     proven-free straight segment from which the goal can be reached, if any
     (:func:`armtwin.rl.paths.entry_state`; ``segment_collides(q_a, q_b)`` from the twin), then
-    follow the policy until a success, a failure, a loop or ``max_steps``."""
+    follow the policy until a success, a failure, a loop or ``max_steps``. A policy with an exact
+    final approach (``pf.approach``) then ends on the IK branch its last state joins, the straight
+    segment proven again by ``segment_collides`` when given (not proven: the path ends on the grid)."""
     q0 = np.asarray(start_q, dtype=float)
     grid = pf.grid
     # join a neighbour from which the policy reaches the goal, if there is one
-    reach = np.asarray(pf.value) > 0
+    reach = (np.asarray(pf.value) > 0) | np.asarray(pf.goal_mask, dtype=bool)
     near = neighbour_states(grid, q0, ENTRY_RADIUS)
     near = near[~np.asarray(pf.collides, dtype=bool)[near]]
     s0 = entry_state(pf, q0, segment_collides, reachable=reach if reach[near].any() else None)
     steps = default_max_steps(grid) if max_steps is None else int(max_steps)
-    states = rollout(pf.policy, pf.next_state, pf.outcome, s0, steps)
+    approach = getattr(pf, "approach", None)
+    if approach is not None and approach.mask[s0]:      # on the goal region already: the exact segment next
+        states = np.array([s0], dtype=np.int64)
+    else:
+        states = rollout(pf.policy, pf.next_state, pf.outcome, s0, steps)
     last = int(pf.outcome[states[-2], pf.policy[states[-2]]]) if len(states) > 1 else NEUTRAL
-    return Rollout(q0, states, np.vstack([q0[None], grid.q(states)]), last)
+    path_q = np.vstack([q0[None], grid.q(states)])
+    end = int(states[-1])
+    if approach is not None and (last == SUCCESS or len(states) == 1) and approach.mask[end]:
+        q_exact = approach.q_exact(end)
+        if segment_collides is None or not segment_collides(path_q[-1], q_exact):
+            return Rollout(q0, states, np.vstack([path_q, q_exact]), SUCCESS, q_exact)
+    return Rollout(q0, states, path_q, last)
 
 
 def policy_paths(pf, *, seed: int = 0, n_starts: int = 8, max_steps: int | None = None, rng=None) -> list:
