@@ -37,6 +37,8 @@ CONVERGED_M = 1e-9
 #: joint: a tenth of it, in m)
 DISTINCT_RAD = 0.1
 _MAX_STEP = 0.5          # rad (or m): the largest change of one joint per iteration
+#: a seed whose damping has grown this large (its steps refused again and again) is stuck: done
+_STUCK_DAMPING = 1e3
 
 
 def _limits(model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -71,7 +73,7 @@ def solve_ik(model, targets, seeds, *, iterations: int = 100) -> tuple[np.ndarra
     lam = np.full(S, 1e-3)
     eye = np.eye(3)
     for _ in range(int(iterations)):
-        act = err > CONVERGED_M
+        act = (err > CONVERGED_M) & (lam < _STUCK_DAMPING)       # converged, or stuck (every step refused)
         if not act.any():
             break
         a = np.flatnonzero(act)
@@ -89,7 +91,7 @@ def solve_ik(model, targets, seeds, *, iterations: int = 100) -> tuple[np.ndarra
         better = en < err[a]
         take = a[better]
         Q[take], f[take], err[take] = Qn[better], fn[better], en[better]
-        lam[a] = np.where(better, np.maximum(lam[a] / 3.0, 1e-12), np.minimum(lam[a] * 5.0, 1e3))
+        lam[a] = np.where(better, np.maximum(lam[a] / 3.0, 1e-12), np.minimum(lam[a] * 5.0, _STUCK_DAMPING))
     return Q, err
 
 

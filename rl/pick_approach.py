@@ -114,9 +114,9 @@ def approach_options(twin, segments: HeldSegments, point, height: float, *, down
         raise ArmtwinError(f"no IK branch of {ps.name} can follow a vertical line up from {where} (out of reach, or "
                            f"no branch keeps the TCP on the line up to {1000 * height * HEIGHT_FRACTIONS[-1]:.0f} mm); "
                            "expected a point the arm reaches from above (try a smaller --approach)")
-    raise ArmtwinError(f"no IK branch has a free vertical approach onto {where}: the most free room above it along "
-                       f"any of the {followed} branches that follow the line is {1000 * room:.0f} mm, less than the "
-                       f"{1000 * height * HEIGHT_FRACTIONS[-1]:.0f} mm asked at the least (--approach "
+    raise ArmtwinError(f"no IK branch has a free vertical approach onto {where}: the free room above it is "
+                       f"{1000 * room:.0f} mm (along the best of the {followed} IK branches that follow the line), "
+                       f"less than the {1000 * height * HEIGHT_FRACTIONS[-1]:.0f} mm asked at the least (--approach "
                        f"{height:g} m, shortened down to a quarter); expected room above the point"
                        + (f" (try --approach {max(room, 0.001):.3f})" if room >= 0.001 else ""))
 

@@ -79,7 +79,7 @@ def test_a_wrong_true_arm_misses_the_object_and_exits_1(capsys):
 
 @pytest.mark.parametrize("argv, words", [
     (["hebi-rrr", "--pick", "0.2", "-0.22", "0.2", "--place", "0.15", "0.3", "0.15", "--approach", "0.12"],
-     ["approach point", "pick point"]),                                   # the ball sits right above
+     ["free vertical approach", "pick point", "free room above it is 25 mm"]),   # the ball sits right above
     (["makeblock-rrp", "--pick", "0.12", "0.09", "-0.08", "--place", "0.08", "0.12", "-0.07"],
      ["pick point", "inside obstacle 'block'"]),
     (["makeblock-rrp", "--pick", "0.17", "0.05", "-0.09", "--place", "0.08", "0.12", "-0.112"],

@@ -3,8 +3,9 @@
 Every workflow that drives an arm (the demo, a measurement campaign, pick-and-place) plans the
 same way: join the table at a free grid state next to the arm (:func:`armtwin.rl.paths.entry_state`),
 follow the planner into a goal region — the grid states that reach an exact joint state on a
-checked straight segment (:func:`armtwin.rl.paths.pose_goal`), or those near a TCP target — and
-finish on the exact joint state (for a target: the IK refinement on the twin's model). The
+checked straight segment (:func:`armtwin.rl.paths.pose_goal`), or for a TCP target those that
+reach one of its free IK branches so (:mod:`armtwin.rl.approach`) — and finish on the exact
+joint state. The
 joint path then runs on the arm through the safety layer (:func:`armtwin.bridge.execute_path`). A path planned elsewhere (a task file, a joint path)
 starts where the arm stands through :func:`path_from`.
 """
@@ -40,16 +41,27 @@ def path_to_pose(table, twin, q_from, q_goal, *, planner: str = "shortest", trai
 
 def path_to_target(table, twin, q_from, target, tolerance, *, planner: str = "shortest",
                    trail=None) -> tuple[np.ndarray, bool]:
-    """Joint path from ``q_from`` into the grid states within ``tolerance`` of TCP ``target``,
-    then onto the target by the IK refinement when it is collision-free: ``(path (N, 3), refined)``
-    (``trail`` as for :func:`path_to_pose`)."""
+    """Joint path from ``q_from`` onto TCP ``target``: ``(path (N, 3), exact)``. With the exact
+    final approach (:mod:`armtwin.rl.approach`) the path plans into the grid states that join a
+    free IK branch of the target on a proven-free segment and ends on that branch (``exact``
+    True: the TCP error is the IK's, within 0.5 mm). Where no branch joins the grid reachably
+    from ``q_from`` (a twin whose verdicts are provisional may find none), into the grid states
+    within ``tolerance`` of the target, then onto it by the IK refinement when that is
+    collision-free (``exact`` True only then). ``trail`` as for :func:`path_to_pose`."""
     from armtwin.rl import goal_states
+    from armtwin.rl.approach import exact_region
     from armtwin.rl.paths import plan_joint_path
     from armtwin.rl.pickplace import REFINE_STEPS, refine_ik, segment_checker
 
     ps = twin.params
     seg = segment_checker(twin)
     q_from = np.clip(np.asarray(q_from, dtype=float), ps.lower, ps.upper)
+    try:
+        approach = exact_region(twin, table.grid, table.collides, target, what="target")
+        path_q = plan_joint_path(table, approach.mask, q_from, planner=planner, segment_collides=seg, trail=trail)
+        return approach.finish(path_q, int(table.grid.nearest(path_q[-1]))), True
+    except ArmtwinError:
+        pass                                 # the tolerance region and the refinement, as before
     path_q = plan_joint_path(table, goal_states(table, target, tolerance), q_from, planner=planner,
                              segment_collides=seg, trail=trail)
     q_ik, refined = refine_ik(twin, path_q[-1], target, max_move=REFINE_STEPS * table.grid.step_size)

@@ -80,9 +80,11 @@ class TableEnv(gym.Env):
 
     # ------------------------------------------------------------------ construction
     def _configure(self, robot, scene, bins, *, observation, reward, rewards, gamma, distance, render_mode,
-                   width, height, solvable=False):
+                   width, height, solvable=False, exact=False):
         """Validate the common keywords, then build the twin and the grid (the only PyBullet part)."""
         self.solvable = _flag(solvable, "solvable")
+        self.exact = _flag(exact, "exact")
+        self._exact_q: np.ndarray | None = None
         if observation not in OBSERVATIONS:
             raise ArmtwinError(f"observation must be one of {', '.join(map(repr, OBSERVATIONS))}; got {observation!r}")
         if reward not in REWARD_MODES:
@@ -264,6 +266,7 @@ class TableEnv(gym.Env):
             candidates = np.flatnonzero(self._solvable_mask if solvable else self._start_mask)
             s = int(candidates[self.np_random.integers(candidates.size)])
         self._s = s
+        self._exact_q = None
         self._trail_epoch += 1
         self._trail = [self._tcp(s)] if self.render_mode else []
         return self.observe(s), self._info()
@@ -282,6 +285,9 @@ class TableEnv(gym.Env):
                 self._trail.append(tcp)
         info = self._info()
         info["is_success"] = bool(self._oc[s, a] == SUCCESS)
+        exact = self._exact_step(s, a, s2)
+        self._exact_q = exact.get("exact_q")
+        info.update(exact)
         return self.observe(s2), float(self._R[s, a]), terminated, False, info
 
     def _info(self) -> dict:
@@ -304,8 +310,8 @@ class TableEnv(gym.Env):
         if held is not None:
             self.twin.set_held(held)
         try:
-            return self.twin.render(self.grid.q(self._s % self.grid.n_states), width=self.width,
-                                    height=self.height, camera=self.camera)
+            q = self.grid.q(self._s % self.grid.n_states) if self._exact_q is None else self._exact_q
+            return self.twin.render(q, width=self.width, height=self.height, camera=self.camera)
         finally:
             if held is not None:
                 self.twin.set_held(None)
@@ -342,6 +348,10 @@ class TableEnv(gym.Env):
 
     def _held_radius_at(self, s) -> float | None:
         return None
+
+    def _exact_step(self, s: int, a: int, s2: int) -> dict:
+        """The exact final step's ``info`` entries of the transition ``s -a-> s2`` (:mod:`.exact`)."""
+        return {}
 
     def close(self):
         twin = getattr(self, "twin", None)

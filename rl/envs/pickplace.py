@@ -7,7 +7,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 from ..planners import FAILURE, NEUTRAL, SUCCESS
-from ..transitions import goal_states, outcomes
+from ..transitions import outcomes
 from .base import TableEnv, _positive, as_xyz, sparse_rewards
 from .defaults import DEFAULT_BINS, resolve
 
@@ -73,13 +73,20 @@ class PickPlaceEnv(TableEnv):
 
     ``info`` holds ``state``, ``q``, ``tcp``, ``phase`` and, after a step, ``is_success``.
 
+    ## Target regions and the exact final steps
+    As in ReachEnv: the pick and place regions take the approach states (the free states that
+    join a free IK branch of the point on a proven-free straight segment; at the place point with
+    the held sphere) where a tolerance region holds none a start can use; ``exact=True`` makes
+    them the approach states alone, and the step that picks and the step that places carry the
+    exact final step in ``info`` (``exact_q``, ``exact_tcp``, ``exact_error_m``).
+
     ## Arguments
     ```python
     gym.make("armtwin/PickPlace-v0", robot="hebi-rrr", scene="default", bins=16, pick=None,
              place=None, tolerance=None, held_radius=None, start=None, observation="index",
              reward="sparse", rewards=(1.0, -1.0, 0.0), pick_reward=0.0, gamma=0.99,
              shaping=None, distance="route", render_mode=None, width=160, height=120,
-             cache_dir=None, solvable=False)
+             cache_dir=None, solvable=False, exact=False)
     ```
     ``pick``, ``place``, ``tolerance`` and ``held_radius`` (m) default per robot family
     (``FAMILY_DEFAULTS``); targets that cannot be reached raise ArmtwinError at construction.
@@ -88,8 +95,9 @@ class PickPlaceEnv(TableEnv):
 
     ## Version History
     - v0: initial version. Added later without changing v0's defaults: ``observation``,
-      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height``, ``solvable``, reset options, per-family
-      defaults, ``info["state"]``/``info["is_success"]``, and the step limit on the registration.
+      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height``, ``solvable``, ``exact``, reset options,
+      per-family defaults, ``info["state"]``/``info["is_success"]``, the step limit on the registration, and the
+      approach states in the target regions where a tolerance region holds none a start can use.
     """
 
     _OPTION_KEYS = ("start", "pick", "place", "goal")
@@ -97,10 +105,10 @@ class PickPlaceEnv(TableEnv):
     def __init__(self, robot="hebi-rrr", scene="default", bins=DEFAULT_BINS, pick=None, place=None,
                  tolerance=None, held_radius=None, start=None, observation="index", reward="sparse",
                  rewards=(1.0, -1.0, 0.0), pick_reward=0.0, gamma=0.99, shaping=None, distance="route",
-                 render_mode=None, width=160, height=120, cache_dir=None, solvable=False):
+                 render_mode=None, width=160, height=120, cache_dir=None, solvable=False, exact=False):
         self._configure(robot, scene, bins, observation=observation, reward=reward, rewards=rewards,
                         gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height,
-                        solvable=solvable)
+                        solvable=solvable, exact=exact)
         try:
             from ..table import build_table
 
@@ -132,16 +140,33 @@ class PickPlaceEnv(TableEnv):
         check_task_points(self.twin, pick, place, self.held_radius)    # as pick-place checks them
         name = self.twin.params.name
         what = f"pick {np.round(pick, 4).tolist()} / place {np.round(place, 4).tolist()} for {name}"
+        from .exact import regions
+
+        where = (f"pick point {np.round(pick, 4).tolist()} for {name}",
+                 f"place point {np.round(place, 4).tolist()} for {name} (holding a {self.held_radius:g} m sphere)")
+        its = (regions(self.twin, self.table, pick, self.tolerance, self.exact, "pick point"),
+               regions(self.twin, self.table_held, place, self.tolerance, self.exact, "place point",
+                       held_radius=self.held_radius))
+        picked: list = [None, None]
+        for attempt in range(2):         # the tolerance regions, then with the approach states
+            for k in (0, 1):
+                try:
+                    picked[k] = next(its[k])
+                except StopIteration:
+                    pass
+                except ArmtwinError as exc:
+                    if picked[k] is None:
+                        raise ArmtwinError(f"{where[k]}: {exc}") from None
+            try:
+                self._install_points(pick, place, what, picked[0], picked[1])
+                return
+            except ArmtwinError:
+                if attempt == 1 or self.exact:
+                    raise
+
+    def _install_points(self, pick, place, what, pick_region, place_region) -> None:
+        (pick_mask, pick_approach), (place_mask, place_approach) = pick_region, place_region
         S = self.grid.n_states
-        try:
-            pick_mask = goal_states(self.table, pick, self.tolerance)
-        except ArmtwinError as exc:
-            raise ArmtwinError(f"pick point {np.round(pick, 4).tolist()} for {name}: {exc}") from None
-        try:
-            place_mask = goal_states(self.table_held, place, self.tolerance)
-        except ArmtwinError as exc:
-            raise ArmtwinError(f"place point {np.round(place, 4).tolist()} for {name} "
-                               f"(holding a {self.held_radius:g} m sphere): {exc}") from None
         out0 = outcomes(self.table, pick_mask)
         out1 = outcomes(self.table_held, place_mask)
         ns0 = self.table.next_state.astype(np.int64)
@@ -162,6 +187,17 @@ class PickPlaceEnv(TableEnv):
         self._install(ns, oc, base, np.vstack([tcp, tcp]), straight, starts, what)
         self.pick, self.place = pick, place
         self.pick_mask, self.place_mask, self._is_pick = pick_mask, place_mask, is_pick
+        self.approach = (pick_approach, place_approach)
+
+    def _exact_step(self, s: int, a: int, s2: int) -> dict:
+        from .exact import exact_info
+
+        S = self.grid.n_states
+        if s < S and self._is_pick[s, a]:
+            return exact_info(self.approach[0], s2 - S, self.twin.params.tcp)
+        if s >= S and self._oc[s, a] == SUCCESS:
+            return exact_info(self.approach[1], s2 - S, self.twin.params.tcp)
+        return {}
 
     def _apply_targets(self, options: dict) -> None:
         if options.get("goal") is not None and options.get("place") is not None:

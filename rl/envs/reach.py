@@ -6,7 +6,8 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-from ..transitions import goal_states, outcomes
+from ..planners import SUCCESS
+from ..transitions import outcomes
 from .base import TableEnv, _positive, as_xyz, sparse_rewards
 from .defaults import DEFAULT_BINS, resolve
 
@@ -99,12 +100,23 @@ class ReachEnv(TableEnv):
     ``info`` holds ``state`` (index into ``P``), ``q`` (joint values), ``tcp`` (m) and, after a
     step, ``is_success``.
 
+    ## Goal region and the exact final step
+    The goal region is the free states within ``tolerance`` of the goal. Where that holds no
+    state (a coarse grid: 10 bins for hebi-rrr's default goal), or none that a free start reaches,
+    it also takes the states that join a free IK branch of the goal on a straight segment the twin
+    proves free (:mod:`armtwin.rl.approach`), so the goal is accepted at any bins that can
+    represent a path to it. ``exact=True``: the region is those approach states alone, and a
+    success step ends *at* the goal: ``info["exact_q"]`` is the IK branch the entered state joins
+    on that segment, ``info["exact_tcp"]`` its TCP and ``info["exact_error_m"]`` the error (the
+    IK tolerance, at most 0.5 mm, not the grid's resolution); ``render()`` then draws the arm
+    there. ``env.unwrapped.approach`` is the approach (None while the tolerance region serves).
+
     ## Arguments
     ```python
     gym.make("armtwin/Reach-v0", robot="hebi-rrr", scene="default", bins=16, goal=None,
              tolerance=None, start=None, observation="index", reward="sparse",
              rewards=(1.0, -1.0, 0.0), gamma=0.99, shaping=None, distance="route",
-             render_mode=None, width=160, height=120, cache_dir=None, solvable=False)
+             render_mode=None, width=160, height=120, cache_dir=None, solvable=False, exact=False)
     ```
     - ``robot``: a built-in robot name (``hebi-rrr``, ``makeblock-rrp``), a robot TOML path or a
       ParameterSet. ``scene``: a scene name (``"default"``: the family's default scene,
@@ -118,22 +130,25 @@ class ReachEnv(TableEnv):
       from a fixed camera that keeps every reachable TCP in the picture.
     - ``cache_dir``: where transition tables are cached (None: the default cache, False: none).
     - ``solvable``: draw random starts only where the goal can be reached (see above).
+    - ``exact``: the goal region of the exact final approach, and the exact final step (see above).
 
     ## Version History
     - v0: initial version. Added later without changing v0's defaults: the ``observation``,
-      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height`` and ``solvable`` keywords, reset options,
-      per-family default goals, ``info["state"]``/``info["is_success"]``, and the step limit
-      moved from the class onto the registration.
+      ``reward``, ``gamma``, ``shaping``, ``distance``, ``width``, ``height``, ``solvable`` and ``exact`` keywords, reset options,
+      per-family default goals, ``info["state"]``/``info["is_success"]``, the step limit
+      moved from the class onto the registration, and the approach states in the goal region
+      where the tolerance region holds none a start reaches (such a goal raised before).
     """
 
     _OPTION_KEYS = ("start", "goal")
 
     def __init__(self, robot="hebi-rrr", scene="default", bins=DEFAULT_BINS, goal=None, tolerance=None,
                  start=None, observation="index", reward="sparse", rewards=(1.0, -1.0, 0.0), gamma=0.99,
-                 shaping=None, distance="route", render_mode=None, width=160, height=120, cache_dir=None, solvable=False):
+                 shaping=None, distance="route", render_mode=None, width=160, height=120, cache_dir=None, solvable=False,
+                 exact=False):
         self._configure(robot, scene, bins, observation=observation, reward=reward, rewards=rewards,
                         gamma=gamma, distance=distance, render_mode=render_mode, width=width, height=height,
-                        solvable=solvable)
+                        solvable=solvable, exact=exact)
         try:
             from ..table import build_table
 
@@ -151,19 +166,25 @@ class ReachEnv(TableEnv):
 
     def _set_goal(self, goal) -> None:
         from ..targets import check_target
+        from .exact import first_region, regions
 
         goal = as_xyz(goal, "goal")
         check_target(self.twin, goal, "goal")          # clear of the obstacles, reachable freely: as train's
         what = f"goal {np.round(goal, 4).tolist()} for {self.twin.params.name}"
-        try:
-            mask = goal_states(self.table, goal, self.tolerance)
-        except ArmtwinError as exc:
-            raise ArmtwinError(f"{what}: {exc}") from None
-        out = outcomes(self.table, mask)
         tcp = self.table.tcp.astype(np.float64)
-        self._install(self.table.next_state, out, sparse_rewards(out, self.rewards), tcp,
-                      np.linalg.norm(tcp - goal, axis=1), ~self.table.collides & ~mask, what)
-        self.goal, self.goal_mask, self.outcome = goal, mask, out
+
+        def install(mask):
+            out = outcomes(self.table, mask)
+            self._install(self.table.next_state, out, sparse_rewards(out, self.rewards), tcp,
+                          np.linalg.norm(tcp - goal, axis=1), ~self.table.collides & ~mask, what)
+            return out
+
+        try:
+            mask, approach = first_region(regions(self.twin, self.table, goal, self.tolerance, self.exact, "goal"),
+                                          install)
+        except ArmtwinError as exc:
+            raise ArmtwinError(exc if str(exc).startswith(what) else f"{what}: {exc}") from None
+        self.goal, self.goal_mask, self.outcome, self.approach = goal, mask, outcomes(self.table, mask), approach
 
     def _apply_targets(self, options: dict) -> None:
         if options.get("goal") is not None:
@@ -171,6 +192,11 @@ class ReachEnv(TableEnv):
 
     def _collides(self, s: int) -> bool:
         return bool(self.table.collides[s])
+
+    def _exact_step(self, s: int, a: int, s2: int) -> dict:
+        from .exact import exact_info
+
+        return exact_info(self.approach, s2, self.twin.params.tcp) if self._oc[s, a] == SUCCESS else {}
 
     def _tcp(self, s: int) -> np.ndarray:
         return self.table.tcp[s].astype(np.float64)
