@@ -196,3 +196,27 @@ def exact_region(twin, grid, collides, target, *, what: str = "goal", usable=Non
 
     goal = exact_goal(twin, target, what=what, extra=extra)
     return approach_states(grid, collides, goal, segment_checker(twin), usable=usable)
+
+
+def robust_approach(approach: Approach, grid, ps, scene, samples: int, seed: int, threshold: float, *,
+                    per_move: int = 8) -> Approach:
+    """``approach`` without the states whose straight segment onto their branch (``per_move``
+    samples along it, the branch included) collides in more than ``threshold`` of ``samples``
+    twins drawn from ``ps``'s length uncertainty (:func:`armtwin.rl.uncertainty.state_probabilities`,
+    seeded by ``seed`` as the sampled tables are). ArmtwinError when none is left."""
+    from .uncertainty import state_probabilities
+
+    states = np.flatnonzero(approach.mask)
+    t = np.linspace(0.0, 1.0, per_move + 1)[1:]
+    A = grid.q(states)                                                   # (G, n)
+    B = approach.goal.q[approach.branch[states]]
+    dense = (A[:, None, :] + t[None, :, None] * (B - A)[:, None, :]).reshape(-1, A.shape[1])
+    p = state_probabilities(ps, scene, dense, samples, seed).reshape(len(states), per_move).max(axis=1)
+    keep = p <= threshold + 1e-12
+    if not keep.any():
+        raise ArmtwinError(f"all {len(states)} exact final approaches collide in more than {threshold:g} of the "
+                           f"{samples} sampled twins")
+    mask = np.zeros_like(approach.mask)
+    mask[states[keep]] = True
+    branch = np.where(mask, approach.branch, -1).astype(np.int16)
+    return Approach(goal=approach.goal, mask=mask, branch=branch)

@@ -156,7 +156,7 @@ def cmd_train(args) -> int:
     tolerance = ps.family.task_tolerance if args.tolerance is None else args.tolerance
     t0 = time.perf_counter()
     with Twin(ps.with_uncertainty(None), scene) as twin:    # the table does not depend on the uncertainty
-        from armtwin.rl.approach import exact_region
+        from armtwin.rl.approach import exact_region, robust_approach
         from armtwin.rl.targets import check_target
 
         reach_q = check_target(twin, args.goal, "goal")
@@ -177,13 +177,16 @@ def cmd_train(args) -> int:
         # proven-free straight segment are the goal region; every plan ends on the branch
         try:
             approach = exact_region(twin, grid, planned.collides, args.goal, extra=reach_q)
+            if probs is not None:       # the exact segments too: free in the sampled twins
+                approach = robust_approach(approach, grid, ps, scene, probs.samples, probs.seed, robust)
         except ArmtwinError:
             if probs is None:
                 raise
             n_goal = exact_region(twin, grid, table.collides, args.goal, extra=reach_q).n_states  # nominal error first
-            raise ArmtwinError(f"--robust {robust:g}: all {n_goal} grid states that join the goal's IK branches "
-                               f"collide in more than {robust:g} of the {probs.samples} sampled twins; expected a larger "
-                               "--robust, or smaller standard errors (identify the arm)") from None
+            raise ArmtwinError(f"--robust {robust:g}: all {n_goal} grid states that join the goal's IK branches, or "
+                               f"their straight segments onto them, collide in more than {robust:g} of the "
+                               f"{probs.samples} sampled twins; expected a larger --robust, or smaller standard errors "
+                               "(identify the arm)") from None
         mask = approach.mask
         out = outcomes(planned, mask)
         rewards = (1.0, -1.0, 0.0)

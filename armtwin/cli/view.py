@@ -80,13 +80,16 @@ def policy_planner(path: str, ps, scene, max_steps: int = 500):
     elif scene.hash() != pol.scene_hash:
         raise ArmtwinError(f"policy {path} was trained in another scene than {scene.name!r}; expected the "
                            "scene it was trained in (leave out --scene to use it)")
-    grid = pol.grid
     table_tcp = np.asarray(pol.tcp, dtype=float)
     risk = plan_risk(pol)
 
     def planner(q):
         run = rollout_from(pol, np.asarray(q, dtype=float), max_steps=max_steps)
-        return grid.q(run.states), table_tcp[run.states], None if risk is None else risk[run.states]
+        states = run.states if run.exact_q is None else np.append(run.states, run.states[-1])   # the exact end
+        tcp = table_tcp[states]
+        if run.exact_q is not None:
+            tcp[-1] = pol.ps.tcp(run.exact_q)
+        return run.path_q[1:], tcp, None if risk is None else risk[states]
 
     return planner, np.asarray(pol.goal, dtype=float), float(pol.tolerance), scene
 
