@@ -164,9 +164,11 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
 
     Every IK branch's vertical approach onto each point is tried
     (:func:`armtwin.rl.pick_approach.approach_options`), and the legs between them are planned to
-    the exact top of each line: ``legs`` (a :class:`~armtwin.rl.pick_approach.LegPlanner`;
-    default the twin's tables of ``bins``), the first combination of a pick and a place line whose
-    three legs (home to the pick, the carry, back home) all plan wins."""
+    the exact top of each line: ``legs(segments)`` makes the
+    :class:`~armtwin.rl.pick_approach.LegPlanner` from the task's
+    :class:`~armtwin.rl.pick_approach.HeldSegments` (default: the twin's tables of ``bins``; the
+    lattice: :func:`armtwin.rl.lattice_plan.lattice_legs`); the first combination of a pick and a
+    place line whose three legs (home to the pick, the carry, back home) all plan wins."""
     from .pick_approach import HeldSegments, TableLegs, approach_options
     from .table import build_table
     from .targets import check_task_points
@@ -192,8 +194,10 @@ def plan_pick_place(twin, pick, place, *, home=None, bins: "int | tuple[int, int
             free_table = build_table(twin, grid, cache_dir=cache_dir)
             twin.set_held(held_radius)
             held_table = build_table(twin, grid, cache_dir=cache_dir)
-            legs = TableLegs(segments, free_table, held_table, planner=planner, max_steps=max_steps)
-        chosen = _choose_lines(legs, home, picks, places)
+            planners = TableLegs(segments, free_table, held_table, planner=planner, max_steps=max_steps)
+        else:
+            planners = legs(segments)
+        chosen = _choose_lines(planners, home, picks, places)
     finally:
         twin.set_held(None)
     (pick_line, to_pick), (place_line, carry, back) = chosen

@@ -125,13 +125,14 @@ def _file_sha256(path: Path) -> str:
 
 
 #: how the files that hold a scene as data name themselves: (noun, made, the command that makes them)
-_HOLDERS = {"policy": ("policy", "trained", "armtwin train"), "task": ("task", "planned", "armtwin pick-place -o")}
+_HOLDERS = {"policy": ("policy", "trained", "armtwin train"), "task": ("task", "planned", "armtwin pick-place -o"),
+            "path": ("path", "planned", "armtwin train")}
 
 
 def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True, holder: str = "policy"):
     """Rebuild a scene from :func:`scene_data`; ArmtwinError when the data is malformed, the
     scene's hash differs from ``want_hash``, or (with ``files``) a mesh file is missing or changed.
-    ``holder`` (``"policy"`` or ``"task"``) names the file in the messages."""
+    ``holder`` (``"policy"``, ``"task"`` or ``"path"``) names the file in the messages."""
     from armtwin.twin import Obstacle, Scene
 
     noun, made, command = _HOLDERS[holder]

@@ -533,6 +533,10 @@ def _from_arm(args, twin, arm, loaded) -> np.ndarray:
     from armtwin.workflows.travel import arm_q, path_from
 
     q_arm = arm_q(arm)
+    if loaded.lattice is not None:          # a lattice plan: joined on its lattice, as 'run' joins it
+        from armtwin.workflows.plan_any import join_path
+
+        return join_path(twin, q_arm, loaded.path_q, loaded.lattice.lattice)[0]
     if loaded.policy is not None:
         q0 = np.clip(q_arm, twin.params.lower, twin.params.upper)
         return rollout_from(loaded.policy, q0, segment_collides=segment_checker(twin)).path_q

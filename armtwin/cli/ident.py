@@ -248,7 +248,10 @@ def cmd_explain(args) -> int:
 
     require_file(args.policy, "policy file")
     check_output(args, args.plot, args.policy, args.measurements, what="plot")
-    pol = load_policy(args.policy)
+    from armtwin.rl.path_io import is_path_file, load_path_file
+
+    path_file = is_path_file(args.policy)           # a lattice plan: its path's poses
+    pol = load_path_file(args.policy) if path_file else load_policy(args.policy)
     ps = pol.ps
     if args.measurements:
         if args.zero_x is None:
@@ -260,7 +263,12 @@ def cmd_explain(args) -> int:
         from armtwin.twin import Twin
         from armtwin.workflows.rollout import sample_policy_poses
 
-        Q = sample_policy_poses(pol, args.samples, seed=args.seed)
+        if path_file:
+            from armtwin.workflows.plan_any import sample_path_poses
+
+            Q = sample_path_poses(pol, args.samples, seed=args.seed)
+        else:
+            Q = sample_policy_poses(pol, args.samples, seed=args.seed)
         with Twin(ps, None) as twin:
             _, tcp = twin.check_batch(Q)
             zero_x = args.zero_x
@@ -270,7 +278,14 @@ def cmd_explain(args) -> int:
         res = explain(ps, Q, tcp, zero_x=zero_x, source="twin (PyBullet)")
     from armtwin.workflows.risk import explain_uncertainty
 
-    risk = explain_uncertainty(pol, res.samples_q, res.samples_tcp, zero_x=res.zero_x, seed=args.seed)
+    if path_file:
+        from armtwin.workflows.plan_any import path_poses
+        from armtwin.workflows.risk import explain_paths_uncertainty
+
+        risk = explain_paths_uncertainty(ps, pol.scene(), [path_poses(pol)], res.samples_q, res.samples_tcp,
+                                         zero_x=res.zero_x, seed=args.seed)
+    else:
+        risk = explain_uncertainty(pol, res.samples_q, res.samples_tcp, zero_x=res.zero_x, seed=args.seed)
     if args.plot:
         from armtwin.view.plots import plot_explain
 

@@ -21,13 +21,17 @@ def register(sub) -> None:
     add_scene_arg(p)
     p.add_argument("--goal", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"), help="target TCP (m)")
     _grid_args(p, per_joint=True)
-    p.add_argument("--planner", choices=("value", "policy", "shortest"), default="shortest",
-                   help="value iteration, policy iteration or exact shortest path (default: shortest)")
+    p.add_argument("--planner", choices=("value", "policy", "shortest", "lattice"), default=None,
+                   help="value iteration, policy iteration or exact shortest path on the table, or the lattice "
+                   "search (default: shortest where the table of bins^n states fits, else lattice)")
     p.add_argument("--gamma", type=open_unit_float, default=0.95, help="discount in (0, 1) (default 0.95)")
     p.add_argument("-o", "--output", required=True, metavar="POLICY.npz", help="policy file to write")
     add_force_arg(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     _uncertainty_args(p)
+    from .plan_lattice import add_lattice_args
+
+    add_lattice_args(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("run", help="roll a trained policy out in the twin")
@@ -52,6 +56,12 @@ def register(sub) -> None:
                    help="height of the pre-grasp and pre-place points above the pick and place points (m, default "
                    "0.04; shortened when out of reach)")
     _grid_args(p)
+    p.add_argument("--planner", choices=("table", "lattice"), default=None,
+                   help="plan the legs on the twin's tables or with the lattice search (default: the tables where "
+                   "bins^n states fit, else the lattice)")
+    from .plan_lattice import add_lattice_args
+
+    add_lattice_args(p, start=False)
     _out_args(p)
     p.add_argument("-o", "--output", metavar="TASK.npz", help="write the planned path and gripper events (execute runs it)")
     from .arm_task import add_gripper_arg
@@ -152,6 +162,15 @@ def cmd_train(args) -> int:
     if args.samples and ps.uncertainty is None:
         raise ArmtwinError(f"--samples: {ps.name} has no [uncertainty]; expected the lengths' standard errors "
                            "(identify --write-params writes them; --set uncertainty.std.l2=0.002 sets one by hand)")
+    from armtwin.workflows.plan_any import choose_planner
+
+    from .plan_lattice import check_lattice_flags, cmd_train_lattice
+
+    mode, reason = choose_planner(ps, args.bins, args.planner)
+    check_lattice_flags(args, mode)
+    if mode == "lattice":
+        return cmd_train_lattice(args, ps, scene, reason)
+    planner = args.planner or "shortest"
     grid = _grid(ps, args.bins)
     tolerance = ps.family.task_tolerance if args.tolerance is None else args.tolerance
     t0 = time.perf_counter()
@@ -190,7 +209,7 @@ def cmd_train(args) -> int:
         mask = approach.mask
         out = outcomes(planned, mask)
         rewards = (1.0, -1.0, 0.0)
-        res = plan(args.planner, planned.next_state, out, rewards=rewards, gamma=args.gamma)
+        res = plan(planner, planned.next_state, out, rewards=rewards, gamma=args.gamma)
         home_reaches = _home_reaches(twin, planned, res, mask)
     t2 = time.perf_counter()
     save_policy(args.output, ps=ps, scene=scene, table=table, goal=args.goal, tolerance=tolerance,
@@ -199,6 +218,7 @@ def cmd_train(args) -> int:
     summary = {"output": args.output, "robot": ps.name, "scene": scene.name, "states": grid.n_states,
                "colliding_states": int(table.collides.sum()), "tolerance": tolerance, "goal_states": int(mask.sum()),
                "reachable_states": int((res.value > 0).sum()), "planner": res.planner, "mode": "table",
+               "reason": reason,
                "exact": True, "ik_branches": approach.goal.found, "free_branches": len(approach.goal),
                "goal_tcp_error_m": max_tcp_error(approach), "home_reaches_goal": home_reaches,
                "iterations": res.iterations, "table_seconds": round(t1 - t0, 3), "plan_seconds": round(t2 - t1, 3)}
@@ -285,6 +305,12 @@ def cmd_run(args) -> int:
 
     require_file(args.policy, "policy file")
     check_output(args, args.render, args.policy, what="animation")
+    from armtwin.rl.path_io import is_path_file
+
+    if is_path_file(args.policy):
+        from .plan_lattice import cmd_run_path
+
+        return cmd_run_path(args)
     pf = load_policy(args.policy)
     ps, scene = pf.ps, pf.scene()
     q0 = ps.home if args.start is None else ps.check_q(args.start, what="--start")
@@ -337,7 +363,23 @@ def cmd_pick_place(args) -> int:
         raise ArmtwinError("--log and --foxglove record the arm's motion; expected them with --backend")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
-    grid = _grid(ps, args.bins)
+    from armtwin.workflows.plan_any import choose_planner
+
+    from .plan_lattice import check_lattice_flags
+
+    mode, reason = choose_planner(ps, args.bins, None if args.planner == "table" else args.planner)
+    check_lattice_flags(args, mode)
+    legs = None
+    if mode == "lattice":
+        from armtwin.rl.lattice import DEFAULT_EPSILON, DEFAULT_MAX_EXPANSIONS, Lattice
+        from armtwin.rl.lattice_plan import grid_states, lattice_legs
+
+        grid = None
+        legs = lattice_legs(Lattice(ps.lower, ps.upper, grid_states(ps, args.bins)[1]),
+                            epsilon=args.epsilon or DEFAULT_EPSILON,
+                            max_expansions=args.max_expansions or DEFAULT_MAX_EXPANSIONS, timeout=args.timeout)
+    else:
+        grid = _grid(ps, args.bins)
     if args.output:
         check_output_path(args.output, force=getattr(args, "force", False), what="task file")
     backend = None
@@ -349,9 +391,9 @@ def cmd_pick_place(args) -> int:
             check_arm(backend, args.backend)      # before the tables: a wrong port or a dead arm fails at once
     t0 = time.perf_counter()
     with Twin(ps, scene) as twin:
-        plan = plan_pick_place(twin, args.pick, args.place, home=args.home, bins=grid, tolerance=args.tolerance,
-                               held_radius=args.held_radius, approach=args.approach,
-                               cache_dir=False if args.no_cache else None)
+        plan = plan_pick_place(twin, args.pick, args.place, home=args.home, bins=grid or args.bins,
+                               tolerance=args.tolerance, held_radius=args.held_radius, approach=args.approach,
+                               cache_dir=False if args.no_cache else None, legs=legs)
         stops = task_stops(twin, plan)
         path_q = plan.path_q()
         _render(args, twin, path_q, points=[(plan.pick, PICK_RGBA), (plan.place, PLACE_RGBA)],
@@ -370,18 +412,18 @@ def cmd_pick_place(args) -> int:
         from .arm_task import run_on_arm
 
         result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
-                            place=plan.place, bins=grid, backend=backend)
+                            place=plan.place, bins=grid if grid is not None else args.bins, backend=backend)
     _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
-        print_json(dict(result, stops=stops, path_length=len(path_q)))
+        print_json(dict(result, stops=stops, path_length=len(path_q), planner=mode, reason=reason))
     else:
         print(f"pick {fmt_vec(plan.pick)} m -> place {fmt_vec(plan.place)} m; approach from "
               f"{1000 * plan.approach[0]:.0f} / {1000 * plan.approach[1]:.0f} mm above, held object radius "
-              f"{1000 * plan.held_radius:.0f} mm")
+              f"{1000 * plan.held_radius:.0f} mm; legs planned {'with the lattice search' if mode == 'lattice' else 'on the tables'}: "
+              f"{reason}")
         for st in stops:
             print(f"{st['name']:9s} {st['action']:6s} q {fmt_vec(st['q'])}  TCP {fmt_vec(st['tcp'])}  "
-                  f"error {st['tcp_error'] * 1000:.2f} mm  ({st['steps']} path steps"
-                  f"{', IK refined' if st['refined'] and st['name'] in ('pre-grasp', 'pre-place') else ''})")
+                  f"error {st['tcp_error'] * 1000:.2f} mm  ({st['steps']} path steps)")
         if args.backend is not None:
             where = "true TCP" if args.backend == "sim" else "twin TCP at the measured joints"
             if result.get("lead_in_points"):

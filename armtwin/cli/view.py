@@ -74,6 +74,12 @@ def policy_planner(path: str, ps, scene, max_steps: int = 500):
 
     if max_steps < 1:
         raise ArmtwinError(f"--max-steps must be >= 1; got {max_steps}")
+    from armtwin.rl.path_io import is_path_file
+
+    if is_path_file(path):              # a lattice plan: joined from the sliders' state
+        from armtwin.workflows.plan_any import path_view_planner
+
+        return path_view_planner(path, ps, scene)
     pol = load_policy(path, ps)
     if scene is None:
         scene = pol.scene()

@@ -11,7 +11,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-__all__ = ["SAMPLES", "explain_uncertainty", "plan_risk", "uncertain_path_states"]
+__all__ = ["SAMPLES", "explain_paths_uncertainty", "explain_uncertainty", "plan_risk", "uncertain_path_states"]
 
 #: twins drawn from the uncertainty to label the paths' states
 SAMPLES = 16
@@ -41,13 +41,19 @@ def explain_uncertainty(pf, samples_q, samples_tcp, *, zero_x=None, seed: int = 
     """The policy's paths (from several start states, seeded) counted under the trained set's
     ``[uncertainty]`` ("before") and under the lengths and covariance a least-squares fit of
     ``samples_q`` / ``samples_tcp`` identifies ("after"; ``None`` when they cannot be fitted)."""
+    from .rollout import policy_paths
+
+    paths = [pf.grid.q(p) for p in policy_paths(pf, seed=seed)]
+    return explain_paths_uncertainty(pf.ps, pf.scene(), paths, samples_q, samples_tcp, zero_x=zero_x, seed=seed,
+                                     samples=samples)
+
+
+def explain_paths_uncertainty(ps, scene, paths, samples_q, samples_tcp, *, zero_x=None, seed: int = 0,
+                              samples: int = SAMPLES) -> dict:
+    """:func:`explain_uncertainty` of joint ``paths`` (a list of (N, 3) arrays; a path file's)."""
     from armtwin.identify import identify
     from armtwin.identify.rewrite import identified_params
 
-    from .rollout import policy_paths
-
-    ps, scene = pf.ps, pf.scene()
-    paths = [pf.grid.q(p) for p in policy_paths(pf, seed=seed)]
     before = uncertain_path_states(ps, scene, paths, samples=samples, seed=seed)
     after = None
     try:

@@ -17,6 +17,7 @@ from armtwin.rl.paths import ENTRY_RADIUS, entry_state, neighbour_states
 from armtwin.rl.planners import FAILURE, NEUTRAL, SUCCESS, rollout
 
 if TYPE_CHECKING:
+    from armtwin.rl.path_io import PathPlanFile
     from armtwin.rl.policy_io import PolicyFile
     from armtwin.twin.scene import Scene
     from armtwin.urdf import ParameterSet
@@ -137,16 +138,24 @@ class PathFile:
     #: a policy file's policy (``path_q`` is its rollout from the start asked for): an arm rolls
     #: it out again from where it stands (:func:`rollout_from`)
     policy: "PolicyFile | None" = None
+    #: a path file's plan (:class:`armtwin.rl.path_io.PathPlanFile`): an arm joins it on its lattice
+    #: (:func:`armtwin.workflows.plan_any.join_path`)
+    lattice: "PathPlanFile | None" = None
 
 
 def load_path(path: str, start=None) -> PathFile:
     """The joint path stored in ``path``: a policy file from ``armtwin train`` (rolled out from
-    ``start``, default the robot's home) or an ``.npz`` with a joint path ``path_q`` (N, 3) and
-    optionally the ``robot``."""
+    ``start``, default the robot's home), a path file of its lattice search, or an ``.npz`` with a
+    joint path ``path_q`` (N, 3) and optionally the ``robot``."""
     import os
 
     if not os.path.isfile(path):
         raise ArmtwinError(f"policy file {path} not found")
+    from armtwin.rl.path_io import is_path_file, load_path_file
+
+    if is_path_file(path):                  # a lattice plan from 'armtwin train': checked as a policy file is
+        pf = load_path_file(path)
+        return PathFile(pf.path_q, pf.ps, pf.scene(), pf.goal, lattice=pf)
     try:
         with np.load(path, allow_pickle=False) as data:
             files = list(data.files)
