@@ -19,7 +19,12 @@ both on the same cached tables. ``--execute K`` also runs the first K of this tr
 sim backend (virtual clock, the simulated gripper) through the safety layer, as ``pick-place
 --backend sim --fast`` does, and counts the grasps.
 
-Run: ``python benchmarks/bench_pickplace.py`` (``--pairs 50``; ``--quick``: 10 pairs, no
+**train**: ``--goals`` random goals reachable freely (TCPs of random free joint states that
+:func:`armtwin.rl.targets.check_target` accepts), each trained at every ``--train-bins`` (default 24,
+the default, and 10) and run from home (``armtwin train`` then ``armtwin run --json``, in process),
+with this tree and the baseline: how many reach the goal, and the worst final TCP error.
+
+Run: ``python benchmarks/bench_pickplace.py`` (``--pairs 50``; ``--quick``: 10 pairs, 5 goals, no
 baseline; ``--json FILE`` writes the figures).
 """
 
@@ -99,6 +104,29 @@ def draw_pairs(ps, scene, n_pairs: int, seed: int, approach: float, dense: float
     return pairs, eligible
 
 
+TRAIN_WORKER = r"""
+import contextlib, io, json, os, sys, tempfile
+from armtwin.cli import main
+job = json.load(sys.stdin)
+out, path = [], os.path.join(tempfile.mkdtemp(), "p.npz")
+for goal in job["goals"]:
+    row = {}
+    for bins in job["bins"]:
+        so, se = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+            rc = main(["train", job["robot"], "--goal", *map(str, goal), "--bins", str(bins), "-o", path, "--force"])
+        if rc != 0:
+            row[str(bins)] = {"ok": False, "why": se.getvalue().strip()}
+            continue
+        so = io.StringIO()
+        with contextlib.redirect_stdout(so), contextlib.redirect_stderr(io.StringIO()):
+            rc = main(["run", path, "--json"])
+        r = json.loads(so.getvalue())
+        row[str(bins)] = {"ok": rc == 0, "why": "" if rc == 0 else "run did not reach the goal", "error_m": r["distance"]}
+    out.append(row)
+json.dump(out, sys.stdout)
+"""
+
 WORKER = r"""
 import json, sys, time
 import numpy as np
@@ -124,8 +152,35 @@ json.dump(out, sys.stdout)
 
 def plan_pairs(robot: str, pairs: list, pythonpath: str) -> list[dict]:
     """Plan every pair with the tree at ``pythonpath``, in a process of its own."""
+    return _worker(WORKER, {"robot": robot, "pairs": pairs}, pythonpath)
+
+
+def train_goals(robot: str, goals: list, bins: list, pythonpath: str) -> list[dict]:
+    """``train`` then ``run`` (from home) each goal at each of ``bins`` with the tree at ``pythonpath``."""
+    return _worker(TRAIN_WORKER, {"robot": robot, "goals": goals, "bins": bins}, pythonpath)
+
+
+def draw_goals(ps, scene, n: int, seed: int) -> list:
+    """``n`` goals reachable freely: TCPs of random free joint states that :func:`check_target` accepts."""
+    from armtwin.rl.targets import target_reach
+    from armtwin.twin import Twin
+
+    rng = np.random.default_rng(seed)
+    goals = []
+    with Twin(ps, scene) as twin:
+        while len(goals) < n:
+            q = rng.uniform(ps.lower, ps.upper)
+            if twin.in_collision(q):
+                continue
+            g = np.asarray(twin.tcp(q), dtype=float).round(4)
+            if target_reach(twin, g, "goal").q is not None:
+                goals.append(g.tolist())
+    return goals
+
+
+def _worker(code: str, job: dict, pythonpath: str) -> list[dict]:
     env = dict(os.environ, PYTHONPATH=pythonpath)
-    proc = subprocess.run([sys.executable, "-c", WORKER], input=json.dumps({"robot": robot, "pairs": pairs}),
+    proc = subprocess.run([sys.executable, "-c", code], input=json.dumps(job),
                           capture_output=True, text=True, env=env, check=False, cwd=pythonpath)  # -c: cwd first
     if proc.returncode != 0:
         raise SystemExit(f"the planner at {pythonpath} failed:\n{proc.stderr[-2000:]}")
@@ -161,18 +216,20 @@ def execute(robot: str, pairs: list) -> list[bool]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--robot", choices=ROBOTS, action="append", help="default: both")
     ap.add_argument("--pairs", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--dense", type=float, default=0.001, help="m of TCP travel between the eligibility checks")
     ap.add_argument("--baseline", default="main", help="git revision planned on the same pairs ('' : none)")
     ap.add_argument("--execute", type=int, default=5, metavar="K", help="run the first K pairs on the sim backend")
-    ap.add_argument("--quick", action="store_true", help="10 pairs, no baseline, 2 executed")
+    ap.add_argument("--goals", type=int, default=30, help="random reachable goals for train (at each --train-bins)")
+    ap.add_argument("--train-bins", type=int, nargs="+", default=[24, 10])
+    ap.add_argument("--quick", action="store_true", help="10 pairs, 5 goals, no baseline, 2 executed")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
     if args.quick:
-        args.pairs, args.baseline, args.execute = 10, "", 2
+        args.pairs, args.goals, args.baseline, args.execute = 10, 5, "", 2
     from armtwin.rl.pickplace import APPROACH_M
     from armtwin.urdf import load_robot
 
@@ -213,6 +270,26 @@ def main(argv=None) -> int:
                      f"{fig['baseline_median_plan_s']:.2f} s per task")
         if ran:
             line += f"\n  on the sim arm: {sum(ran)}/{len(ran)} grasped and placed within 2 mm"
+        if args.goals:
+            goals = draw_goals(ps, "default", args.goals, args.seed)
+            trained = train_goals(robot, goals, args.train_bins, root)
+            btrained = train_goals(robot, goals, args.train_bins, base_dir) if base_dir else None
+            for b in args.train_bins:
+                k = str(b)
+                got = sum(r[k]["ok"] for r in trained)
+                fig[f"train_bins_{b}"] = {"goals": len(goals), "reached": got,
+                                          "worst_error_m": max((r[k].get("error_m", 0.0) for r in trained if r[k]["ok"]),
+                                                               default=None),
+                                          "failures": [{"goal": g, "why": r[k]["why"]} for g, r in zip(goals, trained)
+                                                       if not r[k]["ok"]]}
+                line += (f"\n  train --bins {b}: {got}/{len(goals)} reachable goals reached from home, worst TCP error "
+                         f"{1000 * (fig[f'train_bins_{b}']['worst_error_m'] or 0.0):.2g} mm")
+                if btrained is not None:
+                    bgot = sum(r[k]["ok"] for r in btrained)
+                    fig[f"train_bins_{b}"].update(baseline_reached=bgot, baseline_worst_error_m=max(
+                        (r[k].get("error_m", 0.0) for r in btrained if r[k]["ok"]), default=None))
+                    line += (f"; baseline {bgot}/{len(goals)}, worst "
+                             f"{1000 * (fig[f'train_bins_{b}']['baseline_worst_error_m'] or 0.0):.2g} mm")
         figures[robot] = fig
         print(line, flush=True)
         for f in fig["failures"]:

@@ -14,10 +14,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+
+if TYPE_CHECKING:
+    from armtwin.rl.lattice_plan import LatticePlan
 
 
 def choose_planner(ps, bins, planner: str | None) -> tuple[str, str]:
@@ -43,7 +47,7 @@ def choose_planner(ps, bins, planner: str | None) -> tuple[str, str]:
 class LatticeTraining:
     """What :func:`train_lattice` did: the plan, the start, the why, and seconds spent."""
 
-    plan: object
+    plan: "LatticePlan"
     start: np.ndarray
     reason: str
     seconds: float
