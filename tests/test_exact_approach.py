@@ -5,6 +5,7 @@ every IK branch, and the Gymnasium environments' exact step — on both built-in
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -132,20 +133,25 @@ def test_pick_place_the_issue_refused_succeeds_exactly(robot, pick, place, capsy
 
 
 # ------------------------------------------------------------------ the environments
+def _make(env_id: str, **kw) -> Any:
+    return gym.make(env_id, **kw)
+
+
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_reach_accepts_the_default_goal_at_10_bins_and_ends_exactly(robot):
-    coarse = gym.make("armtwin/Reach-v0", robot=robot, bins=10)           # refused before the approach states
+    coarse = _make("armtwin/Reach-v0", robot=robot, bins=10)           # refused before the approach states
     try:
         assert coarse.unwrapped.goal_mask.any()
     finally:
         coarse.close()
-    env = gym.make("armtwin/Reach-v0", robot=robot, bins=10, exact=True)
+    env = _make("armtwin/Reach-v0", robot=robot, bins=10, exact=True)
     try:
         u = env.unwrapped
         assert u.approach is not None and np.array_equal(u.goal_mask, u.approach.mask)
         policy = shortest_path(*u.transition_arrays()).policy
         env.reset(seed=0, options={"solvable": True})
         info: dict = {}
+        reward = 0.0
         for _ in range(200):
             _, reward, terminated, _, info = env.step(int(policy[u.state]))
             if terminated:
@@ -159,7 +165,7 @@ def test_reach_accepts_the_default_goal_at_10_bins_and_ends_exactly(robot):
 
 
 def test_pick_place_env_exact_steps_carry_both_points():
-    env = gym.make("armtwin/PickPlace-v0", robot="hebi-rrr", bins=10, exact=True)
+    env = _make("armtwin/PickPlace-v0", robot="hebi-rrr", bins=10, exact=True)
     try:
         u = env.unwrapped
         policy = shortest_path(*u.transition_arrays()).policy
