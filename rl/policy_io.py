@@ -21,6 +21,10 @@ directory, entry names and sizes are checked before anything is inflated):
   (S, 2n), float32 in 0..1 (:mod:`armtwin.rl.uncertainty`), and in ``meta`` the ``samples``, their
   ``seed`` and the ``robust`` threshold the plan treated as failure above. The table stays the
   nominal twin's; the robust plan's outcomes are stored;
+- the exact final approach (:mod:`armtwin.rl.approach`): ``approach_q`` (K, n), the goal's
+  free IK branches, and ``approach_branch`` (one per goal state), the branch each goal state
+  joins on a proven-free straight segment; the branches' TCPs must lie within the IK tolerance
+  of ``goal`` (checked on load with the stored robot's model). Files without them end on the grid;
 - ``checksum``: sha256 over all the other arrays (:func:`armtwin.io.arrays_checksum`): a flipped
   bit, a truncated or re-saved entry is refused. It is not a signature: whoever edits a file on
   purpose can compute it again; then only the semantic checks stand (hashes of the parameter set
@@ -65,7 +69,7 @@ POLICY_BYTES_PER_STATE, POLICY_TEXT_BYTES = 128, 16 << 20
 MADE_BY = "an .npz written by 'armtwin train'"
 _REQUIRED = {"meta", "ps_toml", "scene", "lower", "upper", "bins", "goal", "collides", "goal_states", "policy"}
 _OPTIONAL = {"motion_up", "motion_collides", "next_state", "tcp", "outcome", "value", "value_levels", "value_code",
-             "collision_probability", "motion_collision_probability"}
+             "collision_probability", "motion_collision_probability", "approach_q", "approach_branch"}
 _PROBABILITIES = ("collision_probability", "motion_collision_probability")
 
 
@@ -80,7 +84,8 @@ class PolicyFile:
                  goal: np.ndarray, tolerance: float, planner: str, gamma: float, rewards: tuple,
                  table: Table, goal_mask: np.ndarray, policy: np.ndarray, value: np.ndarray,
                  outcome: np.ndarray | None = None, collision_probability: np.ndarray | None = None,
-                 motion_collision_probability: np.ndarray | None = None, uncertainty: dict | None = None):
+                 motion_collision_probability: np.ndarray | None = None, uncertainty: dict | None = None,
+                 approach=None):
         self.grid, self.ps_toml, self.urdf_hash = grid, ps_toml, urdf_hash
         self.scene_data, self.scene_hash = scene_data, scene_hash
         self.goal, self.tolerance, self.planner, self.gamma, self.rewards = goal, tolerance, planner, gamma, rewards
@@ -88,6 +93,9 @@ class PolicyFile:
         self._outcome = outcome
         self.collision_probability, self.motion_collision_probability = collision_probability, motion_collision_probability
         self.uncertainty = uncertainty
+        #: the exact final approach (:class:`armtwin.rl.approach.Approach`: the IK branch each goal
+        #: state joins); None in files trained without it, whose plans end on the grid
+        self.approach = approach
 
     @cached_property
     def ps(self) -> "Robot":
@@ -136,13 +144,14 @@ def _file_sha256(path: Path) -> str:
 
 
 #: how the files that hold a scene as data name themselves: (noun, made, the command that makes them)
-_HOLDERS = {"policy": ("policy", "trained", "armtwin train"), "task": ("task", "planned", "armtwin pick-place -o")}
+_HOLDERS = {"policy": ("policy", "trained", "armtwin train"), "task": ("task", "planned", "armtwin pick-place -o"),
+            "path": ("path", "planned", "armtwin train")}
 
 
 def scene_from_data(data: dict, want_hash: str | None = None, files: bool = True, holder: str = "policy") -> "Scene":
     """Rebuild a scene from :func:`scene_data`; ArmtwinError when the data is malformed, the
     scene's hash differs from ``want_hash``, or (with ``files``) a mesh file is missing or changed.
-    ``holder`` (``"policy"`` or ``"task"``) names the file in the messages."""
+    ``holder`` (``"policy"``, ``"task"`` or ``"path"``) names the file in the messages."""
     from armtwin.twin import Obstacle, Scene
 
     noun, made, command = _HOLDERS[holder]
@@ -189,12 +198,14 @@ def _value_arrays(value) -> dict:
     return {"value": value}
 
 
-def save_policy(path: Any, *, ps: "Robot", scene: Any, table: "Table", goal: ArrayLike, tolerance: float, outcome: ArrayLike, result: Any, gamma: float, rewards: Sequence[float], goal_mask: ArrayLike | None = None,
-                probabilities: Any = None, robust: float | None = None) -> None:
+def save_policy(path: Any, *, ps: "Robot", scene: Any, table: "Table", goal: ArrayLike, tolerance: float,
+                outcome: ArrayLike, result: Any, gamma: float, rewards: Sequence[float], goal_mask: ArrayLike | None = None,
+                probabilities: Any = None, robust: float | None = None, approach: Any = None) -> None:
     """Write a policy file atomically (``table``: a Table; ``result``: a PlanResult; ``outcome``
     the planner's outcomes; ``goal_mask`` the goal region, else the states its successes enter;
     ``probabilities``: a :class:`~armtwin.rl.uncertainty.CollisionProbabilities` and the
-    ``robust`` threshold the plan used)."""
+    ``robust`` threshold the plan used; ``approach``: the exact final approach,
+    :class:`~armtwin.rl.approach.Approach`, whose goal region is ``goal_mask``)."""
     g = table.grid
     S = g.n_states
     outcome = np.asarray(outcome, dtype=np.int8)
@@ -218,6 +229,10 @@ def save_policy(path: Any, *, ps: "Robot", scene: Any, table: "Table", goal: Arr
         arrays["tcp"] = table.tcp
     if not np.array_equal(outcomes(table, goal_mask), outcome):
         arrays["outcome"] = outcome
+    if approach is not None:
+        if not np.array_equal(approach.mask, goal_mask):
+            raise ArmtwinError("the exact approach's goal region differs from the policy's goal states")
+        arrays.update(approach.arrays())
     if probabilities is not None:
         arrays["collision_probability"] = np.asarray(probabilities.state, dtype=np.float32)
         arrays["motion_collision_probability"] = np.asarray(probabilities.motion, dtype=np.float32)
@@ -375,11 +390,18 @@ def _parse(path, data: dict, ps):
             raise ValueError(f"outcome holds codes other than {SUCCESS}, {FAILURE}, {NEUTRAL} (success, failure, neutral)")
     if outcome is not None or probabilities:
         outcome = _checked_outcome(table, goal_mask, outcome, probabilities)
+    approach = None
+    if ("approach_q" in data) != ("approach_branch" in data):
+        raise ValueError("the exact approach comes as approach_q with approach_branch; got only one of them")
+    if "approach_q" in data:
+        from .approach import approach_from_arrays
+
+        approach = approach_from_arrays(grid, goal_mask, goal, data["approach_q"], data["approach_branch"], file_ps.tcp)
     return PolicyFile(grid=grid, ps_toml=_text(data, "ps_toml"), urdf_hash=urdf_hash, scene_data=scene,
                       scene_hash=scene_hash, goal=goal, tolerance=_number(meta, "tolerance", 0.0, open_=True),
                       planner=planner, gamma=_number(meta, "gamma", 0.0, 1.0, open_=True), rewards=rewards,
                       table=table, goal_mask=goal_mask, policy=policy.astype(np.int8), value=value, outcome=outcome,
-                      **probabilities)
+                      approach=approach, **probabilities)
 
 
 def _checked_outcome(table: Table, goal_mask: np.ndarray, stored, probabilities: dict) -> np.ndarray:

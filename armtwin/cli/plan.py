@@ -23,13 +23,17 @@ def register(sub) -> None:
     add_scene_arg(p)
     p.add_argument("--goal", nargs=3, type=coordinate, required=True, metavar=("X", "Y", "Z"), help="target TCP (m)")
     _grid_args(p, per_joint=True)
-    p.add_argument("--planner", choices=("value", "policy", "shortest"), default="shortest",
-                   help="value iteration, policy iteration or exact shortest path (default: shortest)")
+    p.add_argument("--planner", choices=("value", "policy", "shortest", "lattice"), default=None,
+                   help="value iteration, policy iteration or exact shortest path on the table, or the lattice "
+                   "search (default: shortest where the table of bins^n states fits, else lattice)")
     p.add_argument("--gamma", type=open_unit_float, default=0.95, help="discount in (0, 1) (default 0.95)")
     p.add_argument("-o", "--output", required=True, metavar="POLICY.npz", help="policy file to write")
     add_force_arg(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     _uncertainty_args(p)
+    from .plan_lattice import add_lattice_args
+
+    add_lattice_args(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("run", help="roll a trained policy out in the twin")
@@ -54,6 +58,12 @@ def register(sub) -> None:
                    help="height of the pre-grasp and pre-place points above the pick and place points (m, default "
                    "0.04; shortened when out of reach)")
     _grid_args(p)
+    p.add_argument("--planner", choices=("table", "lattice"), default=None,
+                   help="plan the legs on the twin's tables or with the lattice search (default: the tables where "
+                   "bins^n states fit, else the lattice)")
+    from .plan_lattice import add_lattice_args
+
+    add_lattice_args(p, start=False)
     _out_args(p)
     p.add_argument("-o", "--output", metavar="TASK.npz", help="write the planned path and gripper events (execute runs it)")
     from .arm_task import add_gripper_arg
@@ -154,7 +164,8 @@ def _grid(ps, bins, scene=None):
 
 
 def cmd_train(args) -> int:
-    from armtwin.rl import goal_states, outcomes, plan, save_policy
+    from armtwin.rl import outcomes, plan, save_policy
+    from armtwin.rl.approach import max_tcp_error
     from armtwin.rl.fill_tasks import slab_count
     from armtwin.rl.uncertainty import MAX_SAMPLES, fill_tables, robust_table
     from armtwin.twin import Twin
@@ -172,14 +183,24 @@ def cmd_train(args) -> int:
     if args.samples and ps.uncertainty is None:
         raise ArmtwinError(f"--samples: {ps.name} has no [uncertainty]; expected the lengths' standard errors "
                            "(identify --write-params writes them; --set uncertainty.std.l2=0.002 sets one by hand)")
+    from armtwin.workflows.plan_any import choose_planner
+
+    from .plan_lattice import check_lattice_flags, cmd_train_lattice
+
+    mode, reason = choose_planner(ps, args.bins, args.planner)
+    check_lattice_flags(args, mode)
+    if mode == "lattice":
+        return cmd_train_lattice(args, ps, scene, reason)
+    planner = args.planner or "shortest"
     grid = _grid(ps, args.bins, scene)
     args.ps, args.obstacles = ps, len(scene.obstacles)        # for the local workers' check
     tolerance = ps.task_tolerance if args.tolerance is None else args.tolerance
     t0 = time.perf_counter()
     with Twin(ps.with_uncertainty(None), scene) as twin:    # the table does not depend on the uncertainty
+        from armtwin.rl.approach import exact_region, robust_approach
         from armtwin.rl.targets import check_target
 
-        check_target(twin, args.goal, "goal")
+        reach_q = check_target(twin, args.goal, "goal")
         with _cluster(args, grid) as client:
             workers = 0 if client is None else len(client.scheduler_info()["workers"])
             if client is not None and workers == 0:
@@ -190,28 +211,38 @@ def cmd_train(args) -> int:
             table, probs = fill_tables(twin, grid, args.samples or 0, uncertainty=ps.uncertainty,
                                        seed=args.seed or 0, client=client, chunks=slab_count(grid, workers) if client else 1,
                                        cache_dir=False if args.no_cache else None)
-    t1 = time.perf_counter()
-    robust = args.robust or 0.0
-    planned = table if probs is None else robust_table(table, probs, robust)
-    try:
-        mask = goal_states(planned, args.goal, tolerance)
-    except ArmtwinError:
-        if probs is None:
-            raise
-        n_goal = int(goal_states(table, args.goal, tolerance).sum())    # the nominal error, if that fails too
-        raise ArmtwinError(f"--robust {robust:g}: all {n_goal} free grid states within --tolerance of the goal collide "
-                           f"in more than {robust:g} of the {probs.samples} sampled twins; expected a larger --robust or "
-                           "--tolerance, or smaller standard errors (identify the arm)") from None
-    out = outcomes(planned, mask)
-    rewards = (1.0, -1.0, 0.0)
-    res = plan(args.planner, planned.next_state, out, rewards=rewards, gamma=args.gamma)
+        t1 = time.perf_counter()
+        robust = args.robust or 0.0
+        planned = table if probs is None else robust_table(table, probs, robust)
+        # the exact final approach: the grid states that join a free IK branch of the goal on a
+        # proven-free straight segment are the goal region; every plan ends on the branch
+        try:
+            approach = exact_region(twin, grid, planned.collides, args.goal, extra=reach_q)
+            if probs is not None:       # the exact segments too: free in the sampled twins
+                approach = robust_approach(approach, grid, ps, scene, probs.samples, probs.seed, robust)
+        except ArmtwinError:
+            if probs is None:
+                raise
+            n_goal = exact_region(twin, grid, table.collides, args.goal, extra=reach_q).n_states  # nominal error first
+            raise ArmtwinError(f"--robust {robust:g}: all {n_goal} grid states that join the goal's IK branches, or "
+                               f"their straight segments onto them, collide in more than {robust:g} of the "
+                               f"{probs.samples} sampled twins; expected a larger --robust, or smaller standard errors "
+                               "(identify the arm)") from None
+        mask = approach.mask
+        out = outcomes(planned, mask)
+        rewards = (1.0, -1.0, 0.0)
+        res = plan(planner, planned.next_state, out, rewards=rewards, gamma=args.gamma)
+        home_reaches = _home_reaches(twin, planned, res, mask)
     t2 = time.perf_counter()
     save_policy(args.output, ps=ps, scene=scene, table=table, goal=args.goal, tolerance=tolerance,
                 outcome=out, result=res, gamma=args.gamma, rewards=rewards, goal_mask=mask, probabilities=probs,
-                robust=robust if probs is not None else None)
+                robust=robust if probs is not None else None, approach=approach)
     summary = {"output": args.output, "robot": ps.name, "scene": scene.name, "states": grid.n_states,
                "colliding_states": int(table.collides.sum()), "tolerance": tolerance, "goal_states": int(mask.sum()),
-               "reachable_states": int((res.value > 0).sum()), "planner": res.planner,
+               "reachable_states": int((res.value > 0).sum()), "planner": res.planner, "mode": "table",
+               "reason": reason,
+               "exact": True, "ik_branches": approach.goal.found, "free_branches": len(approach.goal),
+               "goal_tcp_error_m": max_tcp_error(approach), "home_reaches_goal": home_reaches,
                "iterations": res.iterations, "table_seconds": round(t1 - t0, 3), "plan_seconds": round(t2 - t1, 3),
                "moves_refused": dict(table.meta.get("motion_refused", {}))}
     if client is not None or args.samples:
@@ -224,8 +255,10 @@ def cmd_train(args) -> int:
         print_json(summary)
     else:
         print(f"{shown(ps.name)} in scene {shown(scene.name)}: {grid.n_states} states ({'x'.join(map(str, grid.shape))}), "
-              f"{summary['colliding_states']} colliding, {summary['goal_states']} in the goal region "
-              f"(within {1000 * tolerance:g} mm)")
+              f"{summary['colliding_states']} colliding")
+        print(f"exact final approach: {summary['free_branches']} of the goal's {summary['ik_branches']} IK branches are "
+              f"free; {summary['goal_states']} grid states join one on a proven-free straight segment (the goal "
+              f"region); TCP error at the goal {1000 * summary['goal_tcp_error_m']:.2g} mm (IK tolerance 0.5 mm)")
         refused = summary["moves_refused"]
         if refused:
             from armtwin.rl.motion import MIN_GAP_M
@@ -239,9 +272,23 @@ def cmd_train(args) -> int:
                   "and their moves as collisions")
         where = "" if client is None else (f" on {workers} Dask workers" + (f" ({shown(args.scheduler)})" if args.scheduler else ""))
         print(f"table {summary['table_seconds']:.3f} s{where}, {res.planner} planner {summary['plan_seconds']:.3f} s "
-              f"({res.iterations} iterations); goal reachable from {summary['reachable_states']} states")
+              f"({res.iterations} iterations); goal reachable from {summary['reachable_states']} states"
+              + ("" if home_reaches else "; not from the home pose"))
         print(f"wrote {shown(args.output)}")
     return 0
+
+
+def _home_reaches(twin, table, res, goal_mask) -> bool:
+    """Whether the plan reaches the goal from the robot's home pose (joined on a proven-free segment)."""
+    from armtwin.rl import entry_state
+    from armtwin.rl.pickplace import segment_checker
+
+    reach = goal_mask | (res.value > 0)
+    try:
+        entry_state(table, twin.params.home, segment_checker(twin), reachable=reach)
+    except ArmtwinError:
+        return False
+    return True
 
 
 def _play(args, ps, scene, path_q, points, risk=None):
@@ -289,6 +336,12 @@ def cmd_run(args) -> int:
 
     require_file(args.policy, "policy file")
     check_output(args, args.render, args.policy, what="animation")
+    from armtwin.rl.path_io import is_path_file
+
+    if is_path_file(args.policy):
+        from .plan_lattice import cmd_run_path
+
+        return cmd_run_path(args)
     pf = load_policy(args.policy)
     ps, scene = pf.ps, pf.scene()
     q0 = ps.home if args.start is None else ps.check_q(args.start, what="--start")
@@ -302,7 +355,8 @@ def cmd_run(args) -> int:
         _render(args, twin, run.path_q, points=[(pf.goal, GOAL_RGBA)])
     dist = float(np.linalg.norm(tcp - pf.goal))
     result = {"steps": run.steps, "final_q": run.path_q[-1], "final_tcp": tcp, "goal": pf.goal,
-              "distance": dist, "reached": bool(run.succeeded and dist <= pf.tolerance + 1e-9),
+              "distance": dist, "tcp_error_m": dist, "exact": run.exact_q is not None,
+              "reached": bool(run.succeeded and dist <= pf.tolerance + 1e-9),
               "collided": collided or run.failed, "path": run.path_q if args.json else None}
     from armtwin.workflows.risk import plan_risk
 
@@ -313,7 +367,9 @@ def cmd_run(args) -> int:
         print_json(result)
     else:
         state = "reached the goal" if result["reached"] else ("collided" if result["collided"] else "did not reach the goal")
-        print(f"{result['steps']} steps, {state}; final TCP {fmt_vec(tcp)} m, {dist:.4f} m from the goal {fmt_vec(pf.goal)}")
+        how = " (exact final approach: TCP error " + f"{1000 * dist:.2g} mm)" if run.exact_q is not None else ""
+        print(f"{result['steps']} steps, {state}{how}; final TCP {fmt_vec(tcp)} m, {dist:.4f} m from the goal "
+              f"{fmt_vec(pf.goal)}")
         if args.render:
             print(f"wrote {shown(args.render)}")
     return 0 if result["reached"] else 1
@@ -339,7 +395,25 @@ def cmd_pick_place(args) -> int:
         raise ArmtwinError("--log and --foxglove record the arm's motion; expected them with --backend")
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
-    grid = _grid(ps, args.bins, scene)
+    from armtwin.workflows.plan_any import choose_planner
+
+    from .plan_lattice import check_lattice_flags
+
+    mode, reason = choose_planner(ps, args.bins, None if args.planner == "table" else args.planner)
+    check_lattice_flags(args, mode)
+    legs = None
+    if mode == "lattice":
+        from armtwin.rl.lattice import DEFAULT_EPSILON, DEFAULT_MAX_EXPANSIONS, Lattice
+        from armtwin.rl.lattice_plan import grid_states, lattice_legs
+
+        grid = None
+        legs = lattice_legs(Lattice(ps.lower, ps.upper, grid_states(ps, args.bins)[1]),
+                            epsilon=args.epsilon or DEFAULT_EPSILON,
+                            max_expansions=args.max_expansions or DEFAULT_MAX_EXPANSIONS, timeout=args.timeout)
+    else:
+        grid = _grid(ps, args.bins, scene)
+    if args.output:
+        check_output_path(args.output, force=getattr(args, "force", False), what="task file")
     backend = None
     if args.backend is not None:
         from .hil import backend_from_args, check_arm
@@ -349,9 +423,9 @@ def cmd_pick_place(args) -> int:
             check_arm(backend, args.backend)      # before the tables: a wrong port or a dead arm fails at once
     t0 = time.perf_counter()
     with Twin(ps, scene) as twin:
-        plan = plan_pick_place(twin, args.pick, args.place, home=args.home, bins=grid, tolerance=args.tolerance,
-                               held_radius=args.held_radius, approach=args.approach,
-                               cache_dir=False if args.no_cache else None)
+        plan = plan_pick_place(twin, args.pick, args.place, home=args.home, bins=grid or args.bins,
+                               tolerance=args.tolerance, held_radius=args.held_radius, approach=args.approach,
+                               cache_dir=False if args.no_cache else None, legs=legs)
         stops = task_stops(twin, plan)
         path_q = plan.path_q()
         _render(args, twin, path_q, points=[(plan.pick, PICK_RGBA), (plan.place, PLACE_RGBA)],
@@ -370,18 +444,18 @@ def cmd_pick_place(args) -> int:
         from .arm_task import run_on_arm
 
         result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
-                            place=plan.place, bins=grid, backend=backend)
+                            place=plan.place, bins=grid if grid is not None else args.bins, backend=backend)
     _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
-        print_json(dict(result, stops=stops, path_length=len(path_q)))
+        print_json(dict(result, stops=stops, path_length=len(path_q), planner=mode, reason=reason))
     else:
         print(f"pick {fmt_vec(plan.pick)} m -> place {fmt_vec(plan.place)} m; approach from "
               f"{1000 * plan.approach[0]:.0f} / {1000 * plan.approach[1]:.0f} mm above, held object radius "
-              f"{1000 * plan.held_radius:.0f} mm")
+              f"{1000 * plan.held_radius:.0f} mm; legs planned {'with the lattice search' if mode == 'lattice' else 'on the tables'}: "
+              f"{reason}")
         for st in stops:
             print(f"{st['name']:9s} {st['action']:6s} q {fmt_vec(st['q'])}  TCP {fmt_vec(st['tcp'])}  "
-                  f"error {st['tcp_error'] * 1000:.2f} mm  ({st['steps']} path steps"
-                  f"{', IK refined' if st['refined'] and st['name'] in ('pre-grasp', 'pre-place') else ''})")
+                  f"error {st['tcp_error'] * 1000:.2f} mm  ({st['steps']} path steps)")
         if args.backend is not None:
             where = "true TCP" if args.backend == "sim" else "twin TCP at the measured joints"
             if result.get("lead_in_points"):
