@@ -18,7 +18,7 @@ import time
 from armtwin.errors import ArmtwinError
 
 from .log import QueuedWorker
-from .stream import Observation, RunInfo, Sample
+from .stream import Estimate, Observation, RunInfo, Sample
 
 #: the Foxglove WebSocket default port
 DEFAULT_PORT = 8765
@@ -111,6 +111,8 @@ class LiveSink(QueuedWorker):
                 messages = enc.sample(item)
             elif isinstance(item, Observation):
                 messages = enc.observation(item)
+            elif isinstance(item, Estimate):
+                messages = enc.estimate(item)
             else:
                 continue
             self._log(messages)

@@ -16,7 +16,7 @@ import time
 from armtwin.errors import ArmtwinError
 
 from .log import LogWriteError, QueuedWorker
-from .stream import Observation, RunInfo, Sample, utc_text
+from .stream import Estimate, Observation, RunInfo, Sample, utc_text
 
 #: bytes of messages per chunk: a crash that skips close() loses at most this much
 CHUNK_BYTES = 256 * 1024
@@ -100,6 +100,8 @@ class McapSink(QueuedWorker):
                 self._add(enc.sample(item))
             elif isinstance(item, Observation):
                 self._add(enc.observation(item))
+            elif isinstance(item, Estimate):
+                self._add(enc.estimate(item))
             self.written += 1
             time.sleep(0)            # hand the interpreter back to the control loop between samples
         assert self._f is not None

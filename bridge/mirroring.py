@@ -130,7 +130,8 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
            log_path=None, on_sample=None, log_format: str | None = None, max_samples: int | None = None,
            check_collision: bool = True, status=None, status_every_s: float = 0.1,
            stale_after_s: float = STALE_AFTER_S, give_up_after_s: float | None = GIVE_UP_AFTER_S,
-           log_truncate: bool = False, bus: SampleBus | None = None, command: str = "mirror") -> MirrorStats:
+           log_truncate: bool = False, bus: SampleBus | None = None, command: str = "mirror",
+           on_cycle=None) -> MirrorStats:
     """Mirror ``backend`` onto ``twin`` at ``rate_hz`` (None: as fast as possible) for
     ``duration_s`` of the backend's clock (None: until Ctrl-C, a fault, or the end of a replayed
     recording).
@@ -141,8 +142,10 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
     from the loop and must not block. ``status(text)`` gets a status line at most every
     ``status_every_s``, from its own thread. Samples older than ``stale_after_s`` are flagged
     ``stale``; ``give_up_after_s`` without a fresh one raises ``BridgeFault('timeout')`` (None:
-    never). A fault from the backend (disconnect, firmware reboot) or a sink (a full disk) ends
-    the loop and is re-raised; on any exit (Ctrl-C and SIGTERM included) the arm is stopped
+    never). ``on_cycle(state, sample)`` is called at the end of every cycle, the joint state as
+    read and its published sample (the cycle boundary where a self-correcting twin is swapped,
+    :class:`~armtwin.bridge.correcting.TwinSwap`). A fault from the backend (disconnect, firmware
+    reboot) or a sink (a full disk) ends the loop and is re-raised; on any exit (Ctrl-C and SIGTERM included) the arm is stopped
     first, then every sink is drained and closed.
     """
     if rate_hz is not None and not rate_hz > 0:
@@ -198,6 +201,8 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
             stats.samples += 1
             stats.invalid += 0 if state.valid else 1
             stats.last = sample
+            if on_cycle is not None:
+                on_cycle(state, sample)
             if max_samples is not None and stats.samples >= max_samples:
                 break
             if duration_s is not None and clock() - t_start >= duration_s - 1e-9:

@@ -11,6 +11,7 @@ server alike.
 | ``/diagnostics`` | ``diagnostic_msgs/msg/DiagnosticArray`` | the twin's verdict (ERROR in collision, WARN on stale or faulty feedback), flags, contacts |
 | ``/robot_description`` | ``std_msgs/msg/String`` | the URDF text (once, at the start) |
 | ``/armtwin/scene`` | ``foxglove_msgs/msg/SceneUpdate`` | the scene's obstacles as cubes, spheres, cylinders, triangle meshes; the table (once) |
+| ``/armtwin/estimate`` | ``sensor_msgs/msg/JointState`` | the online estimate (``--correct``) as a named array: ``name`` the parameters, ``position`` the estimate, ``velocity`` its standard errors, ``effort`` the twin's values (m); its state on ``/diagnostics`` (``armtwin/estimator``) |
 
 Messages are encoded with rosbags' type store (its ROS 2 Humble definitions; the Foxglove scene
 types registered from :data:`FOXGLOVE_MSGS`, the field order of foxglove-sdk's own schema), so
@@ -26,7 +27,7 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-from .stream import Observation, RunInfo, Sample
+from .stream import Estimate, Observation, RunInfo, Sample
 
 #: the ROS 2 definitions of foxglove_msgs/msg/SceneUpdate and the types it uses (the field
 #: names, types and order of foxglove-sdk's SceneUpdate schema; tests compare them)
@@ -78,8 +79,10 @@ SCENE_UPDATE = "foxglove_msgs/msg/SceneUpdate"
 TOPICS = {
     "/joint_states": JOINT_STATE, "/joint_commands": JOINT_STATE, "/tf": TF_MESSAGE, "/armtwin/tcp": POSE_STAMPED,
     "/armtwin/tcp_measured": POSE_COV_STAMPED, "/diagnostics": DIAGNOSTICS, "/robot_description": STRING,
-    "/armtwin/scene": SCENE_UPDATE,
+    "/armtwin/scene": SCENE_UPDATE, "/armtwin/estimate": JOINT_STATE,
 }
+#: topics of a run that estimates its twin's parameters (``RunInfo.estimates``) only
+ESTIMATE_TOPICS = ("/armtwin/estimate",)
 #: topics published once at the start (a live server sends them again to every new subscriber)
 LATCHED = ("/robot_description", "/armtwin/scene")
 
@@ -162,7 +165,7 @@ class RosEncoder:
         self.store = typestore()
         self.T = self.store.types
         self.channels = [Channel(topic, typ, self.store.generate_msgdef(typ, ros_version=2)[0])
-                         for topic, typ in TOPICS.items()]
+                         for topic, typ in TOPICS.items() if topic not in ESTIMATE_TOPICS or info.estimates]
 
     def _encode(self, msg, typ: str) -> bytes:
         return bytes(self.store.serialize_cdr(msg, typ))
@@ -221,6 +224,27 @@ class RosEncoder:
         ns = to_ns(o.t)
         return [("/joint_states", self._joints(o.t, o.joint_names, o.q), ns),
                 ("/armtwin/tcp_measured", self._encode(msg, POSE_COV_STAMPED), ns)]
+
+    def estimate(self, e: Estimate) -> list[tuple[str, bytes, int]]:
+        """``/armtwin/estimate`` (a JointState as a named array: estimate, standard errors, the
+        twin's values) and the estimator's status on ``/diagnostics``."""
+        T = self.T
+        ns = to_ns(e.t)
+        msg = T[JOINT_STATE](header=self._header(e.t), name=list(e.names), position=np.asarray(e.p, dtype=np.float64),
+                             velocity=np.asarray(e.std, dtype=np.float64), effort=np.asarray(e.twin_p, dtype=np.float64))
+        KV = T["diagnostic_msgs/msg/KeyValue"]
+        values: list[Any] = [KV(key="twin_version", value=str(int(e.twin_version))),
+                             KV(key="condition_number", value=f"{e.condition_number:.6g}"),
+                             KV(key="accepted", value=str(int(e.n_accepted))),
+                             KV(key="rejected", value=str(int(e.n_rejected))),
+                             KV(key="moved_sigmas", value=f"{e.moved_sigmas:.4g}"),
+                             KV(key="tcp_effect_m", value=f"{e.tcp_effect_m:.6g}")]
+        values += [KV(key=n, value=f"{v:.6f} +- {s:.6f}") for n, v, s in zip(e.names, e.p, e.std)]
+        status = T["diagnostic_msgs/msg/DiagnosticStatus"](level=0, name="armtwin/estimator",
+                                                          message=e.note or f"twin {e.twin_version}",
+                                                          hardware_id=self.info.robot, values=values)
+        diag = self._encode(T[DIAGNOSTICS](header=self._header(e.t), status=[status]), DIAGNOSTICS)
+        return [("/armtwin/estimate", self._encode(msg, JOINT_STATE), ns), ("/diagnostics", diag, ns)]
 
     def tf(self, t: float, links) -> bytes:
         T = self.T

@@ -98,6 +98,30 @@ class Observation:
 
 
 @dataclass(frozen=True)
+class Estimate:
+    """The online estimator's state at one moment (``mirror --correct``): ``t`` Unix time (s);
+    ``names`` the calibration parameters; ``p`` the estimate and ``std`` its standard errors (m,
+    NaN before the information is full rank); ``twin_p`` the values the twin in use carries and
+    ``twin_version`` its number (0: the user's); ``condition_number`` of the information;
+    ``n_accepted``/``n_rejected`` observations; ``moved_sigmas``/``tcp_effect_m`` how far the
+    estimate is from the twin (Mahalanobis sigmas, largest TCP change); ``note`` what happened
+    (a swap, a suggested pose), else empty."""
+
+    t: float
+    names: tuple[str, ...]
+    p: np.ndarray
+    std: np.ndarray
+    twin_p: np.ndarray
+    twin_version: int = 0
+    condition_number: float = float("inf")
+    n_accepted: int = 0
+    n_rejected: int = 0
+    moved_sigmas: float = float("nan")
+    tcp_effect_m: float = float("nan")
+    note: str = ""
+
+
+@dataclass(frozen=True)
 class RunInfo:
     """What every sink needs to know before the first sample: the robot (name, joint names and
     types, the link tree ``link -> parent``, its URDF), the scene, the command, the Unix time of
@@ -112,16 +136,20 @@ class RunInfo:
     scene: Any = None
     command: str = ""
     start_unix: float = 0.0
+    #: the run carries :class:`Estimate` items (a self-correcting twin): outputs add their channel
+    estimates: bool = False
 
     @classmethod
     def from_twin(cls, twin, command: str = "", start_unix: float | None = None) -> "RunInfo":
-        """The run information of a :class:`~armtwin.twin.Twin` (its parameter set, URDF, scene)."""
+        """The run information of a :class:`~armtwin.twin.Twin` (its parameter set, URDF, scene);
+        a twin that corrects itself (:class:`~armtwin.bridge.correcting.TwinSwap`) adds estimates."""
         ps = twin.params
         parents = dict(twin.parent_of)
         root = next(n for n, i in twin.link_index.items() if i == -1)
         return cls(robot=ps.name, joint_names=tuple(ps.family.joint_names), joint_types=tuple(ps.family.joint_types),
                    parents=parents, root=root, urdf=twin.urdf_text, scene=twin.scene, command=command,
-                   start_unix=time.time() if start_unix is None else float(start_unix))
+                   start_unix=time.time() if start_unix is None else float(start_unix),
+                   estimates=bool(getattr(twin, "corrects", False)))
 
 
 @runtime_checkable

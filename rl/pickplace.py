@@ -175,6 +175,14 @@ def _line(twin, q_start, p_from, p_to, what: str) -> np.ndarray:
     return np.asarray(out)
 
 
+def line_path(twin, q_start, target, what: str) -> np.ndarray:
+    """IK joint states (N, 3) moving the TCP straight from where ``twin`` puts it at ``q_start``
+    to ``target``, every segment checked in the twin (a task's approach or lift planned again
+    from where the arm stands)."""
+    q0 = np.asarray(q_start, dtype=float)
+    return _line(twin, q0, twin.tcp(q0), vec3(target, what), what)
+
+
 def _above(twin, point, approach, what) -> tuple[np.ndarray, float]:
     """The point ``approach`` metres above ``point`` (shortened, down to a quarter, while out of
     reach or colliding) and the height used."""

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armtwin.bridge.rosmsg import TOPICS
+from armtwin.bridge.rosmsg import ESTIMATE_TOPICS, TOPICS
 from armtwin.urdf import load_robot
 
 #: foxglove-sdk >= 0.17 names the protocol foxglove.sdk.v1; older servers foxglove.websocket.v1
@@ -92,7 +92,7 @@ def test_mirror_serves_foxglove_joint_states_equal_to_the_log(robot, tmp_path):
         proc.kill()
     assert proc.returncode == 0, err
     assert info is not None and info["op"] == "serverInfo"
-    assert set(channels) == set(TOPICS)                           # every channel of the MCAP file
+    assert set(channels) == set(TOPICS) - set(ESTIMATE_TOPICS)       # every channel of the MCAP file
     assert all(c["encoding"] == "cdr" and c["schemaEncoding"] == "ros2msg" and c["schemaName"] == TOPICS[t]
                for t, c in channels.items())
     ps = load_robot(robot)
@@ -128,7 +128,7 @@ def test_view_serves_the_twin_at_the_sliders_state(tmp_path):
         proc.communicate(timeout=30)
     finally:
         proc.kill()
-    assert proc.returncode == 0 and set(channels) == set(TOPICS)
+    assert proc.returncode == 0 and set(channels) == set(TOPICS) - set(ESTIMATE_TOPICS)
     joints = [m for topic, _, m in got if topic == "/joint_states"]
     assert joints and all(np.allclose(m.position, start) for m in joints)
     scene = [m for topic, _, m in got if topic == "/armtwin/scene"]

@@ -118,6 +118,9 @@ def register(sub) -> None:
     p.add_argument("--motion", choices=("sweep", "none"), default="sweep",
                    help="sim: what the simulated arm does while nothing commands it: sweep (a scripted, "
                    "collision-free swing about home; the default) or none (hold still)")
+    from .correct import add_correct_args
+
+    add_correct_args(p, refill=False)
     p.set_defaults(func=cmd_mirror)
 
     p = sub.add_parser("measure", help="capture TCP measurements at poses for identification (resumable)")
@@ -162,6 +165,7 @@ def register(sub) -> None:
                    help="follow the arm in the live 3D view, with a ghost of the commanded target (armtwin[view])")
     _add_view_port(p)
     add_json_arg(p, "the outcome (final joints, TCP, errors, faults)")
+    add_correct_args(p)
     p.set_defaults(func=cmd_execute)
 
     _register_rehome(sub)
@@ -255,9 +259,12 @@ def _backend(args, ps, scene):
     if args.backend == "sim":
         true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
         start = None if args.start is None else true_ps.check_q(args.start, what="--start")
+        from .correct import sim_options
+
         return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
                             tcp_noise=args.tcp_noise, latency_s=args.latency, seed=args.seed,
-                            realtime=not args.fast, motion=getattr(args, "motion", None), initial_q=start)
+                            realtime=not args.fast, motion=getattr(args, "motion", None), initial_q=start,
+                            **sim_options(args))
     if args.true_set:
         raise ArmtwinError("--true-set only applies to --backend sim")
     if args.start is not None:
@@ -330,27 +337,40 @@ def cmd_mirror(args) -> int:
     from armtwin.bridge import mirror
     from armtwin.twin import Twin
 
+    from .correct import check_correct_args, print_correction, start_mirror_correction
+
     check_stream_outputs(args)
+    check_correct_args(args)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     view = _view(ps, scene, args.view_port) if args.view else None
     backend = _backend(args, ps, scene)
     status = None if args.quiet or args.json else _status_printer()
-    stats = None
+    stats = corrector = None
     try:
         bus = stream_bus(args, view)
         with Twin(ps, scene) as twin, backend:
+            loop_twin, on_cycle = twin, None
+            if args.correct:      # the twin corrects itself: a TwinSwap in the loop, the estimate each cycle
+                corrector, loop_twin, on_cycle, status = start_mirror_correction(args, ps, scene, backend, twin, bus,
+                                                                                status, view)
             try:
-                stats = mirror(backend, twin, rate_hz=args.rate, duration_s=args.duration, bus=bus, status=status)
+                stats = mirror(backend, loop_twin, rate_hz=args.rate, duration_s=args.duration, bus=bus, status=status,
+                               on_cycle=on_cycle)
             except KeyboardInterrupt as exc:
                 # Ctrl-C, SIGTERM or SIGHUP: mirror() already stopped the arm and closed the log
                 sys.stderr.write(f"\narmtwin: {'interrupted' if interrupted_status(exc) == 130 else 'terminated'}; "
                                  "arm stopped, log closed\n")
                 return interrupted_status(exc)
+            finally:
+                if corrector is not None:
+                    corrector.close()
     finally:
         if view is not None:
             view.close()
     s = stats.summary()
+    if corrector is not None:
+        s["correction"] = corrector.summary()
     if status is not None and sys.stderr.isatty():
         sys.stderr.write("\n")
     if args.json:
@@ -360,6 +380,8 @@ def cmd_mirror(args) -> int:
           f"invalid {s['invalid']}, overruns {s['overruns']}, log drops {s['dropped']}; "
           f"cycle p50 {s['cycle_p50_ms']:.3f} ms, p99 {s['cycle_p99_ms']:.3f} ms")
     _print_collisions(stats)
+    if corrector is not None:
+        print_correction(s["correction"])
     return 0
 
 
@@ -469,6 +491,11 @@ def cmd_execute(args) -> int:
     if args.goal:
         goal = np.asarray(args.goal, dtype=float)
     scene = stored_scene if stored_scene is not None and args.scene == "default" else scene_from_args(args, ps)
+    from .correct import check_correct_args, execute_correcting
+
+    check_correct_args(args)
+    if args.correct:
+        return execute_correcting(args, ps, scene, loaded, goal)
     if loaded.gripper:
         return _execute_task(args, ps, scene, loaded, goal)
     backend = _backend(args, ps, scene)

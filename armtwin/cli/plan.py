@@ -60,6 +60,9 @@ def register(sub) -> None:
     add_backend_args(p)
     add_stream_args(p, output=False)
     add_gripper_arg(p)
+    from .correct import add_correct_args
+
+    add_correct_args(p)
     p.set_defaults(func=cmd_pick_place, backend=None)
 
 
@@ -305,6 +308,9 @@ def cmd_pick_place(args) -> int:
         check_stream_outputs(args, args.output)
     elif args.log or args.foxglove is not None:
         raise ArmtwinError("--log and --foxglove record the arm's motion; expected them with --backend")
+    from .correct import check_correct_args
+
+    check_correct_args(args)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     grid = _grid(ps, args.bins)
@@ -339,8 +345,13 @@ def cmd_pick_place(args) -> int:
     else:
         from .arm_task import run_on_arm
 
-        result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
-                            place=plan.place, bins=grid, backend=backend)
+        if args.correct:          # the plan follows the corrected twin (armtwin.workflows.live_plan)
+            from .correct import run_task_correcting
+
+            result = run_task_correcting(args, ps, scene, plan, grid, backend)
+        else:
+            result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
+                                place=plan.place, bins=grid, backend=backend)
     _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
         print_json(dict(result, stops=stops, path_length=len(path_q)))
@@ -365,4 +376,8 @@ def cmd_pick_place(args) -> int:
             print(f"wrote {args.render}")
         if args.output:
             print(f"wrote {args.output}")
+        if result.get("correction") is not None:
+            from .correct import print_correction
+
+            print_correction(result["correction"])
     return 0 if result["ok"] else 1
