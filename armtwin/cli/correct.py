@@ -167,6 +167,32 @@ def start_mirror_correction(args, ps, scene, backend, twin, bus, status, view=No
     return corrector, swap, lambda state, sample: corrector.step(state, t_unix=sample.t), None
 
 
+class MirrorCorrection:
+    """What ``--correct`` adds to ``mirror`` (nothing without it): the loop's ``twin`` (a
+    :class:`~armtwin.bridge.correcting.TwinSwap`), ``on_cycle``, the ``status`` for ``mirror()``;
+    the corrector closes when the block ends."""
+
+    def __init__(self, args, ps, scene, backend, twin, bus, status, view=None):
+        self.twin, self.status, self.on_cycle, self.corrector = twin, status, None, None
+        if args.correct:
+            self.corrector, self.twin, self.on_cycle, self.status = start_mirror_correction(
+                args, ps, scene, backend, twin, bus, status, view)
+
+    def __enter__(self) -> "MirrorCorrection":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.corrector is not None:
+            self.corrector.close()
+
+    def summary(self) -> dict:
+        return {} if self.corrector is None else {"correction": self.corrector.summary()}
+
+    def print_summary(self) -> None:
+        if self.corrector is not None:
+            print_correction(self.corrector.summary())
+
+
 def correction_lines(summary: dict) -> list[str]:
     """The correction's summary as text lines."""
     lines = []
@@ -359,3 +385,69 @@ def execute_correcting(args, ps, scene, loaded, goal) -> int:
         print(f"distance to goal {1000 * goal_distance:.1f} mm")
     print_correction(out["correction"])
     return 0
+
+
+# --- demo --online ----------------------------------------------------------------------------------
+def add_online_demo_args(p) -> None:
+    g = p.add_argument_group("online (--online)", "The twin corrects itself while the arm runs its tasks, with no "
+                             "measurement campaign (armtwin.workflows.online_demo).")
+    g.add_argument("--online", action="store_true",
+                   help="identify the lengths from the simulated tracker while the arm visits the targets; swap the "
+                   "twin and replan as it corrects itself; report the TCP error over time and the parameters' "
+                   "convergence (online.png with armtwin[plot])")
+    g.add_argument("--rounds", type=_Number("rounds", integer=True, ge=1, le=1000), default=3, metavar="K",
+                   help="--online: visits of every target (default 3)")
+    g.add_argument("--drift", metavar="NAME=M/S",
+                   help="--online: a length of the true arm changes, e.g. l3=+0.001/60 (1 mm per minute)")
+    g.add_argument("--forget", type=_Number("forget", ge=0.5, le=1.0), default=1.0, metavar="LAMBDA",
+                   help="--online: forgetting factor (memory 1/(1-LAMBDA) samples; e.g. 0.99 with --drift)")
+    g.add_argument("--glitch-rate", type=_Number("fraction", ge=0.0, le=1.0), default=0.02, metavar="F",
+                   help="--online: the fraction of tracker samples that are 5 cm glitches (default 0.02)")
+    g.add_argument("--tracker-rate", type=positive_float, default=20.0, metavar="HZ",
+                   help="--online: the tracker's rate (default 20)")
+
+
+def check_online_demo_args(args) -> None:
+    if args.online:
+        if args.view:
+            raise ArmtwinError("--view shows the batch demo; --online writes online.png and report.json instead")
+        return
+    given = [flag for flag, dest, default in (("--rounds", "rounds", 3), ("--drift", "drift", None),
+                                              ("--forget", "forget", 1.0), ("--glitch-rate", "glitch_rate", 0.02),
+                                              ("--tracker-rate", "tracker_rate", 20.0))
+             if getattr(args, dest) != default]
+    if given:
+        raise ArmtwinError(f"{', '.join(given)} configure the online demo; expected them with --online")
+
+
+def online_demo(args, true_ps, twin_ps, scene, targets, bins) -> int:
+    from armtwin.workflows.online_demo import run_online_demo, text_report
+    from armtwin.workflows.progress import Stages
+
+    from .common import print_json
+
+    plot = _has_matplotlib()
+    if not plot:
+        sys.stderr.write("armtwin: online.png needs matplotlib; install it with: pip install 'armtwin[plot]' (the "
+                         "report is written without it)\n")
+    if args.drift:
+        from armtwin.bridge.sim import parse_drift
+
+        parse_drift(args.drift, true_ps.family.param_names)        # a bad spec before any work
+    report = run_online_demo(true_ps, twin_ps, scene, targets, bins, out=args.out, rounds=args.rounds,
+                             poses=args.poses, noise=args.noise, feedback_noise=args.feedback_noise,
+                             glitch_rate=args.glitch_rate, tracker_hz=args.tracker_rate, drift=args.drift,
+                             forget=args.forget, tolerance=args.tolerance, planner=args.planner, seed=args.seed,
+                             cache_dir=False if args.no_cache else None, stages=Stages(4, sys.stderr),
+                             plot=plot)
+    if args.json:
+        print_json(report)
+    else:
+        print(text_report(report))
+    return 0
+
+
+def _has_matplotlib() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None

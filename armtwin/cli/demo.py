@@ -58,6 +58,9 @@ def register(sub) -> None:
     from .view import add_view_address_args
 
     add_view_address_args(p)
+    from .correct import add_online_demo_args
+
+    add_online_demo_args(p)
     p.set_defaults(func=cmd_demo)
 
 
@@ -79,11 +82,18 @@ def cmd_demo(args) -> int:
     if args.noise < 0 or args.feedback_noise < 0:
         raise ArmtwinError("--noise and --feedback-noise must be >= 0")
     _check_out_folder(args.out, args.force)
+    from .correct import check_online_demo_args
+
+    check_online_demo_args(args)
     true_ps, twin_ps, targets, bins = demo_setup(args.robot, true_set=args.true_set, twin_set=args.twin_set,
                                                  targets=args.target, n_targets=args.targets, bins=args.bins)
     n_states = int(np.prod(np.broadcast_to(np.asarray(bins), (3,))))
     check_grid_cost(n_states, f"--bins {' '.join(str(b) for b in bins)}")
     scene = load_scene(args.scene, family=true_ps.family.name)
+    if args.online:           # the twin corrects itself while the arm works (armtwin.workflows.online_demo)
+        from .correct import online_demo
+
+        return online_demo(args, true_ps, twin_ps, scene, targets, bins)
     views = []
 
     def make_view(loop):

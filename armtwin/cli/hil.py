@@ -5,6 +5,8 @@ import sys
 
 import numpy as np
 
+from armtwin.cli.correct import (MirrorCorrection, add_correct_args, check_correct_args, execute_correcting,
+                                 sim_options)
 from armtwin.cli.common import (add_force_arg, add_json_arg, add_q_arg, add_robot_args, add_scene_arg, check_output,
                                 finite_float, interrupted_status, json_report, nonnegative_float, port_int,
                                 positive_float, positive_int, print_json, require_file, robot_from_args,
@@ -118,8 +120,6 @@ def register(sub) -> None:
     p.add_argument("--motion", choices=("sweep", "none"), default="sweep",
                    help="sim: what the simulated arm does while nothing commands it: sweep (a scripted, "
                    "collision-free swing about home; the default) or none (hold still)")
-    from .correct import add_correct_args
-
     add_correct_args(p, refill=False)
     p.set_defaults(func=cmd_mirror)
 
@@ -259,8 +259,6 @@ def _backend(args, ps, scene):
     if args.backend == "sim":
         true_ps = apply_overrides(ps, args.true_set) if args.true_set else ps
         start = None if args.start is None else true_ps.check_q(args.start, what="--start")
-        from .correct import sim_options
-
         return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
                             tcp_noise=args.tcp_noise, latency_s=args.latency, seed=args.seed,
                             realtime=not args.fast, motion=getattr(args, "motion", None), initial_q=start,
@@ -337,8 +335,6 @@ def cmd_mirror(args) -> int:
     from armtwin.bridge import mirror
     from armtwin.twin import Twin
 
-    from .correct import check_correct_args, print_correction, start_mirror_correction
-
     check_stream_outputs(args)
     check_correct_args(args)
     ps = robot_from_args(args)
@@ -346,31 +342,22 @@ def cmd_mirror(args) -> int:
     view = _view(ps, scene, args.view_port) if args.view else None
     backend = _backend(args, ps, scene)
     status = None if args.quiet or args.json else _status_printer()
-    stats = corrector = None
+    stats = None
     try:
         bus = stream_bus(args, view)
-        with Twin(ps, scene) as twin, backend:
-            loop_twin, on_cycle = twin, None
-            if args.correct:      # the twin corrects itself: a TwinSwap in the loop, the estimate each cycle
-                corrector, loop_twin, on_cycle, status = start_mirror_correction(args, ps, scene, backend, twin, bus,
-                                                                                status, view)
-            try:
-                stats = mirror(backend, loop_twin, rate_hz=args.rate, duration_s=args.duration, bus=bus, status=status,
-                               on_cycle=on_cycle)
+        with Twin(ps, scene) as twin, backend, MirrorCorrection(args, ps, scene, backend, twin, bus, status, view) as mc:
+            try:       # with --correct the loop's twin swaps itself (mc.twin) and on_cycle feeds the estimate
+                stats = mirror(backend, mc.twin, rate_hz=args.rate, duration_s=args.duration, bus=bus,
+                               status=mc.status, on_cycle=mc.on_cycle)
             except KeyboardInterrupt as exc:
                 # Ctrl-C, SIGTERM or SIGHUP: mirror() already stopped the arm and closed the log
                 sys.stderr.write(f"\narmtwin: {'interrupted' if interrupted_status(exc) == 130 else 'terminated'}; "
                                  "arm stopped, log closed\n")
                 return interrupted_status(exc)
-            finally:
-                if corrector is not None:
-                    corrector.close()
     finally:
         if view is not None:
             view.close()
-    s = stats.summary()
-    if corrector is not None:
-        s["correction"] = corrector.summary()
+    s = dict(stats.summary(), **mc.summary())
     if status is not None and sys.stderr.isatty():
         sys.stderr.write("\n")
     if args.json:
@@ -380,8 +367,7 @@ def cmd_mirror(args) -> int:
           f"invalid {s['invalid']}, overruns {s['overruns']}, log drops {s['dropped']}; "
           f"cycle p50 {s['cycle_p50_ms']:.3f} ms, p99 {s['cycle_p99_ms']:.3f} ms")
     _print_collisions(stats)
-    if corrector is not None:
-        print_correction(s["correction"])
+    mc.print_summary()
     return 0
 
 
@@ -491,10 +477,8 @@ def cmd_execute(args) -> int:
     if args.goal:
         goal = np.asarray(args.goal, dtype=float)
     scene = stored_scene if stored_scene is not None and args.scene == "default" else scene_from_args(args, ps)
-    from .correct import check_correct_args, execute_correcting
-
     check_correct_args(args)
-    if args.correct:
+    if args.correct:               # the plan follows the twin as it corrects itself
         return execute_correcting(args, ps, scene, loaded, goal)
     if loaded.gripper:
         return _execute_task(args, ps, scene, loaded, goal)

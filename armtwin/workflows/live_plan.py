@@ -279,6 +279,7 @@ class LivePlanner:
         if g.kind == "grip":
             return self._grip(g, res)
         self._k = 0
+        previous = None
         while True:
             q = self._arm_q()
             if self._blocked:
@@ -289,14 +290,23 @@ class LivePlanner:
             try:
                 path = self._plan(g, version, twin, table, q, res.replans)
             except ArmtwinError as exc:
-                if not self.skip_unreachable:
+                why = str(exc).split("; expected", 1)[0]
+                if previous is not None and not self._blocked:
+                    # the newer twin cannot plan the rest: keep to the plan the arm was on (the safety
+                    # layer checks every command of it on the newest twin)
+                    k = int(np.argmin(np.linalg.norm(previous - q, axis=1)))
+                    path = np.vstack([q, previous[k:]])
+                    res.extra["kept_plan"] = why
+                    self.log(f"{g.name}: twin {version} cannot plan the rest ({why}); the arm keeps to its plan")
+                elif self.skip_unreachable:
+                    res.skipped, res.version = why, version
+                    self.log(f"{g.name}: twin {version} cannot plan it ({why}); skipped")
+                    break
+                else:
                     raise
-                res.skipped = str(exc).split("; expected", 1)[0]
-                res.version = version
-                self.log(f"{g.name}: twin {version} cannot plan it ({res.skipped}); skipped")
-                break
             finally:
                 self._hold_as(self.swap.current, g.held)
+            previous = path
             self._goal, self._planned, self._path = g, version, path
             res.version, res.points = version, res.points + len(path)
             try:

@@ -189,6 +189,9 @@ def run_online_demo(true_ps, twin_ps, scene, targets, bins, *, out, rounds: int 
             report = _report(true_ps, twin_ps, scene, targets, grid, tol, int(rounds), sim, corrector,
                              list(zip(order, results)), batch, unchecked)
             report["tcp_error_wrong_twin_m"] = wrong
+            # every command the safety layer sent was checked by exactly one loaded twin
+            report["safety"] = {"commands": int(arm.stats.commands), "verdicts": int(swap.n_verdicts),
+                                "faults": list(arm.stats.faults)}
             report["seconds"] = {k: round(v, 3) for k, v in st.seconds.items()}
             if plot:
                 from armtwin.view.plots import plot_online

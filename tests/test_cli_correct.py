@@ -1,0 +1,236 @@
+"""``--correct`` through the command line: mirror with the simulated tracker and with a UDP
+tracker sending bad lines (one clear error or a counted rejection, never a crash), pick-place and
+execute whose plans follow the corrected twin, ``demo --online`` (convergence, glitches, drift)."""
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from armtwin.cli import main
+from armtwin.urdf import load_robot
+
+ROBOTS = ["hebi-rrr", "makeblock-rrp"]
+#: the true arm of the simulated runs: a length 1 cm off the twin's (ROBOT)
+TRUE_SET = {"hebi-rrr": "l3=0.27", "makeblock-rrp": "l3=0.08"}
+TASK = {"hebi-rrr": ("0.3 -0.1 0.1", "0.15 0.3 0.15"), "makeblock-rrp": ("0.17 0.05 -0.09", "0.08 0.12 -0.07")}
+
+
+def _run(capsys, *argv, status: int = 0):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert code == status, (out, err)
+    return out, err
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+BAD_LINES = {
+    "garbage": [b"hello tracker", b'{"t": 1, "x": "a"}', b"\xff\xfe{}"],
+    "nonfinite": [b'{"t": %(now)s, "x": NaN, "y": 0, "z": 0.2}', b'{"t": %(now)s, "x": 1e999, "y": 0, "z": 0.2}'],
+    "stale": [b'{"t": %(old)s, "x": 0.3, "y": 0, "z": 0.2}'],
+    "future": [b'{"t": %(ahead)s, "x": 0.3, "y": 0, "z": 0.2}'],
+    "frame": [b'{"t": %(now)s, "x": 0.3, "y": 0, "z": 0.2, "frame": "kuka_iiwa"}'],
+    "sigma": [b'{"t": %(now)s, "x": 0.3, "y": 0, "z": 0.2, "sigma": -1}'],
+    "implausible": [b'{"t": %(now)s, "x": 300, "y": 0, "z": 0.2}'],
+    "oversize": [b'{"t": %(now)s, "x": 0.3, "y": 0, "z": 0.2, "pad": "' + b"x" * 2000 + b'"}'],
+}
+
+
+def _send_lines(port: int, stop: threading.Event) -> None:
+    """A tracker script on 127.0.0.1: every kind of bad line, and well-formed ones between them."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        while not stop.is_set():
+            for lines in BAD_LINES.values():
+                for line in lines:
+                    now = time.time()
+                    fields = {b"now": repr(now).encode(), b"old": repr(now - 30).encode(), b"ahead": repr(now + 30).encode()}
+                    s.sendto(line % fields if b"%(" in line else line, ("127.0.0.1", port))
+                    time.sleep(0.01)
+                    good = f'{{"t": {time.time()!r}, "x": 0.3, "y": 0.0, "z": 0.2, "sigma": 0.001}}'.encode()
+                    s.sendto(good + b"\r\n", ("127.0.0.1", port))
+                    time.sleep(0.01)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_a_udp_tracker_s_bad_lines_are_counted_never_a_crash(robot, capsys, tmp_path):
+    """A real-time mirror with --correct reading JSON lines on 127.0.0.1: garbage, NaN, stale and
+    future stamps, another robot's frame, bad sigmas, implausible and oversize lines are each
+    counted by reason; the loop runs to its end (exit 0) and says what the last rejection was."""
+    port = _free_udp_port()
+    stop = threading.Event()
+    sender = threading.Thread(target=_send_lines, args=(port, stop), daemon=True)
+    sender.start()
+    try:
+        out, err = _run(capsys, "mirror", robot, "--backend", "sim", "--duration", "3", "--quiet", "--json",
+                        "--correct", "--tcp-source", f"udp://127.0.0.1:{port}", "--correct-dir", tmp_path)
+    finally:
+        stop.set()
+        sender.join()
+    rep = json.loads(out)
+    assert rep["samples"] >= 250 and "Traceback" not in err
+    src = rep["correction"]["tcp_source"]
+    assert set(src["rejected"]) == set(BAD_LINES), src["rejected"]
+    assert src["accepted"] >= 40 and src["lines"] == src["accepted"] + sum(src["rejected"].values())
+    assert src["last_rejection"].startswith("TCP line ") and "expected one JSON object per line" in src["last_rejection"]
+    assert f"tcp source: listening on udp://127.0.0.1:{port}" in err
+    # the well-formed lines say the TCP stands still while the arm sweeps: the gate rejects them or
+    # the estimate says how poorly they fit; the twin of the user's set is never replaced by them
+    assert not list(tmp_path.iterdir()) or rep["correction"]["swaps"]
+
+
+def test_bad_sources_and_options_are_one_clear_error(capsys, tmp_path):
+    cases = [
+        (["mirror", "hebi-rrr", "--backend", "sim", "--duration", "1", "--correct", "--tcp-source", "udp://999.1.1.1:5"],
+         "cannot listen for TCP lines on udp://999.1.1.1:5"),
+        (["mirror", "hebi-rrr", "--backend", "sim", "--correct", "--tcp-source", "udp://127.0.0.1:99999"],
+         "expected udp://HOST:PORT"),
+        (["mirror", "hebi-rrr", "--backend", "sim", "--duration", "1", "--correct", "--tcp-source",
+          str(tmp_path / "no-such-tty")], "cannot open the TCP source serial port"),
+        (["mirror", "hebi-rrr", "--backend", "sim", "--fast", "--correct", "--tcp-source", "udp://127.0.0.1:0"],
+         "virtual clock"),
+        (["mirror", "hebi-rrr", "--backend", "hebi", "--imitation", "--correct"], "needs a TCP source"),
+        (["mirror", "hebi-rrr", "--backend", "hebi", "--imitation", "--correct", "--tcp-source", "sim"],
+         "the simulated arm's tracker"),
+        (["mirror", "hebi-rrr", "--backend", "sim", "--forget", "0.99"], "expected them with --correct"),
+        (["mirror", "hebi-rrr", "--backend", "hebi", "--imitation", "--drift", "l3=+0.001/60"], "--backend sim"),
+        (["mirror", "hebi-rrr", "--backend", "sim", "--fast", "--drift", "l9=0.1"], "expected NAME=METRES/SECONDS"),
+        (["mirror", "hebi-rrr", "--backend", "sim", "--fast", "--correct", "--correct-dir", tmp_path / "nope"],
+         "an existing folder"),
+        (["mirror", "hebi-rrr", "--backend", "sim", "--correct", "--forget", "0.1"], "argument --forget"),
+        (["pick-place", "hebi-rrr", "--pick", "0.3", "-0.1", "0.1", "--place", "0.15", "0.3", "0.15", "--correct"],
+         "expected --backend"),
+        (["demo", "--rounds", "2"], "expected them with --online"),
+        (["demo", "--online", "--view"], "--view shows the batch demo"),
+    ]
+    for argv, message in cases:
+        _, err = _run(capsys, *argv, status=2)
+        assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (argv, err)
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_mirror_correct_swaps_the_twin_and_records_the_estimate(robot, capsys, tmp_path):
+    """The simulated arm's sweep, the tracker with 5 % glitches: on the Makeblock arm (every
+    joint swings) the twin is corrected and swapped, the numbered files pass check_urdf, the
+    estimate is within 3 standard errors of the true lengths and on /armtwin/estimate in the MCAP
+    file; the HEBI arm's sweep leaves its elbow still, so two lengths cannot be told apart: the
+    twin is kept and the most informative next pose is suggested."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    mcap = tmp_path / "run.mcap"
+    out, err = _run(capsys, "mirror", robot, "--backend", "sim", "--fast", "--duration", "12", "--quiet", "--json",
+                    "--true-set", TRUE_SET[robot], "--seed", "2", "--correct", "--glitch-rate", "0.05",
+                    "--correct-dir", tmp_path, "-o", mcap)
+    rep = json.loads(out)["correction"]
+    true_ps = load_robot(robot, overrides=[TRUE_SET[robot]])
+    with open(mcap, "rb") as f:
+        msgs = [(ch.topic, m) for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+                if ch.topic in ("/armtwin/estimate", "/diagnostics")]
+    estimates = [m for topic, m in msgs if topic == "/armtwin/estimate"]
+    assert len(estimates) >= 100 and list(estimates[-1].name) == list(true_ps.family.param_names)
+    statuses = [m.status[0] for topic, m in msgs if topic == "/diagnostics" and m.status[0].name == "armtwin/estimator"]
+    assert len(statuses) == len(estimates)
+    if robot == "makeblock-rrp":
+        assert rep["swaps"] and rep["identifiable"]
+        est, std = rep["parameters"], rep["std"]
+        assert all(abs(est[k] - true_ps.lengths[k]) < 3 * std[k] for k in est), (est, std)
+        assert 3 <= rep["outliers"] <= rep["tcp_source"]["matched"] * 0.1      # 5 % glitches, gated
+        last = rep["swaps"][-1]
+        assert np.allclose(estimates[-1].effort, [last["parameters"][k] for k in true_ps.family.param_names])
+        for s in rep["swaps"]:
+            check = subprocess.run(["check_urdf", s["urdf"]], capture_output=True, text=True)
+            assert check.returncode == 0, check.stdout + check.stderr
+            assert load_robot(s["params"]).name == f"{robot}-corrected-{s['params'].split('-')[-1][:-5]}"
+        assert "twin 1 in use at" in err
+    else:
+        assert not rep["swaps"] and not list(tmp_path.glob("*.toml"))
+        assert rep["suggestion"] is not None and rep["suggestion"]["rank"] == 3
+        assert "the most informative next pose is q=" in err
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_pick_place_correct_hits_the_points_the_wrong_twin_misses(robot, capsys, tmp_path):
+    """The true arm's l3 is 1 cm longer than the twin's: the task runs while the twin corrects
+    itself; the plans follow it (the first leg is planned again) and the grasp and release land
+    within 2 mm of the points (the uncorrected twin misses them by about a centimetre)."""
+    pick, place = (v.split() for v in TASK[robot])
+    out, err = _run(capsys, "pick-place", robot, "--pick", *pick, "--place", *place, "--bins", "16", "--backend",
+                    "sim", "--fast", "--true-set", TRUE_SET[robot], "--correct", "--correct-dir", tmp_path, "--json")
+    rep = json.loads(out)
+    assert rep["ok"] and rep["correction"]["swaps"], err
+    assert rep["pick_error_m"] < 0.002 and rep["place_error_m"] < 0.002, (rep["pick_error_m"], rep["place_error_m"])
+    assert sum(g["replans"] for g in rep["goals"]) >= 1
+    assert rep["goals"][-1]["name"] == "home" and rep["goals"][-1]["twin_version"] >= 1
+    assert [g["action"] for g in rep["gripper"]] == ["close", "open"]
+
+
+def test_execute_correct_follows_a_joint_path_and_a_policy(capsys, tmp_path):
+    """A joint path (a task file's) and a policy run with --correct: the path is re-joined on the
+    corrected twin; the policy's goal is planned again on the corrected twin's table and reached
+    within 2 mm (the wrong twin's plan misses it by more than 1 cm)."""
+    policy = tmp_path / "pol.npz"
+    _run(capsys, "train", "hebi-rrr", "--goal", "0.3", "0", "0.2", "-o", policy)
+    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.27", "--json")
+    uncorrected = json.loads(out)["goal_distance_m"]
+    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.27", "--correct",
+                  "--correct-dir", tmp_path, "--json")
+    rep = json.loads(out)
+    assert uncorrected > 0.01 and rep["goal_distance_m"] < 0.002, (uncorrected, rep["goal_distance_m"])
+    assert rep["correction"]["swaps"] and rep["goals"][0]["replans"] >= 1
+    path = tmp_path / "path.npz"
+    q = np.linspace([0.0, 0.3, 0.5], [0.8, 0.6, 1.2], 25)
+    np.savez(path, path_q=q, robot=np.array("hebi-rrr"))
+    out, _ = _run(capsys, "execute", path, "--backend", "sim", "--fast", "--true-set", "l3=0.27", "--correct",
+                  "--plan-bins", "12", "--correct-dir", tmp_path, "--json")
+    rep = json.loads(out)
+    assert rep["ok"] and np.allclose(rep["final_q"], q[-1], atol=0.01)
+    assert rep["goals"][0]["kind"] == "path"
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_demo_online_corrects_the_twin_during_operation(robot, capsys, tmp_path):
+    """``demo --online``: no campaign; the estimate ends within 3 standard errors of the true
+    lengths, every glitch is rejected, every command the safety layer sent was checked by one
+    loaded twin, the targets are hit far better than the wrong twin's plans would, and the
+    folder holds the numbered corrected sets, the picture and report.json."""
+    out, err = _run(capsys, "demo", "--online", "--robot", robot, "--bins", "12", "--rounds", "2", "--targets", "2",
+                    "-o", tmp_path / "out", "--json")
+    r = json.loads(out)
+    assert r["online"] and r["swaps"] and "Traceback" not in err
+    for k in r["true"]:
+        assert abs(r["estimate"][k] - r["true"][k]) < 3 * r["std"][k], (k, r["estimate"][k], r["true"][k], r["std"][k])
+        assert abs(r["batch"]["parameters"][k] - r["true"][k]) < 3 * r["batch"]["std"][k] + 1e-4
+    g = r["glitches"]
+    assert g["injected"] >= 3 and g["rejected_glitches"] == g["injected"] and r["outliers"] == g["injected"]
+    assert r["safety"]["commands"] == r["safety"]["verdicts"] > 500 and not r["safety"]["faults"]
+    wrong = [e for e in r["tcp_error_wrong_twin_m"] if e is not None]
+    assert min(wrong) > 0.01 and max(e for e in r["tcp_error_last_round_m"] if e is not None) < 0.0025
+    assert r["history"][0]["twin_tcp_error_m"] > 0.01 > 0.002 > r["history"][-1]["twin_tcp_error_m"]
+    folder = tmp_path / "out"
+    assert (folder / "online.png").stat().st_size > 10_000 and json.loads((folder / "report.json").read_text())
+    assert (folder / f"{robot}-corrected-1.toml").exists() and (folder / f"{robot}-corrected-1.urdf").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_demo_online_follows_a_drift_with_forgetting(robot, capsys, tmp_path):
+    """``demo --online --drift``: l3 grows by 1 mm per 10 s on the true arm; with --forget 0.98 the
+    twin is swapped again and again as it follows, ends within 1.5 mm of the drifted length, and
+    the report states the lag (tests/test_self_correct.py checks the lag against its theory)."""
+    out, _ = _run(capsys, "demo", "--online", "--robot", robot, "--bins", "12", "--rounds", "5", "--targets", "2",
+                  "--drift", "l3=+0.001/10", "--forget", "0.98", "-o", tmp_path / "out", "--json")
+    r = json.loads(out)
+    assert 0.0 < r["drift_lag_s"]["l3"] < 4 * 2.45
+    assert len(r["swaps"]) >= 3
+    assert abs(r["twin_final"]["l3"] - r["true_end"]["l3"]) < 0.0015
+    assert r["true_end"]["l3"] - r["true"]["l3"] > 0.002
