@@ -197,12 +197,12 @@ def mirror(backend, twin, *, rate_hz: float | None = 100.0, duration_s: float | 
                 raise BridgeFault("timeout", f"no fresh feedback for {now - last_fresh:.2f} s (allowed "
                                              f"{give_up_after_s:g} s; samples older than {stale_after_s * 1000:.0f} ms "
                                              "are stale); mirroring stopped, the log is complete")
+            if on_cycle is not None:
+                on_cycle(state, sample)
             stats.cycle_s.append(time.perf_counter() - w0)
             stats.samples += 1
             stats.invalid += 0 if state.valid else 1
             stats.last = sample
-            if on_cycle is not None:
-                on_cycle(state, sample)
             if max_samples is not None and stats.samples >= max_samples:
                 break
             if duration_s is not None and clock() - t_start >= duration_s - 1e-9:

@@ -20,6 +20,7 @@ ROBOTS = ["hebi-rrr", "makeblock-rrp"]
 def _wrong_and_true(robot):
     """The demo's pair: the true arm is the built-in set, the twin is off by the family's deviation."""
     true_ps = load_robot(robot)
+    assert true_ps.family.demo is not None
     dev = true_ps.family.demo.deviation
     twin_ps = true_ps.with_lengths({k: true_ps.lengths[k] + v for k, v in dev.items()}, name=f"{robot}-twin")
     return true_ps, twin_ps
@@ -120,9 +121,10 @@ def test_the_estimate_converges_and_every_glitch_is_rejected(robot, tmp_path):
     assert np.all(np.abs(z) < 3.0), z
     assert sim.n_tcp_glitches >= 15
     assert sorted(est.rls.rejected_t) == sorted(sim.tcp_glitch_times)
-    rows = corrector.config_rows
+    rows, cov = corrector.config_rows, est.covariance
+    assert rows is not None and cov is not None
     err = np.linalg.norm(rows @ (corrector.twin_ps.p - true_ps.p), axis=-1).max()
-    assert err < 0.001 + 3 * tcp_std(rows, est.covariance), err
+    assert err < 0.001 + 3 * tcp_std(rows, cov), err
     summary = corrector.summary()
     assert summary["outliers"] == sim.n_tcp_glitches and summary["identifiable"]
     # the corrected sets are on disk, numbered, and load as parameter sets of the same robot family

@@ -131,6 +131,11 @@ class SelfCorrector:
 
         from .refill import Refiller
 
+        # what the background thread needs, imported here: an import there would hold the
+        # interpreter (and the control loop) for a second
+        import lxml.etree  # noqa: F401
+        import yourdfpy  # noqa: F401
+
         self.opts = (options or CorrectOptions()).check()
         self.ps0 = ps
         self.scene = scene
