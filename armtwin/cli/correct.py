@@ -123,10 +123,6 @@ def open_corrector(args, ps, scene, backend, twin, *, bus=None, log=None, client
         offset = float(backend.clock()) - time.time() if args.tcp_clock == "unix" else 0.0
         source = open_tcp_source(spec, frames=frames, clock=backend.clock, clock_offset=offset,
                                  default_sigma=args.tcp_sigma)
-        address = getattr(source, "address", None)
-        if address is not None:
-            sys.stderr.write(f"tcp source: listening on udp://{address[0]}:{address[1]}\n")
-            sys.stderr.flush()
     try:
         opts = CorrectOptions(forget=args.forget, gate_sigmas=args.gate, swap_sigmas=args.swap_sigmas,
                               swap_tcp_m=args.swap_mm / 1000.0, default_sigma=args.tcp_sigma, out_dir=args.correct_dir,
@@ -138,6 +134,10 @@ def open_corrector(args, ps, scene, backend, twin, *, bus=None, log=None, client
         source.close()
         raise
     corrector.attach(twin)
+    address = getattr(source, "address", None)
+    if address is not None:             # said once the loop is about to read it (lines are stale after 1 s)
+        sys.stderr.write(f"tcp source: listening on udp://{address[0]}:{address[1]}\n")
+        sys.stderr.flush()
     return corrector
 
 
