@@ -144,7 +144,8 @@ def mirror(backend: Any, twin: "Twin", *, rate_hz: float | None = 100.0, duratio
            log_path: Any = None, on_sample: Callable[..., Any] | None = None, log_format: str | None = None, max_samples: int | None = None,
            check_collision: bool = True, status: Callable[[str], Any] | None = None, status_every_s: float = 0.1,
            stale_after_s: float = STALE_AFTER_S, give_up_after_s: float | None = GIVE_UP_AFTER_S,
-           log_truncate: bool = False, bus: SampleBus | None = None, command: str = "mirror") -> MirrorStats:
+           log_truncate: bool = False, bus: SampleBus | None = None, command: str = "mirror",
+           on_cycle=None) -> MirrorStats:
     """Mirror ``backend`` onto ``twin`` at ``rate_hz`` (None: as fast as possible) for
     ``duration_s`` of the backend's clock (None: until Ctrl-C, a fault, or the end of a replayed
     recording).
@@ -155,8 +156,10 @@ def mirror(backend: Any, twin: "Twin", *, rate_hz: float | None = 100.0, duratio
     from the loop and must not block. ``status(text)`` gets a status line at most every
     ``status_every_s``, from its own thread. Samples older than ``stale_after_s`` are flagged
     ``stale``; ``give_up_after_s`` without a fresh one raises ``BridgeFault('timeout')`` (None:
-    never). A fault from the backend (disconnect, firmware reboot) or a sink (a full disk) ends
-    the loop and is re-raised; on any exit (Ctrl-C and SIGTERM included) the arm is stopped
+    never). ``on_cycle(state, sample)`` is called at the end of every cycle, the joint state as
+    read and its published sample (the cycle boundary where a self-correcting twin is swapped,
+    :class:`~armtwin.bridge.correcting.TwinSwap`). A fault from the backend (disconnect, firmware
+    reboot) or a sink (a full disk) ends the loop and is re-raised; on any exit (Ctrl-C and SIGTERM included) the arm is stopped
     first, then every sink is drained and closed.
     """
     if rate_hz is not None and not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
@@ -223,6 +226,8 @@ def mirror(backend: Any, twin: "Twin", *, rate_hz: float | None = 100.0, duratio
                 raise BridgeFault("timeout", f"no fresh feedback for {now - last_fresh:.2f} s (allowed "
                                              f"{give_up_after_s:g} s; samples older than {stale_after_s * 1000:.0f} ms "
                                              "are stale); mirroring stopped, the log is complete")
+            if on_cycle is not None:
+                on_cycle(state, sample)
             stats.cycle_s.append(time.perf_counter() - w0)
             stats.samples += 1
             stats.invalid += 0 if state.valid else 1

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
-from armtwin.values import vec3
+from armtwin.values import fmt_vec, vec3
 
 from .grid import Grid
 
@@ -166,6 +166,37 @@ class TaskPlan:
             else:
                 out.append((n - 1, leg.action))
         return out
+
+
+def _line(twin: "Twin", q_start: ArrayLike, p_from: np.ndarray, p_to: np.ndarray, what: str) -> np.ndarray:
+    """IK joint states (N, nq) moving the TCP straight from ``p_from`` (at ``q_start``) to ``p_to``,
+    every segment checked in the twin; the error names ``what`` when the IK or the twin refuses."""
+    ps = twin.params
+    n = max(1, int(np.ceil(np.linalg.norm(p_to - p_from) / LINE_STEP_M)))
+    seg = segment_checker(twin)
+    out, q = [np.asarray(q_start, float)], np.asarray(q_start, float)
+    for k in range(1, n + 1):
+        p = p_from + (p_to - p_from) * k / n
+        q_new = _ik(ps, q, p)
+        err = float(np.linalg.norm(ps.tcp(q_new) - p))
+        if err > 1e-4:
+            raise ArmtwinError(f"the {what} is refused: the arm cannot follow the straight line through "
+                               f"{fmt_vec(p)} m (IK misses it by {1000 * err:.1f} mm)")
+        if seg(q, q_new):
+            pairs = twin.contacts(q_new) or [("arm", "obstacle")]
+            raise ArmtwinError(f"the {what} is refused: the straight line through {fmt_vec(p)} m collides in the "
+                               f"twin ({', '.join('-'.join(p) for p in pairs)})")
+        out.append(q_new)
+        q = q_new
+    return np.asarray(out)
+
+
+def line_path(twin: "Twin", q_start: ArrayLike, target: ArrayLike, what: str) -> np.ndarray:
+    """IK joint states (N, nq) moving the TCP straight from where ``twin`` puts it at ``q_start``
+    to ``target``, every segment checked in the twin (a task's approach or lift planned again
+    from where the arm stands)."""
+    q0 = np.asarray(q_start, dtype=float)
+    return _line(twin, q0, twin.tcp(q0), vec3(target, what), what)
 
 
 def plan_pick_place(twin: "Twin", pick: ArrayLike, place: ArrayLike, *, home: ArrayLike | None = None,

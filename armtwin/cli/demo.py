@@ -58,6 +58,9 @@ def register(sub) -> None:
     from .view import add_view_address_args
 
     add_view_address_args(p)
+    from .correct import add_online_demo_args
+
+    add_online_demo_args(p)
     p.set_defaults(func=cmd_demo)
 
 
@@ -79,6 +82,9 @@ def cmd_demo(args) -> int:
     if args.noise < 0 or args.feedback_noise < 0:
         raise ArmtwinError("--noise and --feedback-noise must be >= 0")
     _check_out_folder(args.out, args.force)
+    from .correct import check_online_demo_args
+
+    check_online_demo_args(args)
     true_ps, twin_ps, targets, bins = demo_setup(args.robot, true_set=args.true_set, twin_set=args.twin_set,
                                                  targets=args.target, n_targets=args.targets, bins=args.bins)
     n_states = int(np.prod(np.broadcast_to(np.asarray(bins), (true_ps.nq,))))
@@ -89,6 +95,10 @@ def cmd_demo(args) -> int:
 
     per_joint = tuple(int(b) for b in np.broadcast_to(np.asarray(bins), (true_ps.nq,)))
     check_fill_cost(true_ps, Grid.for_robot(true_ps, per_joint), len(scene.obstacles), what)
+    if args.online:           # the twin corrects itself while the arm works (armtwin.workflows.online_demo)
+        from .correct import online_demo
+
+        return online_demo(args, true_ps, twin_ps, scene, targets, bins)
     views = []
 
     def make_view(loop):

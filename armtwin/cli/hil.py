@@ -5,6 +5,8 @@ import sys
 
 import numpy as np
 
+from armtwin.cli.correct import (MirrorCorrection, add_correct_args, check_correct_args, execute_correcting,
+                                 sim_options)
 from armtwin.cli.common import (_Number, add_force_arg, add_json_arg, add_q_arg, add_robot_args, add_scene_arg,
                                 check_output, coordinate, finite_float, interrupted_status, json_report,
                                 nonnegative_float, port_int, positive_float, positive_int, print_json, require_file,
@@ -129,6 +131,7 @@ def register(sub) -> None:
     p.add_argument("--motion", choices=("sweep", "none"), default="sweep",
                    help="sim: what the simulated arm does while nothing commands it: sweep (a scripted, "
                    "collision-free swing about home; the default) or none (hold still)")
+    add_correct_args(p, refill=False)
     p.set_defaults(func=cmd_mirror)
 
     p = sub.add_parser("measure", help="capture TCP measurements at poses for identification (resumable)")
@@ -175,6 +178,7 @@ def register(sub) -> None:
                    help="follow the arm in the live 3D view, with a ghost of the commanded target (armtwin[view])")
     _add_view_port(p)
     add_json_arg(p, "the outcome (final joints, TCP, errors, faults)")
+    add_correct_args(p)
     p.set_defaults(func=cmd_execute)
 
     _register_rehome(sub)
@@ -284,7 +288,8 @@ def _backend(args, ps, scene):
         start = None if args.start is None else true_ps.check_q(args.start, what="--start")
         return open_backend("sim", ps, true_ps=true_ps, scene=scene, feedback_noise=args.feedback_noise,
                             tcp_noise=args.tcp_noise, latency_s=args.latency, seed=args.seed,
-                            realtime=not args.fast, motion=getattr(args, "motion", None), initial_q=start)
+                            realtime=not args.fast, motion=getattr(args, "motion", None), initial_q=start,
+                            **sim_options(args))
     if args.true_set or true_urdf:
         raise ArmtwinError(f"{'--true-set' if args.true_set else '--true-urdf'} only applies to --backend sim")
     if args.start is not None:
@@ -363,6 +368,7 @@ def cmd_mirror(args) -> int:
     from armtwin.twin import Twin
 
     check_stream_outputs(args)
+    check_correct_args(args)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     view = _view(ps, scene, args.view_port) if args.view else None
@@ -371,9 +377,10 @@ def cmd_mirror(args) -> int:
     stats = None
     try:
         bus = stream_bus(args, view)
-        with Twin(ps, scene) as twin, backend:
-            try:
-                stats = mirror(backend, twin, rate_hz=args.rate, duration_s=args.duration, bus=bus, status=status)
+        with Twin(ps, scene) as twin, backend, MirrorCorrection(args, ps, scene, backend, twin, bus, status, view) as mc:
+            try:       # with --correct the loop's twin swaps itself (mc.twin) and on_cycle feeds the estimate
+                stats = mirror(backend, mc.twin, rate_hz=args.rate, duration_s=args.duration, bus=bus,
+                               status=mc.status, on_cycle=mc.on_cycle)
             except KeyboardInterrupt as exc:
                 # Ctrl-C, SIGTERM or SIGHUP: mirror() already stopped the arm and closed the log
                 sys.stderr.write(f"\narmtwin: {'interrupted' if interrupted_status(exc) == 130 else 'terminated'}; "
@@ -382,7 +389,7 @@ def cmd_mirror(args) -> int:
     finally:
         if view is not None:
             view.close()
-    s = stats.summary()
+    s = dict(stats.summary(), **mc.summary())
     if status is not None and sys.stderr.isatty():
         sys.stderr.write("\n")
     if args.json:
@@ -392,6 +399,7 @@ def cmd_mirror(args) -> int:
           f"invalid {s['invalid']}, overruns {s['overruns']}, log drops {s['dropped']}; "
           f"cycle p50 {s['cycle_p50_ms']:.3f} ms, p99 {s['cycle_p99_ms']:.3f} ms")
     _print_collisions(stats)
+    mc.print_summary()
     return 0
 
 
@@ -503,6 +511,9 @@ def cmd_execute(args) -> int:
     if args.goal:
         goal = np.asarray(args.goal, dtype=float)
     scene = stored_scene if stored_scene is not None and args.scene == "default" else scene_from_args(args, ps)
+    check_correct_args(args)
+    if args.correct:               # the plan follows the twin as it corrects itself
+        return execute_correcting(args, ps, scene, loaded, goal)
     if loaded.gripper:
         return _execute_task(args, ps, scene, loaded, goal)
     backend = _backend(args, ps, scene)

@@ -72,6 +72,9 @@ def register(sub) -> None:
     add_backend_args(p)
     add_stream_args(p, output=False)
     add_gripper_arg(p)
+    from .correct import add_correct_args
+
+    add_correct_args(p)
     p.set_defaults(func=cmd_pick_place, backend=None)
 
 
@@ -393,6 +396,9 @@ def cmd_pick_place(args) -> int:
         check_stream_outputs(args, args.output)
     elif args.log or args.foxglove is not None:
         raise ArmtwinError("--log and --foxglove record the arm's motion; expected them with --backend")
+    from .correct import check_correct_args
+
+    check_correct_args(args)
     ps = robot_from_args(args)
     scene = scene_from_args(args, ps)
     from armtwin.workflows.plan_any import choose_planner
@@ -443,8 +449,13 @@ def cmd_pick_place(args) -> int:
     else:
         from .arm_task import run_on_arm
 
-        result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
-                            place=plan.place, bins=grid if grid is not None else args.bins, backend=backend)
+        if args.correct:          # the plan follows the corrected twin (armtwin.workflows.live_plan)
+            from .correct import run_task_correcting
+
+            result = run_task_correcting(args, ps, scene, plan, grid, backend)
+        else:
+            result = run_on_arm(args, ps, scene, path_q, events, held_radius=plan.held_radius, pick=plan.pick,
+                                place=plan.place, bins=grid if grid is not None else args.bins, backend=backend)
     _play(args, ps, scene, path_q, [("pick", plan.pick, plan.tolerance), ("place", plan.place, plan.tolerance)])
     if args.json:
         print_json(dict(result, stops=stops, path_length=len(path_q), planner=mode, reason=reason))
@@ -469,4 +480,8 @@ def cmd_pick_place(args) -> int:
             print(f"wrote {shown(args.render)}")
         if args.output:
             print(f"wrote {shown(args.output)}")
+        if result.get("correction") is not None:
+            from .correct import print_correction
+
+            print_correction(result["correction"])
     return 0 if result["ok"] else 1
