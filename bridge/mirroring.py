@@ -30,6 +30,8 @@ from .stream import CollisionWatch, RunInfo, Sample, SampleBus, clock_epoch
 if TYPE_CHECKING:
     from armtwin.twin import Twin
 
+    from .correcting import TwinSwap
+
 #: feedback older than this (s) is flagged ``stale`` (the safety layer's default limit)
 STALE_AFTER_S = 0.25
 #: mirroring gives up after this long without a fresh sample (s)
@@ -140,7 +142,7 @@ def status_text(sample: Sample) -> str:
             f"{'COLLISION' if sample.collision else 'clear'}  {'ok' if sample.valid else 'NO FEEDBACK'}  {flags}")
 
 
-def mirror(backend: Any, twin: "Twin", *, rate_hz: float | None = 100.0, duration_s: float | None = None,
+def mirror(backend: Any, twin: "Twin | TwinSwap", *, rate_hz: float | None = 100.0, duration_s: float | None = None,
            log_path: Any = None, on_sample: Callable[..., Any] | None = None, log_format: str | None = None, max_samples: int | None = None,
            check_collision: bool = True, status: Callable[[str], Any] | None = None, status_every_s: float = 0.1,
            stale_after_s: float = STALE_AFTER_S, give_up_after_s: float | None = GIVE_UP_AFTER_S,

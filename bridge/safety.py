@@ -37,6 +37,8 @@ from .errors import BridgeFault
 if TYPE_CHECKING:
     from armtwin.twin import Twin
 
+    from .correcting import TwinSwap
+
 
 #: s: how far past the host's clock a sample's measurement time may lie (a device clock counting
 #: whole milliseconds, a backend clock read a moment before the host's); later, it claims the future
@@ -100,7 +102,7 @@ class SafeArm:
     not block.
     """
 
-    def __init__(self, backend: Any, twin: "Twin", *, max_step: ArrayLike | None = None, stale_after_s: float = 0.25, max_missed: int = 5,
+    def __init__(self, backend: Any, twin: "Twin | TwinSwap", *, max_step: ArrayLike | None = None, stale_after_s: float = 0.25, max_missed: int = 5,
                  tracking_tol: ArrayLike | None = None, rate_hz: float | None = None, check_collision: bool = True,
                  on_state: Callable[..., Any] | None = None):
         self.backend = backend

@@ -269,9 +269,10 @@ def identify_chain(model: "RobotModel", Q: object, tcp: object, *, parameters: S
     resid = Pa - fitted.tcp(Qa)
     dof = sol.rows - len(names)
     r_inv = scipy.linalg.solve_triangular(sol.R, np.eye(len(names)))
-    cov: np.ndarray | None = r_inv @ r_inv.T
+    unit: np.ndarray = r_inv @ r_inv.T
+    cov: np.ndarray | None = unit
     if sigma is None:
-        cov = cov * (sol.cost / dof) if dof > 0 else None
+        cov = unit * (sol.cost / dof) if dof > 0 else None
     std = {} if cov is None else {k: float(math.sqrt(max(v, 0.0))) for k, v in zip(names, np.diag(cov))}
     return ChainIdentification(
         method=method, n_points=n, parameters={k: float(v) for k, v in zip(names, sol.x)},

@@ -222,7 +222,7 @@ def read_joint_track(path, joint_names: Sequence[str], *, topic: str = "/joint_s
         t[i] = _stamp(m, ns)
     _check_monotonic(p, topic, t)
     n = len(msgs)
-    return JointTrack(t=t, q=q, names=names, seq=np.arange(1, n + 1), valid=np.isfinite(q).all(axis=1),
+    return JointTrack(t=t, q=q, names=names, seq=np.arange(1, n + 1), valid=np.asarray(np.isfinite(q).all(axis=1)),
                       flags=((),) * n, source=f"{p} {topic}")
 
 

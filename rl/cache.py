@@ -15,6 +15,7 @@ import io
 import json
 import os
 import time
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -96,8 +97,10 @@ def save_cached(path: Path, table: Table) -> None:
     meta_text = json.dumps(table.meta, sort_keys=True)
     arrays = {"collides": pack(table.collides), "motion_up": pack(table.motion_up)}
     buf = io.BytesIO()
-    np.savez(buf, version=np.array(CACHE_VERSION), key=np.array(table.key), meta=np.array(meta_text),
-             checksum=np.array(_checksum(table.key, meta_text, arrays)), **arrays)
+    entries: dict[str, Any] = {"version": np.array(CACHE_VERSION), "key": np.array(table.key),
+                               "meta": np.array(meta_text),
+                               "checksum": np.array(_checksum(table.key, meta_text, arrays)), **arrays}
+    np.savez(buf, **entries)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         sweep_stale(path.parent)

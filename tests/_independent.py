@@ -105,11 +105,11 @@ class IndependentArm:
 
     def below(self, Q, z: float, tol: float = 2e-3) -> np.ndarray:
         """(N,) a moving link reaches more than ``tol`` below the plane z."""
-        return (self.points(Q)[:, self.moving, 2] < z - tol).any(axis=1)
+        return np.asarray((self.points(Q)[:, self.moving, 2] < z - tol).any(axis=1))
 
     def above(self, Q, z: float, tol: float = 3e-3) -> np.ndarray:
         """(N,) every moving link stays more than ``tol`` above the plane z."""
-        return (self.points(Q)[:, self.moving, 2] > z + tol).all(axis=1)
+        return np.asarray((self.points(Q)[:, self.moving, 2] > z + tol).all(axis=1))
 
     def deep_inside(self, Q, mesh, tol: float = 2e-3) -> np.ndarray:
         """(N,) a point of the arm (the base too) lies inside the closed trimesh ``mesh`` with the

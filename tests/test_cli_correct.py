@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from armtwin.cli import main
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params, load_robot
 
 ROBOTS = ["hebi-rrr", "makeblock-rrp"]
 #: the true arm of the simulated runs: a length 1 cm off the twin's (ROBOT)
@@ -132,7 +132,7 @@ def test_mirror_correct_swaps_the_twin_and_records_the_estimate(robot, capsys, t
                     "--true-set", TRUE_SET[robot], "--seed", "2", "--correct", "--glitch-rate", "0.05",
                     "--correct-dir", tmp_path, "-o", mcap)
     rep = json.loads(out)["correction"]
-    true_ps = load_robot(robot, overrides=[TRUE_SET[robot]])
+    true_ps = load_params(robot, overrides=[TRUE_SET[robot]])
     with open(mcap, "rb") as f:
         msgs = [(ch.topic, m) for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
                 if ch.topic in ("/armtwin/estimate", "/diagnostics")]

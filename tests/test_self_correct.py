@@ -11,7 +11,7 @@ from armtwin.bridge import SimBackend, SimTracker, mirror
 from armtwin.bridge.stream import Estimate, Sample
 from armtwin.errors import ArmtwinError
 from armtwin.twin import Twin, load_scene
-from armtwin.urdf import load_robot
+from armtwin.urdf import load_params, load_robot
 from armtwin.workflows.self_correct import CorrectOptions, SelfCorrector, write_new
 
 ROBOTS = ["hebi-rrr", "makeblock-rrp"]
@@ -19,7 +19,7 @@ ROBOTS = ["hebi-rrr", "makeblock-rrp"]
 
 def _wrong_and_true(robot):
     """The demo's pair: the true arm is the built-in set, the twin is off by the family's deviation."""
-    true_ps = load_robot(robot)
+    true_ps = load_params(robot)
     assert true_ps.family.demo is not None
     dev = true_ps.family.demo.deviation
     twin_ps = true_ps.with_lengths({k: true_ps.lengths[k] + v for k, v in dev.items()}, name=f"{robot}-twin")
@@ -129,7 +129,7 @@ def test_the_estimate_converges_and_every_glitch_is_rejected(robot, tmp_path):
     assert summary["outliers"] == sim.n_tcp_glitches and summary["identifiable"]
     # the corrected sets are on disk, numbered, and load as parameter sets of the same robot family
     for s in corrector.swaps:
-        ps = load_robot(s["params"])
+        ps = load_params(s["params"])
         assert ps.family.name == true_ps.family.name and ps.uncertainty is not None
         assert np.allclose(ps.p, [s["parameters"][k] for k in ps.family.param_names])
 
@@ -203,7 +203,7 @@ def test_the_twin_follows_a_drift_within_the_stated_lag(robot, tmp_path):
     """l3 grows by 1 mm per 4 s on the true arm; with forget=0.98 and the tracker at 10 Hz the
     estimate trails it by forget/(1 - forget) * 0.1 s = 4.9 s (within 30 %), and the twin in use
     follows: swapped again and again, never more than the lag's worth of drift plus 1.5 mm behind."""
-    ps = load_robot(robot)
+    ps = load_params(robot)
     rate = 0.001 / 4
     sim = SimBackend(ps, None, realtime=False, seed=2, tcp_noise=0.001, drift="l3=+0.001/4")
     sim.connect()

@@ -97,7 +97,7 @@ class Interior:
         """(N,) bool: the arm (or the held object) overlaps a solid by a shape's centre inside it."""
         if self.base_in:
             return np.ones(len(frames), dtype=bool)
-        return self.inside(frames)[0].any(axis=(1, 2))
+        return np.asarray(self.inside(frames)[0].any(axis=(1, 2)))
 
     def depth(self, frames: list) -> np.ndarray:
         """(N,) minus the largest inscribed radius of a shape with its centre inside a solid (the

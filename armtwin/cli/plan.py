@@ -418,8 +418,6 @@ def cmd_pick_place(args) -> int:
                             max_expansions=args.max_expansions or DEFAULT_MAX_EXPANSIONS, timeout=args.timeout)
     else:
         grid = _grid(ps, args.bins, scene)
-    if args.output:
-        check_output_path(args.output, force=getattr(args, "force", False), what="task file")
     backend = None
     if args.backend is not None:
         from .hil import backend_from_args, check_arm
