@@ -49,7 +49,7 @@ class Sampler:
     backend's clock read 0 (:func:`~armtwin.bridge.stream.clock_epoch`); None anchors the first
     sample's time to the wall clock."""
 
-    def __init__(self, twin: "Twin", *, bus: SampleBus | None = None, on_sample: Callable[..., Any] | None = None, check_collision: bool = True,
+    def __init__(self, twin: "Twin | TwinSwap", *, bus: SampleBus | None = None, on_sample: Callable[..., Any] | None = None, check_collision: bool = True,
                  stale_after_s: float = STALE_AFTER_S, epoch: float | None = None, links: bool | None = None):
         self.twin = twin
         self.stale_after_s = float(stale_after_s)

@@ -15,8 +15,8 @@ import io
 import json
 import os
 import time
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 

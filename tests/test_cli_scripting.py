@@ -67,7 +67,7 @@ def test_arm_commands_print_one_json_object(robot, tmp_path, capsys):
     _style(mirror, ps)
     assert mirror["samples"] >= 15 and mirror["invalid"] == 0
     q_mid = ps.lower + 0.55 * (ps.upper - ps.lower)
-    (tmp_path / "p.csv").write_text("q1,q2,q3\n" + ",".join(map(repr, q_mid.tolist())) + "\n")
+    (tmp_path / "p.csv").write_text("q1,q2,q3\n" + ",".join(map(repr, map(float, q_mid.tolist()))) + "\n")
     meas = _json(capsys, ["measure", robot, *sim, "--poses", tmp_path / "p.csv", "-o", tmp_path / "m.csv",
                           "--plan-bins", "10", "--json"])
     _style(meas, ps)
@@ -89,7 +89,7 @@ def test_fk_on_many_joint_states_from_a_file_and_stdin(tmp_path, capsys, monkeyp
 
     ps = load_robot("hebi-rrr")
     Q = np.array([[1.06, 0.59, -0.88], [0.0, 0.0, 0.0], [0.1, 0.2, 0.3]])
-    text = "q1,q2,q3\n" + "\n".join(" ".join(map(repr, q)) for q in Q) + "\n# a comment\n\n"
+    text = "q1,q2,q3\n" + "\n".join(" ".join(map(repr, map(float, q))) for q in Q) + "\n# a comment\n\n"
     (tmp_path / "q.csv").write_text(text)
     assert main(["fk", "hebi-rrr", str(tmp_path / "q.csv")]) == 0
     rows = capsys.readouterr().out.splitlines()
@@ -155,15 +155,15 @@ def test_a_failed_first_measure_leaves_no_file_and_a_failed_resume_keeps_the_row
         Q = rng.uniform(ps.lower, ps.upper, (400, 3))
         bad = Q[twin.check_batch(Q)[0]][0]                     # a pose inside an obstacle
     good = ps.lower + 0.55 * (ps.upper - ps.lower)
-    (tmp_path / "p.csv").write_text("q1,q2,q3\n" + ",".join(map(repr, bad.tolist())) + "\n")
+    (tmp_path / "p.csv").write_text("q1,q2,q3\n" + ",".join(map(repr, map(float, bad.tolist()))) + "\n")
     out = tmp_path / "m.csv"
     sim = ["measure", "hebi-rrr", "--backend", "sim", "--fast", "--plan-bins", "10", "-o", str(out)]
     assert main([*sim, "--poses", str(tmp_path / "p.csv")]) == 2
     assert "collides" in capsys.readouterr().err and not out.exists()
-    (tmp_path / "p.csv").write_text("q1,q2,q3\n" + ",".join(map(repr, good.tolist())) + "\n")
+    (tmp_path / "p.csv").write_text("q1,q2,q3\n" + ",".join(map(repr, map(float, good.tolist()))) + "\n")
     assert main([*sim, "--poses", str(tmp_path / "p.csv")]) == 0
     before = out.read_text()
-    (tmp_path / "p.csv").write_text("q1,q2,q3\n" + "\n".join(",".join(map(repr, q.tolist())) for q in (good, bad)) + "\n")
+    (tmp_path / "p.csv").write_text("q1,q2,q3\n" + "\n".join(",".join(map(repr, map(float, q.tolist()))) for q in (good, bad)) + "\n")
     assert main([*sim, "--poses", str(tmp_path / "p.csv")]) == 2
     capsys.readouterr()
     assert out.read_text() == before and len(before.splitlines()) == 2   # the rows of the earlier run stay

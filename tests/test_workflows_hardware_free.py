@@ -171,8 +171,8 @@ def test_the_hebi_path_runs_without_modules_on_the_imitation_group(tmp_path, cap
 
     ps = load_robot("hebi-rrr")
     poses = np.array([[0.2, 0.4, -0.5], [-0.3, 0.6, -0.9]])
-    (tmp_path / "poses.csv").write_text("q1,q2,q3\n" + "\n".join(",".join(map(repr, p.tolist())) for p in poses) + "\n")
-    (tmp_path / "tcp.csv").write_text("\n".join(",".join(map(repr, ps.tcp(p).tolist())) for p in poses) + "\n")
+    (tmp_path / "poses.csv").write_text("q1,q2,q3\n" + "\n".join(",".join(map(repr, map(float, p.tolist()))) for p in poses) + "\n")
+    (tmp_path / "tcp.csv").write_text("\n".join(",".join(map(repr, map(float, ps.tcp(p).tolist()))) for p in poses) + "\n")
     meas = tmp_path / "meas.csv"
     assert main(["measure", "hebi-rrr", *hebi, "--poses", str(tmp_path / "poses.csv"),
                  "--tcp", str(tmp_path / "tcp.csv"), "-o", str(meas)]) == 0, capsys.readouterr().err

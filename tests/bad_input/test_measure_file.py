@@ -21,12 +21,12 @@ HEADER = "q1,q2,q3,x,y,z,t\n"
 
 
 def _row(q):
-    return ",".join(map(repr, [*q, *PS.tcp(np.asarray(q)), 1.0])) + "\n"
+    return ",".join(map(repr, map(float, [*q, *PS.tcp(np.asarray(q)), 1.0]))) + "\n"
 
 
 def _measure_argv(folder, out, poses=POSES):
     pfile = folder / "poses.csv"
-    pfile.write_text("q1,q2,q3\n" + "".join(",".join(map(repr, p)) + "\n" for p in poses))
+    pfile.write_text("q1,q2,q3\n" + "".join(",".join(map(repr, map(float, p))) + "\n" for p in poses))
     return ["measure", "hebi-rrr", "--backend", "sim", "--fast", "--seed", "1", "--scene", "none",
             "--poses", pfile, "-o", out]
 
@@ -117,7 +117,7 @@ def test_a_fit_that_makes_no_valid_set_is_named_as_the_fit(cli, tmp_path, robot,
     q = rng.uniform(ps.lower, ps.upper, (3, 3))
     q[:, 1:] *= 0.05
     tcp = ps.tcp(q) + rng.normal(0, 0.004, (3, 3))
-    (tmp_path / "m.csv").write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, [*a, *b])) + "\n"
+    (tmp_path / "m.csv").write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, map(float, [*a, *b]))) + "\n"
                                                             for a, b in zip(q, tcp)))
     _, err = cli("identify", robot, tmp_path / "m.csv", "--write-params", tmp_path / "out.toml")
     assert f"the identified lengths of {robot} make no valid parameter set" in err and "more poses" in err

@@ -32,7 +32,7 @@ def files(tmp_path_factory):
     (d / "s.toml").write_text('[[obstacle]]\nshape = "sphere"\nradius = 0.03\nposition = [0.2, -0.3, 0.3]\n')
     q = np.random.default_rng(0).uniform(PS.lower, PS.upper, (12, 3))
     (d / "m.csv").write_text("q1,q2,q3,x,y,z\n" + "".join(
-        ",".join(map(repr, [*a, *b])) + "\n" for a, b in zip(q, PS.tcp(q))))
+        ",".join(map(repr, map(float, [*a, *b]))) + "\n" for a, b in zip(q, PS.tcp(q))))
     (d / "poses.csv").write_text("q1,q2,q3\n0.1,0.2,0.3\n0.5,0.5,-0.5\n")
     return d
 

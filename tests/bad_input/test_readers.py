@@ -17,7 +17,7 @@ PS = load_robot("hebi-rrr")
 @pytest.fixture
 def inputs(tmp_path):
     q = np.random.default_rng(0).uniform(PS.lower, PS.upper, (12, 3))
-    body = "".join(",".join(map(repr, [*a, *b])) + "\n" for a, b in zip(q, PS.tcp(q)))
+    body = "".join(",".join(map(repr, map(float, [*a, *b]))) + "\n" for a, b in zip(q, PS.tcp(q)))
     (tmp_path / "m.csv").write_text("q1,q2,q3,x,y,z\n" + body)
     (tmp_path / "bom.csv").write_bytes(("\ufeffq1,q2,q3,x,y,z\n" + body).encode("utf-8"))
     (tmp_path / "dir.toml").mkdir()

@@ -45,7 +45,7 @@ def hostile(tmp_path_factory):
     (d / "s.toml").write_text(scene)
     q = np.random.default_rng(0).uniform(ps.lower, ps.upper, (12, 3))
     tcp = ps.tcp(q) + np.random.default_rng(1).normal(0, 1e-4, q.shape)
-    (d / "m.csv").write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, [*a, *b])) + "\n" for a, b in zip(q, tcp)))
+    (d / "m.csv").write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, map(float, [*a, *b]))) + "\n" for a, b in zip(q, tcp)))
     assert main(["train", str(d / "r.toml"), "--scene", str(d / "s.toml"), "--goal", "0.3", "0", "0.2", "--bins", "8",
                  "--tolerance", "0.15", "--no-cache", "-o", str(d / "p.npz")]) == 0
     return d

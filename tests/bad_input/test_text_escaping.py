@@ -96,7 +96,7 @@ def test_cli_round_trips_a_hostile_name(tmp_path, cli):
 
     q = np.random.default_rng(0).uniform(PS.lower, PS.upper, (12, 3))
     meas = tmp_path / "m.csv"
-    meas.write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, [*a, *b])) + "\n"
+    meas.write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, map(float, [*a, *b]))) + "\n"
                                                  for a, b in zip(q, PS.tcp(q))))
     cli("identify", src, meas, "--write-params", tmp_path / "fit.toml", status=0)
     assert load_robot(str(tmp_path / "fit.toml")).name == name + "-identified"

@@ -29,7 +29,7 @@ THEIRS = "the other run's result\n"
 def _measurements(folder, n=12):
     q = np.random.default_rng(0).uniform(PS.lower, PS.upper, (n, 3))
     path = folder / "m.csv"
-    path.write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, [*a, *b])) + "\n" for a, b in zip(q, PS.tcp(q))))
+    path.write_text("q1,q2,q3,x,y,z\n" + "".join(",".join(map(repr, map(float, [*a, *b]))) + "\n" for a, b in zip(q, PS.tcp(q))))
     return path
 
 
