@@ -125,7 +125,7 @@ def reach_box(model, lower=None, upper=None, margin: float = 0.0) -> tuple[np.nd
 def _dilate26(mask: np.ndarray) -> np.ndarray:
     """``mask`` grown by one voxel in the 26-neighbourhood (a 3 x 3 x 3 cube, separable)."""
     out = mask.copy()
-    for axis in range(3):
+    for axis in range(3):  # xyz
         grown = out.copy()
         lead = [slice(None)] * 3
         tail = [slice(None)] * 3
@@ -162,7 +162,7 @@ class VoxelField:
 
     def centres(self) -> np.ndarray:
         """(X, Y, Z, 3) voxel centres."""
-        axes = [self.origin[a] + (np.arange(self.occupied.shape[a]) + 0.5) * self.resolution for a in range(3)]
+        axes = [self.origin[a] + (np.arange(self.occupied.shape[a]) + 0.5) * self.resolution for a in range(3)]  # xyz
         return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
 
     def _bfs(self) -> np.ndarray:

@@ -63,9 +63,10 @@ if TYPE_CHECKING:
 
 FORMAT = "armtwin-policy-3"
 OLD_FORMATS = ("armtwin-policy-1", "armtwin-policy-2")
-#: bytes a policy file's entries may inflate to per grid state (the largest: next states, TCPs,
-#: outcomes and collision probabilities stored, about 100 B), plus its texts (parameter set, scene)
-POLICY_BYTES_PER_STATE, POLICY_TEXT_BYTES = 128, 16 << 20
+#: bytes a policy file's entries may inflate to per grid state and joint (the largest: next
+#: states, TCPs, outcomes and collision probabilities stored, about 100 B for three joints; a
+#: state of n joints may hold 32 * (n + 1) B), plus its texts (parameter set, scene)
+POLICY_BYTES_PER_STATE_JOINT, POLICY_TEXT_BYTES = 32, 16 << 20
 MADE_BY = "an .npz written by 'armtwin train'"
 _REQUIRED = {"meta", "ps_toml", "scene", "lower", "upper", "bins", "goal", "collides", "goal_states", "policy"}
 _OPTIONAL = {"motion_up", "motion_collides", "next_state", "tcp", "outcome", "value", "value_levels", "value_code",
@@ -244,16 +245,16 @@ def save_policy(path: Any, *, ps: "Robot", scene: Any, table: "Table", goal: Arr
 
 
 # --------------------------------------------------------------------------- reading
-def grid_states(bins) -> int:
-    """The states of a grid of ``bins`` as a file stores them (three whole numbers >= 2), or a
-    ValueError."""
+def grid_states(bins) -> tuple[int, int]:
+    """``(states, joints)`` of a grid of ``bins`` as a file stores them (one whole number >= 2
+    per joint, at most 64 joints), or a ValueError."""
     b = np.asarray(bins)
-    if b.dtype.kind not in "iu" or b.shape != (3,) or np.any(b < 2) or np.any(b > 2**31):
-        raise ValueError(f"bins holds {b.dtype} of shape {b.shape}; expected three whole numbers >= 2")
+    if b.dtype.kind not in "iu" or b.ndim != 1 or not 1 <= len(b) <= 64 or np.any(b < 2) or np.any(b > 2**31):
+        raise ValueError(f"bins holds {b.dtype} of shape {b.shape}; expected one whole number >= 2 per joint")
     n = 1
     for v in b.tolist():
         n *= int(v)
-    return n
+    return n, len(b)
 
 
 def _read(path) -> dict:
@@ -263,11 +264,12 @@ def _read(path) -> dict:
         z.check_entries(_REQUIRED | _OPTIONAL | {CHECKSUM_ENTRY})
         if "bins" in z.names:
             try:
-                states = grid_states(z.read("bins", limit=4096))
+                states, joints = grid_states(z.read("bins", limit=4096))
             except ValueError as exc:
                 raise ArmtwinError(f"{path}: damaged policy file ({exc}); expected {MADE_BY}") from None
-            z.check_size(POLICY_BYTES_PER_STATE * states + POLICY_TEXT_BYTES,
-                         f"at most {POLICY_BYTES_PER_STATE} B per state of its {states:,}-state grid and "
+            per_state = POLICY_BYTES_PER_STATE_JOINT * (joints + 1)
+            z.check_size(per_state * states + POLICY_TEXT_BYTES,
+                         f"at most {per_state} B per state of its {states:,}-state grid of {joints} joints and "
                          f"{POLICY_TEXT_BYTES >> 20} MiB of text")
         else:                  # no grid: what is there is read only to say what the file is (an older format)
             z.check_size(POLICY_TEXT_BYTES, f"at most {POLICY_TEXT_BYTES >> 20} MiB without a grid")

@@ -130,7 +130,7 @@ def test_one_name_per_meaning():
 
 def test_a_joint_state_of_the_wrong_length_is_one_clear_error(tmp_path, capsys):
     assert main(["render", "hebi-rrr", "--q", "0", "0", "-o", str(tmp_path / "x.png")]) == 2
-    assert "--q must be 3 numbers (base to tip)" in capsys.readouterr().err
+    assert "--q must be 3 numbers (joint1, joint2, joint3, base to tip)" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
 
 

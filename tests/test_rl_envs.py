@@ -229,7 +229,8 @@ def test_pick_place_reset_options_are_honoured():
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_solvable_starts_are_exactly_those_that_reach_the_target(robot, env_id):
     """``solvable=True`` (keyword, or reset option for one reset) draws only starts from which the
-    planner reaches the target; hebi-rrr at its defaults has starts walled in by the obstacles."""
+    planner reaches the target. With the tight motion proof no free start of hebi-rrr's default
+    scene at 16 bins is walled in (a proof that refused clear moves walled in 6.5 % of them)."""
     kw = {"bins": 16} if (robot, env_id) == ("hebi-rrr", "armtwin/Reach-v0") else {}
     env = make(env_id, robot, **kw)
     base = env.unwrapped
@@ -239,9 +240,9 @@ def test_solvable_starts_are_exactly_those_that_reach_the_target(robot, env_id):
     assert solvable.any() and not (solvable & ~base.start_states).any()
     assert np.array_equal(solvable[starts], value[starts] > 0)
     if kw:
-        assert 0.03 < 1 - solvable.sum() / len(starts) < 0.15          # 6.5 % cannot reach the goal
+        assert solvable[starts].all()                                  # none walled in
         drawn = [env.reset(seed=k)[1]["state"] for k in range(200)]
-        assert base.start_states[drawn].all() and not solvable[drawn].all()   # the default draws from all
+        assert base.start_states[drawn].all() and len(set(drawn)) > 150     # the default draws from all
     picked = [env.reset(seed=k, options={"solvable": True})[1]["state"] for k in range(200)]
     assert solvable[picked].all() and len(set(picked)) > 50
     fixed = make(env_id, robot, solvable=True, **kw)

@@ -14,9 +14,10 @@ from .scene import GROUND_NAME, Obstacle, Scene, builtin_scenes, load_scene, par
 
 if TYPE_CHECKING:   # PyBullet: imported on first use, see __getattr__
     from .client import disconnect_client, new_direct_client
-    from .twin import CONTACT_TOLERANCE, Twin, confirmed
+    from .contact import CONTACT_TOLERANCE, confirmed
+    from .twin import Twin
 
-_BULLET = {"Twin": "twin", "CONTACT_TOLERANCE": "twin", "confirmed": "twin",
+_BULLET = {"Twin": "twin", "CONTACT_TOLERANCE": "contact", "confirmed": "contact",
            "new_direct_client": "client", "disconnect_client": "client"}
 
 __all__ = ["CONTACT_TOLERANCE", "GROUND_NAME", "Obstacle", "Scene", "Twin", "builtin_scenes", "confirmed",

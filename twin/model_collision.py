@@ -22,7 +22,7 @@ from ._bullet import pb
 from .model_body import ModelBody
 from .scene import Scene
 from .scene_bodies import add_scene_bodies
-from .twin import CONTACT_TOLERANCE, confirmed
+from .contact import CONTACT_TOLERANCE, confirmed
 
 if TYPE_CHECKING:
     from armtwin.urdf import ParameterSet, RobotModel

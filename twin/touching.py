@@ -21,7 +21,7 @@ def touching_pairs(twin, samples: int = TOUCH_SAMPLES, seed: int = 0) -> tuple[t
     random states inside the limits: they touch by construction (real meshes often overlap their
     grandparent at every pose), so checking them would make every state collide. Called before
     the twin's collision filters are set; leaves the twin's state unset."""
-    from .twin import confirmed
+    from .contact import confirmed
 
     ps = twin.params
     rng = np.random.default_rng(seed)

@@ -32,34 +32,15 @@ from armtwin.errors import ArmtwinError
 from armtwin.io import read_text_file
 from armtwin.urdf import ParameterSet, Robot, UrdfRobot, load_robot
 
+from .contact import CONTACT_TOLERANCE, confirmed
 from .interior import Interior
 from .rounding import PYBULLET_MARGIN, shape_margin
 from .scene import GROUND_NAME, Obstacle, Scene, robot_scene
+from .scene_bodies import ground_body
 from .solid import SolidMesh, Topology, mesh_topology
 from .touching import TOUCH_SAMPLES, base_pose, touching_pairs
 
-#: a contact deeper than this (m) is a collision; shapes that merely touch are not
-CONTACT_TOLERANCE = 1e-6
-#: the ground is a box whose top face is the table plane, this wide (half width, m) and deep:
-#: everything below the plane within reach of any arm (scenes stay within 100 m) is solid
-GROUND_HALF_WIDTH_M = 100.0
-GROUND_DEPTH_M = 100.0
-#: how the ground is drawn: a slab of this half width and thickness (m) under the plane
-_GROUND_DRAWN_HALF_M, _GROUND_DRAWN_THICK_M = 1.5, 0.01
 
-
-def confirmed(pt: Sequence[Any], client: int) -> bool:
-    """Whether a contact point from ``getContactPoints`` is a real penetration now.
-
-    PyBullet keeps persistent contact manifolds: after a joint reset, a point found at an earlier
-    state is carried over with its depth re-evaluated, and near a touching configuration it can
-    still read as penetrating although the shapes are apart. A fresh closest-point query on that
-    link pair decides, so a verdict never depends on which state was checked before.
-    """
-    if pt[8] >= -CONTACT_TOLERANCE:
-        return False
-    fresh = pb.getClosestPoints(pt[1], pt[2], 0.0, pt[3], pt[4], physicsClientId=client)
-    return any(f[8] < -CONTACT_TOLERANCE for f in fresh)
 
 _OBSTACLE_RGBA = (0.55, 0.6, 0.65, 1.0)
 _GROUND_RGBA = (0.92, 0.92, 0.9, 1.0)
@@ -202,21 +183,8 @@ class Twin:
         return bid
 
     def _make_ground(self, z: float) -> int:
-        """The half-space below the table plane z: a box :data:`GROUND_HALF_WIDTH_M` wide and
-        about :data:`GROUND_DEPTH_M` deep under it, drawn as a thin slab. Its centre is a float32
-        number (``pb.multiplyTransforms``, which the bounds engine reads poses with, rounds to
-        float32), so its top face is the plane z exactly."""
-        c = self.client
-        centre = float(np.float32(z - GROUND_DEPTH_M / 2))
-        half = z - centre
-        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[GROUND_HALF_WIDTH_M, GROUND_HALF_WIDTH_M, half],
-                                      physicsClientId=c)
-        t = _GROUND_DRAWN_THICK_M / 2
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[_GROUND_DRAWN_HALF_M, _GROUND_DRAWN_HALF_M, t],
-                                   visualFramePosition=[0.0, 0.0, half - t], rgbaColor=_GROUND_RGBA, physicsClientId=c)
-        if col < 0:
-            raise ArmtwinError("PyBullet could not create the ground's collision shape")
-        return pb.createMultiBody(0.0, col, vis, basePosition=(0.0, 0.0, centre), physicsClientId=c)
+        """The half-space below the table plane z (:func:`~armtwin.twin.scene_bodies.ground_body`)."""
+        return ground_body(self.client, z, _GROUND_RGBA)
 
     def _make_body(self, geom, col_kw, pos, rpy, rgba=_OBSTACLE_RGBA, visual_kw=None) -> int:
         c = self.client

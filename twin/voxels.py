@@ -91,7 +91,7 @@ def _probe_obstacles(scene: Scene, bodies: dict[str, int], occ: np.ndarray, orig
             i1 = np.clip(np.ceil((box[1] + reach - origin) / r).astype(int), 0, shape)
             if np.any(i1 <= i0):
                 continue
-            axes = [origin[a] + (np.arange(i0[a], i1[a]) + 0.5) * r for a in range(3)]
+            axes = [origin[a] + (np.arange(i0[a], i1[a]) + 0.5) * r for a in range(3)]  # xyz
             C = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
             d = _distances(probe, bid, C, reach + 0.01, cid)
             if ob.shape == "mesh":

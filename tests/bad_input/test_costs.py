@@ -61,7 +61,7 @@ def _arrays(path):
 
 
 @pytest.mark.parametrize("source,entry,needle", [
-    ("p.npz", "value_code", "a policy file holds at most 128 B per state of its 512-state grid"),
+    ("p.npz", "value_code", "a policy file holds at most 128 B per state of its 512-state grid of 3 joints"),
     ("p.npz", "extra", "unknown entries extra"),
     ("p.npz", "collides", "a policy file holds at most"),
     ("no-bins", "policy", "a policy file holds at most 16 MiB without a grid"),

@@ -114,7 +114,7 @@ def _task_edits(n):
         "place 1e300 away": (dict(place=np.array([1e300, 0.0, 0.0])), "is implausible"),
         "robot as a number": (dict(robot=np.array(5)), "robot holds int"),
         "path as text": (dict(path_q=np.array([["a", "b", "c"]] * n)), "path_q must be finite joint states"),
-        "path of 4 joints": (dict(path_q=np.zeros((n, 4))), "path_q must be finite joint states of shape (N, 3)"),
+        "path of 4 joints": (dict(path_q=np.zeros((n, 4))), "path_q has 4 joints named joint1, joint2, joint3; the stored robot"),
         "format as bytes": (dict(format=np.array(b"armtwin-task-3")), "format holds |S14"),
         "scene nested 100000 deep": (dict(scene=np.array("[" * 100_000 + "]" * 100_000)), "the task file's scene is damaged"),
         "ps_toml with 200000 nested arrays": (dict(ps_toml=np.array("x = " + "[" * 200_000 + "]" * 200_000)),

@@ -131,7 +131,7 @@ def test_a_log_names_what_a_device_said_without_a_formula(tmp_path):
     the numbers, negative ones too, stay numbers."""
     from armtwin.bridge.log import SAMPLE_COLUMNS, SampleLog
 
-    sample = {"q1": -0.5, "q2": 0.25, "q3": -1.0, "x": 1.0, "y": -2.0, "z": 3.0, "t": 0.0, "seq": 1, "valid": True,
+    sample = {"joint1": -0.5, "joint2": 0.25, "joint3": -1.0, "x": 1.0, "y": -2.0, "z": 3.0, "t": 0.0, "seq": 1, "valid": True,
               "age": 0.0, "collision": False, "flags": ["=cmd|' /C calc'!A0", "x"]}
     for fmt in ("csv", "jsonl"):
         with SampleLog(tmp_path / f"s.{fmt}") as log:
@@ -140,7 +140,7 @@ def test_a_log_names_what_a_device_said_without_a_formula(tmp_path):
             log.put(dict(sample, flags=["@evil\x1b[2J"]))
     rows = list(csv.DictReader(io.StringIO((tmp_path / "s.csv").read_text())))
     assert [r["flags"] for r in rows] == ["'=cmd|' /C calc'!A0|x", "'-1+1", "'@evil\\x1b[2J"]
-    assert rows[0]["q1"] == "-0.5" and rows[0]["y"] == "-2.0" and list(rows[0]) == list(SAMPLE_COLUMNS)
+    assert rows[0]["joint1"] == "-0.5" and rows[0]["y"] == "-2.0" and list(rows[0]) == list(SAMPLE_COLUMNS)
     lines = [json.loads(line) for line in (tmp_path / "s.jsonl").read_text().splitlines()]
     assert lines[0]["flags"] == ["=cmd|' /C calc'!A0", "x"]         # JSON carries the text itself, escaped by JSON
     assert "\x1b" not in (tmp_path / "s.jsonl").read_text()

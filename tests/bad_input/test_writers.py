@@ -233,7 +233,7 @@ def test_one_run_per_log(tmp_path):
 
     path = tmp_path / "run.csv"
     with SampleLog(path) as first:
-        first.put({"q1": 1.0, "flags": []})
+        first.put({"joint1": 1.0, "flags": []})
         for truncate in (False, True):
             with pytest.raises(ArmtwinError, match="being written by another run"):
                 SampleLog(path, truncate=truncate)
