@@ -20,7 +20,7 @@ import stat
 import tempfile
 from importlib import resources
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -303,7 +303,7 @@ def npz_bytes(arrays, *, compress: bool = True) -> bytes:
     as one more entry, ready for :func:`atomic_write`."""
     import io as _io
 
-    out = {k: np.asarray(v) for k, v in arrays.items() if k != CHECKSUM_ENTRY}
+    out: dict[str, Any] = {k: np.asarray(v) for k, v in arrays.items() if k != CHECKSUM_ENTRY}
     out[CHECKSUM_ENTRY] = np.array(arrays_checksum(out))
     buf = _io.BytesIO()
     (np.savez_compressed if compress else np.savez)(buf, **out)
