@@ -16,7 +16,11 @@ safety layer's ``on_state``) hands it the joint sample (:meth:`SelfCorrector.ste
    is far from the twin, and far from the truth too). Then a background thread writes the next
    numbered parameter set and URDF (``ROBOT-corrected-K.toml`` / ``.urdf`` in ``out_dir``: K the
    first number free for both, never over an existing file, each written atomically), builds the
-   new twins and offers them to the loop's :class:`~armtwin.bridge.correcting.TwinSwap` slots;
+   new twins and offers them to the loop's :class:`~armtwin.bridge.correcting.TwinSwap` slots
+   (a URDF robot: its chain's identifiable origin translations are estimated,
+   :class:`~armtwin.workflows.chain_correct.ChainAffine`;
+   the corrected twin is the URDF with them rewritten, mesh paths absolute, and a robot TOML
+   naming it with the robot's limits, mapping and home);
 3. commits an offered twin at this cycle boundary (so every verdict of a cycle comes from one
    loaded twin, and the old one stays in use until the new one is loaded), then refills the
    planner's tables for it in the background (:class:`~armtwin.workflows.refill.Refiller`: the
@@ -40,11 +44,17 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from armtwin.errors import ArmtwinError
+
+if TYPE_CHECKING:
+    from .chain_correct import ChainAffine
+
+#: the most joint states of a URDF robot's lattice (its bins per joint shrink to fit)
+MAX_LATTICE = 4096
 
 __all__ = ["CorrectOptions", "SelfCorrector", "tcp_std", "write_new"]
 
@@ -128,7 +138,9 @@ class SelfCorrector:
                  client=None, log: Callable[[str], None] | None = None):
         from armtwin.bridge.correcting import TcpFeed
         from armtwin.identify import OnlineEstimator, regressor_for
+        from armtwin.urdf import UrdfRobot
 
+        from .chain_correct import ChainAffine, chain_estimated
         from .refill import Refiller
 
         # what the background thread needs, imported here: an import there would hold the
@@ -139,10 +151,20 @@ class SelfCorrector:
         self.opts = (options or CorrectOptions()).check()
         self.ps0 = ps
         self.scene = scene
-        self.family = ps.family
-        self.names = tuple(ps.family.param_names)
-        self.est = OnlineEstimator(regressor_for(ps.family), forget=self.opts.forget,
-                                   gate_sigmas=self.opts.gate_sigmas)
+        #: the robot family (None: a URDF robot, whose estimate is :attr:`chain`'s origin translations)
+        self.family = getattr(ps, "family", None)
+        self.chain: "ChainAffine | None" = None
+        self.identifiability = None
+        if self.family is not None:
+            affine: Any = regressor_for(self.family)
+            ref = np.asarray(ps.p, dtype=float)
+        elif isinstance(ps, UrdfRobot):
+            self.chain, self.identifiability = chain_estimated(ps)
+            affine, ref = self.chain, self.chain.p0
+        else:
+            raise ArmtwinError(f"the twin corrects a robot family's parameter set or a URDF robot; got {ps!r}")
+        self.names = tuple(affine.param_names)
+        self.est = OnlineEstimator(affine, forget=self.opts.forget, gate_sigmas=self.opts.gate_sigmas)
         self.feed = TcpFeed(source, matcher)
         self.bus = bus
         self.log = log or (lambda text: None)
@@ -151,6 +173,8 @@ class SelfCorrector:
         self.slots: list = []
         self.version = 0                       # of the twin in use
         self.twin_ps = ps
+        #: the estimated quantities' values in the twin in use
+        self.twin_p = ref.copy()
         self.built: dict[int, _Built] = {}
         self.swaps: list[dict] = []
         self.history: list[dict] = []
@@ -171,7 +195,7 @@ class SelfCorrector:
         self.epoch: float | None = None
         self.t_last = math.nan
         self.cycles = 0
-        self._ref_p = np.asarray(ps.p, dtype=float).copy()
+        self._ref_p = ref.copy()
         self._grids: list[tuple[Any, float | None]] = []
         self._last_check = self._last_pub = self._last_hist = -math.inf
         self._accepted_at_check = -1
@@ -192,10 +216,13 @@ class SelfCorrector:
         swap = TwinSwap(twin, close_retired=close_retired)
         self.slots.append(swap)
         if self.configurations is None:
-            Q = lattice(self.ps0.lower, self.ps0.upper, self.opts.lattice_bins)
+            bins = self.opts.lattice_bins
+            while self.chain is not None and bins > 2 and bins ** self.ps0.nq > MAX_LATTICE:
+                bins -= 1
+            Q = lattice(self.ps0.lower, self.ps0.upper, bins)
             collides, _ = twin.check_batch(Q)
             self.configurations = Q[~collides] if (~collides).any() else Q
-            self.config_rows = self.est.effect_rows(self.configurations)
+            self.config_rows = self._rows(self.configurations)
             if self.candidates is None:
                 self.candidates, self._candidate_rows = self.configurations, self.config_rows
         return swap
@@ -205,7 +232,10 @@ class SelfCorrector:
         Q = np.atleast_2d(np.asarray(candidates_q, dtype=float))
         if len(Q):
             self.candidates, self.candidates_what = Q, what
-            self._candidate_rows = self.est.effect_rows(Q)
+            self._candidate_rows = self._rows(Q)
+
+    def _rows(self, Q: np.ndarray) -> np.ndarray:
+        return self.chain.rows(Q) if self.chain is not None else self.est.effect_rows(Q)
 
     def request_tables(self, grid, held_radius: float | None = None) -> None:
         """Refill a table of ``grid`` (holding an object of ``held_radius``) for every new twin."""
@@ -350,32 +380,22 @@ class SelfCorrector:
         raise ArmtwinError(f"no free number for {self.prefix}-K.toml in {folder}")
 
     def _build(self, p: np.ndarray, cov: np.ndarray, sigmas: float, effect: float, t: float) -> None:
-        """Write the next numbered parameter set and URDF, build the twins, offer them."""
-        from armtwin.identify import urdf_with_lengths
-        from armtwin.identify.rewrite import identified_params
+        """Write the next numbered parameter set (a URDF robot: robot TOML) and URDF, build the
+        twins, offer them."""
         from armtwin.twin import Twin
 
-        lengths = dict(zip(self.names, map(float, p)))
+        values = dict(zip(self.names, map(float, p)))
+        write = self._write_family if self.chain is None else self._write_urdf
         for _ in range(100):
-            k, toml_path, urdf_path = self._next_paths()
-            stem = toml_path.stem
+            _, toml_path, urdf_path = self._next_paths()
             try:
-                ps_new = identified_params(self.ps0, lengths, name=stem, covariance=cov)
-            except ArmtwinError as exc:
+                ps_new, urdf_text = write(values, cov, toml_path, urdf_path)
+            except FileExistsError:
+                continue                           # another run took this number meanwhile
+            except _Skip as exc:
                 if len(self.skipped) < 20:
                     self.skipped.append(f"t={t:.2f} s: {exc}")
                 return
-            urdf_text, _ = urdf_with_lengths(self.ps0.urdf(), self.family, lengths, geometry=self.ps0.geometry,
-                                             name=stem)
-            try:
-                write_new(urdf_path, urdf_text)
-            except FileExistsError:
-                continue                           # another run took this number meanwhile
-            try:
-                write_new(toml_path, ps_new.to_toml())
-            except FileExistsError:
-                os.unlink(urdf_path)
-                continue
             break
         else:
             raise ArmtwinError(f"could not write a new {self.prefix}-K.toml in {self.opts.out_dir}")
@@ -394,6 +414,42 @@ class SelfCorrector:
         for slot, tw in zip(self.slots, twins):
             slot.offer(tw, version, toml_path.name)
 
+    def _write_family(self, values: dict[str, float], cov: np.ndarray, toml_path: Path,
+                      urdf_path: Path) -> tuple[Any, str]:
+        from armtwin.identify import urdf_with_lengths
+        from armtwin.identify.rewrite import identified_params
+
+        assert self.family is not None
+        stem = toml_path.stem
+        try:
+            ps_new = identified_params(self.ps0, values, name=stem, covariance=cov)
+        except ArmtwinError as exc:
+            raise _Skip(str(exc)) from None
+        urdf_text, _ = urdf_with_lengths(self.ps0.urdf(), self.family, values, geometry=self.ps0.geometry, name=stem)
+        write_new(urdf_path, urdf_text)
+        try:
+            write_new(toml_path, ps_new.to_toml())
+        except FileExistsError:
+            os.unlink(urdf_path)
+            raise
+        return ps_new, urdf_text
+
+    def _write_urdf(self, values: dict[str, float], cov: np.ndarray, toml_path: Path,
+                    urdf_path: Path) -> tuple[Any, str]:
+        from .chain_correct import write_corrected_urdf
+
+        try:
+            return write_corrected_urdf(self.ps0, values, toml_path, urdf_path, write_new)
+        except ArmtwinError as exc:
+            raise _Skip(str(exc)) from None
+
+    def _values_of(self, robot: Any) -> np.ndarray:
+        """The estimated quantities' values in ``robot``."""
+        if self.chain is None:
+            return np.asarray(robot.p, dtype=float).copy()
+        model = robot.model()
+        return np.array([model.parameter(k) for k in self.names], dtype=float)
+
     def _refill(self, version: int) -> None:
         b = self.built[version]
         tables = {}
@@ -411,6 +467,7 @@ class SelfCorrector:
             slot.commit(None, float(state.t))
         b = self.built[event.version]
         self.version, self.twin_ps = event.version, b.ps
+        self.twin_p = self._values_of(b.ps)
         info = {"version": event.version, "t": float(state.t), "decided_t": b.t, "params": str(b.toml_path),
                 "urdf": str(b.urdf_path), "parameters": dict(zip(self.names, map(float, b.p))),
                 "std": dict(zip(self.names, map(float, b.std))), "moved_sigmas": float(b.moved_sigmas),
@@ -437,7 +494,7 @@ class SelfCorrector:
         self.history.append({"t": t, "p": None if p is None else [float(v) for v in p],
                              "std": None if std is None else [float(v) for v in std],
                              "condition_number": float(est.condition_number), "twin_version": self.version,
-                             "twin_p": [float(v) for v in self.twin_ps.p], "accepted": int(est.rls.n_accepted),
+                             "twin_p": [float(v) for v in self.twin_p], "accepted": int(est.rls.n_accepted),
                              "rejected": int(est.rls.n_rejected)})
 
     def estimate(self, t: float, note: str = ""):
@@ -450,7 +507,7 @@ class SelfCorrector:
         std = est.rls.std if est.rls.std is not None else np.full(n, np.nan)
         v = self.last_verdict
         return Estimate(t=(self.epoch or 0.0) + t, names=self.names, p=np.asarray(p, float).copy(),
-                        std=np.asarray(std, float).copy(), twin_p=np.asarray(self.twin_ps.p, float).copy(),
+                        std=np.asarray(std, float).copy(), twin_p=self.twin_p.copy(),
                         twin_version=self.version, condition_number=float(est.condition_number),
                         n_accepted=int(est.rls.n_accepted), n_rejected=int(est.rls.n_rejected),
                         moved_sigmas=math.nan if v is None else float(v.sigmas),
@@ -481,11 +538,12 @@ class SelfCorrector:
             "identifiable": bool(est.identifiable), "observations": int(est.rls.n_accepted),
             "outliers": int(est.rls.n_rejected), "invalid": int(self.invalid),
             "outlier_t": [float(v) for v in est.rls.rejected_t][-100:], "tcp_source": feed,
-            "twin_version": self.version, "twin_parameters": dict(zip(self.names, map(float, self.twin_ps.p))),
+            "twin_version": self.version, "twin_parameters": dict(zip(self.names, map(float, self.twin_p))),
             "swaps": list(self.swaps), "verdicts_per_twin": verdicts,
             "swap_deferred_cycles": 0 if not self.slots else int(self.slots[0].deferred),
             "swap_last_refusal": None if not self.slots else self.slots[0].last_refusal,
             "skipped": list(self.skipped), "suggestion": self.suggestion,
+            "held": [] if self.identifiability is None else list(self.identifiability.held),
             "refills": {"filled": self.refiller.fills, "cached": self.refiller.cached},
             "last_check": None if self.last_verdict is None else self.last_verdict.reason,
         }
@@ -505,6 +563,10 @@ class SelfCorrector:
             self.feed.close()
             for slot in self.slots:
                 slot.close()
+
+
+class _Skip(Exception):
+    """An estimate that makes no valid robot (the reason, counted in ``skipped``)."""
 
 
 def tcp_std(effect_rows: np.ndarray, covariance: np.ndarray) -> float:
