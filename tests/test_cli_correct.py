@@ -158,6 +158,52 @@ def test_mirror_correct_swaps_the_twin_and_records_the_estimate(robot, capsys, t
         assert "the most informative next pose is q=" in err
 
 
+def test_mirror_correct_on_a_urdf_arm(capsys, tmp_path):
+    """``mirror ARM4 --tip tool --true-urdf REAL.urdf --correct``: the 4-joint test arm whose true
+    origins are off by up to 4 mm, the tracker with 5 % glitches: the chain's identifiable origin
+    translations end within 3 standard errors of the true ones (the held ones folded in), the twin
+    is swapped for numbered robot TOMLs and URDFs in --correct-dir that pass check_urdf, and the
+    last one is within 2 mm of the true arm over the whole workspace (a tenth of the twin's error;
+    the sweep covers part of it)."""
+    from _arms import arm4_urdf
+
+    from armtwin.identify import analyse_identifiability, rewrite_chain_urdf
+
+    src = arm4_urdf(tmp_path / "arm", finger=True)
+    model = load_robot(src, tip="tool").model()
+    rng = np.random.default_rng(7)
+    real = {k: model.parameter(k) + float(rng.uniform(-4.0, 4.0)) * 1e-3 for k in model.parameter_names(offsets=False)}
+    real_urdf = src.parent / "real.urdf"
+    rewrite_chain_urdf(src, real, real_urdf)
+    out_dir = tmp_path / "corrected"
+    out_dir.mkdir()
+    out, err = _run(capsys, "mirror", src, "--tip", "tool", "--backend", "sim", "--fast", "--duration", "12", "--quiet",
+                    "--json", "--true-urdf", real_urdf, "--seed", "2", "--correct", "--glitch-rate", "0.05",
+                    "--correct-dir", out_dir)
+    rep = json.loads(out)["correction"]
+    report = analyse_identifiability(model, model.parameter_names(offsets=False))
+    truth = {k: real[k] for k in report.identifiable}
+    for h in report.held:
+        for k, c in report.relations[h].items():
+            truth[k] += c * (real[h] - model.parameter(h))
+    est, std = rep["parameters"], rep["std"]
+    assert rep["identifiable"] and set(est) == set(truth) and rep["held"] == list(report.held)
+    assert all(abs(est[k] - truth[k]) < 3 * std[k] for k in est), (est, std, truth)
+    assert 3 <= rep["outliers"] <= rep["tcp_source"]["matched"] * 0.1
+    assert rep["swaps"] and "twin 1 in use at" in err
+    for k, s in enumerate(rep["swaps"], start=1):
+        assert s["params"] == str(out_dir / f"arm4-corrected-{k}.toml")
+        check = subprocess.run(["check_urdf", s["urdf"]], capture_output=True, text=True)
+        assert check.returncode == 0, check.stdout + check.stderr
+    last = load_robot(rep["swaps"][-1]["params"])
+    true_model = load_robot(real_urdf, tip="tool").model()
+    Q = np.random.default_rng(9).uniform(model.lower, model.upper, size=(2000, model.nq))
+    worst = lambda m: float(np.linalg.norm(m.tcp(Q) - true_model.tcp(Q), axis=1).max())    # noqa: E731
+    before, after = worst(model), worst(last.model())
+    assert before > 3e-3 and after < min(0.1 * before, 2e-3), (before, after)      # the sweep's 12 s, extrapolated
+    assert sorted(p.name for p in (tmp_path / "arm").rglob("*.urdf")) == ["arm4.urdf", "real.urdf"]
+
+
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_pick_place_correct_hits_the_points_the_wrong_twin_misses(robot, capsys, tmp_path):
     """The true arm's l3 is 1 cm longer than the twin's: the task runs while the twin corrects
