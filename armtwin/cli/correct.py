@@ -23,10 +23,12 @@ _CORRECT_ONLY = (("tcp_source", None), ("tcp_rate", 20.0), ("tcp_sigma", 0.001),
 def add_correct_args(p, *, refill: bool = True) -> None:
     """The options of the online correction and of the simulated tracker."""
     g = p.add_argument_group(
-        "online correction (--correct)", "Identify the link lengths while the arm works, from a TCP source; write "
-        "ROBOT-corrected-K.toml/.urdf and swap the twin when the estimate has moved (docs/identify.md).")
+        "online correction (--correct)", "Identify the link lengths (a URDF arm: its chain's identifiable origin "
+        "translations) while the arm works, from a TCP source; write ROBOT-corrected-K.toml/.urdf and swap the twin "
+        "when the estimate has moved (docs/identify.md).")
     g.add_argument("--correct", action="store_true",
-                   help="correct the twin while the arm works: estimate its lengths from the TCP source, write a "
+                   help="correct the twin while the arm works: estimate its lengths (a URDF arm: its joint origins) "
+                   "from the TCP source, write a "
                    "numbered parameter set and URDF and swap the twin when the estimate has moved"
                    + ("; plans follow the corrected twin" if refill else ""))
     g.add_argument("--tcp-source", metavar="SOURCE",
@@ -203,6 +205,8 @@ def correction_lines(summary: dict) -> list[str]:
     else:
         lines.append("online estimate: " + ", ".join(f"{k} = {est[k]:.4f} ± {1000 * std[k]:.2f} mm" for k in names)
                      + f"; condition number {summary['condition_number']:.3g}")
+    if summary.get("held"):
+        lines.append(f"held at the URDF's values (TCP positions cannot tell them apart): {', '.join(summary['held'])}")
     src = summary["tcp_source"]
     rej = ", ".join(f"{n} {k}" for k, n in sorted(src["rejected"].items())) or "none"
     unm = ", ".join(f"{n} {k}" for k, n in sorted(src["unmatched"].items())) or "none"
