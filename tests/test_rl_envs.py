@@ -247,8 +247,8 @@ def test_solvable_starts_are_exactly_those_that_reach_the_target(robot, env_id):
     assert solvable[picked].all() and len(set(picked)) > 50
     fixed = make(env_id, robot, solvable=True, **kw)
     assert [fixed.reset(seed=k)[1]["state"] for k in range(200)] == picked
-    assert not solvable[[fixed.reset(seed=k, options={"solvable": False})[1]["state"] for k in range(200)]].all() \
-        or not kw
+    unforced = [fixed.reset(seed=k, options={"solvable": False})[1]["state"] for k in range(200)]
+    assert base.start_states[unforced].all() and unforced != picked      # the option turns it off for one reset
     for bad in ("yes", 1):
         with pytest.raises(ArmtwinError, match="solvable must be True or False"):
             env.reset(options={"solvable": bad})

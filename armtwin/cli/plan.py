@@ -406,7 +406,7 @@ def cmd_pick_place(args) -> int:
     from .plan_lattice import check_lattice_flags
 
     mode, reason = choose_planner(ps, args.bins, None if args.planner == "table" else args.planner)
-    check_lattice_flags(args, mode)
+    check_lattice_flags(args, mode, start=False)
     legs = None
     if mode == "lattice":
         from armtwin.rl.lattice import DEFAULT_EPSILON, DEFAULT_MAX_EXPANSIONS, Lattice

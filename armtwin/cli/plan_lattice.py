@@ -34,9 +34,11 @@ def _epsilon(text: str) -> float:
     return float(_Number("epsilon", ge=1.0)(text))
 
 
-def check_lattice_flags(args, mode: str) -> None:
-    """The lattice's options given to a table plan are one error (they would do nothing)."""
-    given = [f for f in LATTICE_FLAGS if getattr(args, f, None) is not None]
+def check_lattice_flags(args, mode: str, *, start: bool = True) -> None:
+    """The lattice's options given to a table plan are one error (they would do nothing).
+    ``start``: whether ``--start`` is the lattice's (False where it places the simulated arm)."""
+    flags = LATTICE_FLAGS if start else tuple(f for f in LATTICE_FLAGS if f != "start")
+    given = [f for f in flags if getattr(args, f, None) is not None]
     if mode != "lattice" and given:
         raise ArmtwinError(f"--{given[0].replace('_', '-')} applies to the lattice search; the table planner runs here "
                            "(give --planner lattice, or leave the option out)")

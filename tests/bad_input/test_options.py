@@ -88,7 +88,7 @@ def test_a_bad_number_names_its_option(cli, tmp_path, monkeypatch, argv, option)
 
 
 @pytest.mark.parametrize("argv,needle", [
-    (TRAIN + ["--bins", "1000"], "1,000,000,000 grid states"),
+    (TRAIN + ["--bins", "1000", "--planner", "shortest"], "1,000,000,000 grid states"),  # the table asked for
     (["suggest-poses", "hebi-rrr", "-n", "3", "--bins", "2000"], "8,000,000,000 grid states"),
     (["demo", "--bins", "1000", "--no-cache"], "1,000,000,000 grid states"),
     (TRAIN + ["--bins", "100", "--set", "uncertainty.std.l3=0.002", "--samples", "8", "--workers", "4096"],
