@@ -226,7 +226,7 @@ def test_execute_correct_follows_a_joint_path_and_a_policy(capsys, tmp_path):
     within 2 mm (the wrong twin's plan misses it by more than 1 cm)."""
     policy = tmp_path / "pol.npz"
     _run(capsys, "train", "hebi-rrr", "--goal", "0.3", "0", "0.2", "-o", policy)
-    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.27", "--json")
+    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.275", "--json")
     uncorrected = json.loads(out)["goal_distance_m"]
     out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.275", "--correct",
                   "--correct-dir", tmp_path, "--json")
