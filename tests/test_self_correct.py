@@ -4,6 +4,7 @@ numbered files never over another, a swap that waits where the new twin puts the
 convergence within 3 standard errors and glitches rejected on the simulated arm (virtual clock)."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +107,8 @@ def test_the_swap_never_leaves_a_sample_unchecked(robot, wait, tmp_path):
             def on_cycle(state, sample):
                 move(state, sample)
                 corrector.step(state, t_unix=sample.t)
+                if corrector.building:    # the simulated loop runs faster than real time: leave the
+                    time.sleep(0.005)     # background build the time a real 100 Hz loop leaves it
 
             stats = mirror(sim, swap, rate_hz=100.0, duration_s=15.0, bus=bus, on_cycle=on_cycle)
         counts = dict(swap.verdicts)

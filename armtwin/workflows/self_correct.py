@@ -252,6 +252,11 @@ class SelfCorrector:
         return self.tables.get(version, {}).get(_key(held_radius))
 
     @property
+    def building(self) -> bool:
+        """Whether a corrected twin is being built (or its tables filled) in the background."""
+        return bool(self._busy or not self._jobs.empty())
+
+    @property
     def twin(self):
         """The safety layer's twin in use."""
         return self.slots[0].current
