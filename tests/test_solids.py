@@ -319,3 +319,38 @@ def test_check_says_which_obstacles_are_solids(tmp_path, capsys):
     assert "shell: closed mesh of 12 faces: a solid" in out
     assert "sheet: open mesh of 10 faces (4 open edges): a surface" in out
     assert "everything below z = 0.3 m is solid" in out and "the base is mounted through it" in out
+
+
+ARM1 = """<?xml version="1.0"?>
+<robot name="arm1">
+  <link name="base"><collision><geometry><box size="0.02 0.02 0.02"/></geometry></collision></link>
+  <link name="arm"><collision><geometry><mesh filename="far.stl"/></geometry></collision></link>
+  <link name="tip"/>
+  <joint name="yaw" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
+    <origin xyz="0 0 0.1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="tip_joint" type="fixed"><parent link="arm"/><child link="tip"/><origin xyz="0.3 0 0"/></joint>
+</robot>
+"""
+
+
+def test_a_mesh_link_wholly_inside_a_solid_collides(tmp_path):
+    """A link's mesh whose own origin lies far from its geometry (here 0.3 m away): wholly inside
+    a solid it touches no face, and its origin is outside the solid; a point of the mesh itself
+    is tested, so the state collides (at yaw 0) and is free where the link is out of the solid."""
+    import trimesh
+
+    from armtwin.twin import Twin, load_scene
+    from armtwin.urdf import load_robot
+
+    far = trimesh.creation.box((0.04, 0.04, 0.04))
+    far.apply_translation((0.3, 0.0, 0.0))
+    far.export(tmp_path / "far.stl")
+    (tmp_path / "arm1.urdf").write_text(ARM1)
+    trimesh.creation.box((0.2, 0.2, 0.2)).export(tmp_path / "block.stl")
+    (tmp_path / "scene.toml").write_text('[[obstacle]]\nname = "block"\nshape = "mesh"\nfile = "block.stl"\n'
+                                         "position = [0.3, 0.0, 0.1]\n")
+    robot = load_robot(str(tmp_path / "arm1.urdf"))
+    with Twin(robot, load_scene(str(tmp_path / "scene.toml"))) as twin:
+        assert "a solid" in twin.obstacle_kinds()["block"]
+        assert twin.in_collision([0.0]) and "block" in {n for p in twin.contacts([0.0]) for n in p}
+        assert not twin.in_collision([np.pi / 2])

@@ -2,9 +2,10 @@
 
 PyBullet's queries see a mesh obstacle as its surface. For a closed mesh
 (:mod:`armtwin.twin.solid`) the twin also asks whether the centre of any collision shape of the
-arm (or of a held object) lies inside the solid: a shape with its centre inside overlaps the
-solid by at least the largest ball about that centre inside the shape (its *inscribed radius*),
-and a shape partly inside with its centre outside crosses the surface, which PyBullet reports.
+arm (or of a held object; a point of the mesh for a mesh shape, :func:`shape_point`) lies inside
+the solid: a shape with its point inside overlaps the solid by at least the largest ball about
+that point inside the shape (its *inscribed radius*), and a shape partly inside with its point
+outside crosses the surface, which PyBullet reports.
 So surface contacts and this test together decide "does the arm overlap the solid".
 """
 
@@ -30,6 +31,29 @@ def inscribed_radius(geom: int, dims) -> float:
     return 0.0
 
 
+def shape_point(entry) -> np.ndarray:
+    """The point of a collision shape (an entry of ``getCollisionShapeData``) the interior test
+    takes, in the link's inertial frame: a primitive's centre; a mesh's first vertex (a mesh's own
+    origin may lie anywhere, far from its geometry: a mesh wholly inside a solid has every vertex
+    inside it). A mesh file that cannot be read again is an error, never a point off the mesh."""
+    centre = np.asarray(entry[5], dtype=float)
+    if entry[2] != pb.GEOM_MESH:
+        return centre
+    import trimesh
+
+    from armtwin.errors import ArmtwinError
+
+    name = entry[4].decode() if isinstance(entry[4], bytes) else str(entry[4])
+    try:
+        mesh = trimesh.load(name, force="mesh")
+        vertex = np.asarray(mesh.vertices[0], dtype=float)     # type: ignore[union-attr]
+    except Exception as exc:        # noqa: BLE001 - any reader failure is the same message
+        raise ArmtwinError(f"collision mesh {name} cannot be read for the solid-interior test ({exc}); expected a "
+                           "mesh file trimesh reads") from None
+    R = quat_to_R(np.asarray(entry[6], dtype=float))
+    return centre + R @ (vertex * np.asarray(entry[3], dtype=float))
+
+
 class Interior:
     """The points of ``twin``'s arm tested against the solid meshes of its scene
     (``twin.solids``, name -> :class:`~armtwin.twin.solid.SolidMesh`): the centre of every
@@ -44,7 +68,7 @@ class Interior:
         local, radius, link = [], [], []
         for li in sorted(twin.link_name):
             for e in pb.getCollisionShapeData(rid, li, physicsClientId=c):
-                local.append(e[5])
+                local.append(shape_point(e))
                 radius.append(inscribed_radius(e[2], e[3]))
                 link.append(li)
         link_arr = np.array(link, dtype=int)
