@@ -321,7 +321,7 @@ def _read(name, robot, family, joint_names, lim, lines) -> Measurements:
         raise ArmtwinError(f"{name}: the file has a header but no data rows; expected at "
                            f"least one measured pose")
     arr = np.concatenate(parts) if len(parts) > 1 else parts[0]
-    del parts
+    parts.clear()
     rows = tuple(np.concatenate(row_parts).tolist())
     q, tcp = arr[:, :n], arr[:, n:n + 3]               # views of one array: no copy
     sigma = arr[:, n + 3:n + 6] if sig_present else None

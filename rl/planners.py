@@ -33,7 +33,6 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from armtwin.errors import ArmtwinError
 

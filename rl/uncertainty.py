@@ -40,7 +40,7 @@ from .transitions import Table
 
 if TYPE_CHECKING:
     from armtwin.twin import Twin
-    from armtwin.urdf import ParameterSet, Robot
+    from armtwin.urdf import ParameterSet
 
 __all__ = ["CollisionProbabilities", "MAX_SAMPLES", "accumulate", "collision_probabilities", "draw_lengths",
            "fill_tables", "path_probabilities", "remote_check", "robust_table", "sample_tasks", "sampled_sets", "state_probabilities",

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from armtwin.bridge.rosmsg import ESTIMATE_TOPICS, TOPICS
-from armtwin.urdf import load_params, load_robot
+from armtwin.urdf import load_params
 
 #: foxglove-sdk >= 0.17 names the protocol foxglove.sdk.v1; older servers foxglove.websocket.v1
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]

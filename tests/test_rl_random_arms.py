@@ -13,7 +13,7 @@ from armtwin.rl import Grid, build_table
 from armtwin.rl.motion import MIN_GAP_M
 from armtwin.twin.clearance import Clearance
 from armtwin.twin.geometry import ArmModel
-from armtwin.urdf import load_params, load_robot
+from armtwin.urdf import load_params
 
 #: the sets issue 19 reported refused ("PyBullet rounds a cylinder's corners differently"): a
 #: 1 mm turret between the base and the shoulder; the Makeblock arm's 1 mm slider rod

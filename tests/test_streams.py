@@ -51,7 +51,7 @@ def test_a_slow_subscriber_drops_its_own_samples_never_the_loops_or_the_others(t
 
     log = open_sinks([tmp_path / "s.jsonl"])[0]
     bus = SampleBus([log])
-    fast = bus.subscribe(seen_fast.append, inline=True, name="fast")
+    bus.subscribe(seen_fast.append, inline=True, name="fast")
     lagging = bus.subscribe(slow, name="slow", maxsize=8)
     bus.open(_info())
     t0 = time.perf_counter()

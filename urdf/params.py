@@ -48,7 +48,7 @@ from .uncertainty import LengthUncertainty, check_uncertainty, parse_uncertainty
 
 if TYPE_CHECKING:
     from .model import RobotModel
-    from .robot import Robot, UrdfRobot
+    from .robot import Robot
 
 #: collision geometry keys, their meaning and whether they are per-link lists
 GEOMETRY_KEYS: dict[str, str] = {

@@ -12,8 +12,7 @@ import numpy as np
 from armtwin.errors import ArmtwinError
 
 
-from .common import (add_force_arg, add_scene_arg, check_fill_cost, check_grid_cost, coordinate, distance, nonnegative_float, port_int,
-                     positive_float, positive_int, print_json, seed_int)
+from .common import (add_force_arg, add_scene_arg, check_fill_cost, check_grid_cost, coordinate, distance, nonnegative_float, positive_int, print_json, seed_int)
 
 
 

@@ -8,8 +8,8 @@ import numpy as np
 from armtwin.cli.correct import (MirrorCorrection, add_correct_args, check_correct_args, execute_correcting,
                                  sim_options)
 from armtwin.cli.common import (_Number, add_force_arg, add_json_arg, add_q_arg, add_robot_args, add_scene_arg,
-                                check_output, coordinate, finite_float, interrupted_status, json_report,
-                                nonnegative_float, port_int, positive_float, positive_int, print_json, require_file,
+                                check_output, coordinate, interrupted_status, json_report,
+                                port_int, positive_float, positive_int, print_json, require_file,
                                 robot_from_args, scene_from_args, seed_int)
 from armtwin.values import fmt_vec
 from armtwin.errors import ArmtwinError

@@ -12,8 +12,7 @@ from armtwin.errors import ArmtwinError
 from armtwin.io import atomic_write
 from armtwin.text import shown
 
-from .common import (add_command, add_force_arg, add_json_arg, check_grid_cost, check_output, coordinate, finite_float,
-                     int_range, json_report, nonnegative_float, positive_int, print_json, require_file,
+from .common import (add_command, add_force_arg, add_json_arg, check_grid_cost, check_output, coordinate, int_range, json_report, nonnegative_float, positive_int, print_json, require_file,
                      robot_from_args, scene_from_args, seed_int)
 
 

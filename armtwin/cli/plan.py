@@ -11,7 +11,7 @@ from armtwin.text import shown
 
 from .common import (_Number, add_force_arg, add_q_arg, add_robot_args, add_scene_arg, check_distinct_outputs,
                      check_fill_cost, check_grid_cost, check_output, coordinate, distance,
-                     finite_float, fmt_vec, int_range, open_unit_float, positive_float, positive_int, print_json,
+                     finite_float, fmt_vec, int_range, open_unit_float, positive_int, print_json,
                      require_file, robot_from_args, scene_from_args, seed_int)
 
 DEFAULT_BINS = 24

@@ -140,7 +140,7 @@ class SelfCorrector:
         from armtwin.identify import OnlineEstimator, regressor_for
         from armtwin.urdf import UrdfRobot
 
-        from .chain_correct import ChainAffine, chain_estimated
+        from .chain_correct import chain_estimated
         from .refill import Refiller
 
         # what the background thread needs, imported here: an import there would hold the

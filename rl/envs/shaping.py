@@ -14,7 +14,6 @@ distance ``d`` is in metres, one of:
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from ..planners import FAILURE, SUCCESS
 
