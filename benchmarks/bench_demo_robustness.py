@@ -13,7 +13,7 @@ time per run as a ratio to the family's default demo (its built-in twin error), 
 same run.
 
 Run: ``python benchmarks/bench_demo_robustness.py`` (10 seeds at 1-4 cm and 8 at 0.5-2 cm per
-robot, as issue 19 tried; about half an hour on 2 cores). ``--quick``: 2 seeds per range on small
+robot, as issue 19 tried; about 6 minutes on 2 cores). ``--quick``: 2 seeds per range on small
 grids. ``--json FILE`` writes every run.
 """
 from __future__ import annotations
