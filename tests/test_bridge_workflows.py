@@ -113,12 +113,20 @@ def test_cli_makeblock_without_port(capsys):
     assert "--port" in capsys.readouterr().err
 
 
-def test_ctrl_c_during_mirroring_leaves_a_parseable_log(tmp_path):
+def _sigint_as(disposition):
+    return lambda: signal.signal(signal.SIGINT, disposition)
+
+
+@pytest.mark.parametrize("inherited", [signal.SIG_DFL, signal.SIG_IGN], ids=["default", "ignored"])
+def test_ctrl_c_during_mirroring_leaves_a_parseable_log(tmp_path, inherited):
+    """Ctrl-C stops the arm and closes the log, also where the command came in with SIGINT
+    ignored (a shell's ``&``, a CI runner's background child)."""
     log = tmp_path / "mirror.csv"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "armtwin", "mirror", "hebi-rrr", "--backend", "sim",
                              "--scene", "none", "--log", str(log), "--quiet", "--duration", "60"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=_sigint_as(inherited))
     try:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 2000):

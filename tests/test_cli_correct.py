@@ -207,32 +207,50 @@ def test_mirror_correct_on_a_urdf_arm(capsys, tmp_path):
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_pick_place_correct_hits_the_points_the_wrong_twin_misses(robot, capsys, tmp_path):
     """The true arm's l3 is 1 cm longer than the twin's: the task runs while the twin corrects
-    itself; the plans follow it (the first leg is planned again) and the grasp and release land
-    within 2 mm of the points (the uncorrected twin misses them by about a centimetre)."""
+    itself; the plans follow it (the first leg is planned again, every straight line ends on the
+    twin in use when it ends) and the grasp and release land within 2 mm of the points (the
+    uncorrected twin misses them by about a centimetre). The noise is seeded; the spread over
+    seeds is ``benchmarks/bench_pick_place_correct.py``'s."""
     pick, place = (v.split() for v in TASK[robot])
     out, err = _run(capsys, "pick-place", robot, "--pick", *pick, "--place", *place, "--bins", "16", "--backend",
-                    "sim", "--fast", "--true-set", TRUE_SET[robot], "--correct", "--correct-dir", tmp_path, "--json")
+                    "sim", "--fast", "--true-set", TRUE_SET[robot], "--seed", "5", "--correct", "--correct-dir",
+                    tmp_path, "--json")
     rep = json.loads(out)
-    assert rep["ok"] and rep["correction"]["swaps"], err
+    swaps = rep["correction"]["swaps"]
+    assert rep["ok"] and swaps, err
     assert rep["pick_error_m"] < 0.002 and rep["place_error_m"] < 0.002, (rep["pick_error_m"], rep["place_error_m"])
     assert sum(g["replans"] for g in rep["goals"]) >= 1
+    for g in rep["goals"]:
+        if g["kind"] == "line":                        # re-aimed on every twin swapped in while it ran
+            in_use = max((s["version"] for s in swaps if s["t"] <= g["t_end"]), default=0)
+            assert g["twin_version"] == in_use, (g["name"], g["twin_version"], in_use, [s["t"] for s in swaps])
     assert rep["goals"][-1]["name"] == "home" and rep["goals"][-1]["twin_version"] >= 1
     assert [g["action"] for g in rep["gripper"]] == ["close", "open"]
 
 
 def test_execute_correct_follows_a_joint_path_and_a_policy(capsys, tmp_path):
     """A joint path (a task file's) and a policy run with --correct: the path is re-joined on the
-    corrected twin; the policy's goal is planned again on the corrected twin's table and reached
-    within 2 mm (the wrong twin's plan misses it by more than 1 cm)."""
+    corrected twin; the policy's goal is planned again on the corrected twin's table, the arm rests
+    there while the twin corrects itself, is aimed again at the goal on the twin swapped in
+    meanwhile and ends within 2 mm of it (the wrong twin's plan misses it by more than 1 cm; with
+    seed 5 the goal is reached before the second twin, 2.5 mm off without the rest)."""
     policy = tmp_path / "pol.npz"
     _run(capsys, "train", "hebi-rrr", "--goal", "0.3", "0", "0.2", "-o", policy)
-    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.275", "--json")
+    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.275", "--seed", "5",
+                  "--json")
     uncorrected = json.loads(out)["goal_distance_m"]
-    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.275", "--correct",
-                  "--correct-dir", tmp_path, "--json")
+    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.275", "--seed", "5",
+                  "--correct", "--correct-dir", tmp_path, "--json")
     rep = json.loads(out)
     assert uncorrected > 0.01 and rep["goal_distance_m"] < 0.002, (uncorrected, rep["goal_distance_m"])
-    assert rep["correction"]["swaps"] and rep["goals"][0]["replans"] >= 1
+    swaps, goal = rep["correction"]["swaps"], rep["goals"][0]
+    assert swaps and goal["replans"] >= 1 and goal["aimed_again"] >= 1
+    assert goal["twin_version"] == swaps[-1]["version"]
+    out, _ = _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--true-set", "l3=0.275", "--seed", "5",
+                  "--correct", "--dwell", "0", "--correct-dir", tmp_path, "--json")
+    no_rest = json.loads(out)
+    assert no_rest["goals"][0]["aimed_again"] == 0 and no_rest["goal_distance_m"] > rep["goal_distance_m"]
+    _run(capsys, "execute", policy, "--backend", "sim", "--fast", "--dwell", "0.5", status=2)   # without --correct
     path = tmp_path / "path.npz"
     q = np.linspace([0.0, 0.3, 0.5], [0.8, 0.6, 1.2], 25)
     np.savez(path, path_q=q, robot=np.array("hebi-rrr"))

@@ -15,6 +15,8 @@ import os
 import signal
 import sys
 import threading
+from types import FrameType
+from typing import Any, Callable
 
 from armtwin import __version__
 from armtwin.errors import ArmtwinError
@@ -67,14 +69,22 @@ def _raise_terminated(signum, frame):
 
 @contextlib.contextmanager
 def _signals_as_interrupts():
-    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread for the command's run."""
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread for the command's run, and
+    SIGINT raises KeyboardInterrupt even where it came in ignored: a shell starts a command run
+    with ``&`` (or a script's background job, a CI runner's child) with SIGINT ignored, and Python
+    then installs no handler, so ``kill -INT`` would leave the arm running. Stopping is the safe
+    direction: an armtwin command always stops the arm on SIGINT."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
+    wanted: dict[signal.Signals, Callable[[int, FrameType | None], Any]] = {
+        signal.SIGTERM: _raise_terminated, signal.SIGHUP: _raise_terminated}
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        wanted[signal.SIGINT] = signal.default_int_handler
+    for sig, handler in wanted.items():
         try:
-            old[sig] = signal.signal(sig, _raise_terminated)
+            old[sig] = signal.signal(sig, handler)
         except (ValueError, OSError):    # pragma: no cover - not settable here
             pass
     try:

@@ -17,7 +17,7 @@ from .common import _Number, nonnegative_float, positive_float
 #: options that mean something only with --correct: (dest, default)
 _CORRECT_ONLY = (("tcp_source", None), ("tcp_rate", 20.0), ("tcp_sigma", 0.001), ("tcp_clock", "unix"),
                  ("tcp_frame", None), ("time_tolerance", 0.02), ("forget", 1.0), ("gate", 5.0), ("swap_sigmas", 3.0),
-                 ("swap_mm", 1.0), ("correct_dir", "."), ("scheduler", None))
+                 ("swap_mm", 1.0), ("correct_dir", "."), ("scheduler", None), ("dwell", 1.0))
 
 
 def add_correct_args(p, *, refill: bool = True) -> None:
@@ -62,6 +62,9 @@ def add_correct_args(p, *, refill: bool = True) -> None:
         g.add_argument("--scheduler", metavar="ADDR",
                        help="refill the corrected twin's tables on this Dask cluster (tcp://HOST:PORT or a scheduler "
                        "file; default: a worker process here)")
+        g.add_argument("--dwell", type=_Number("dwell", ge=0.0, le=60.0), default=1.0, metavar="S",
+                       help="rest this long at a grasp, a release or a policy's goal while the twin corrects itself, "
+                       "and aim again at the point on a newer twin (s of the arm's clock, default 1; 0: no rest)")
     g.add_argument("--drift", metavar="NAME=M/S",
                    help="sim: a length of the true arm changes over time, e.g. l3=+0.001/60 (1 mm per minute)")
     g.add_argument("--glitch-rate", type=_Number("fraction", ge=0.0, le=1.0), default=0.0, metavar="F",
@@ -281,7 +284,8 @@ def _run_goals(args, ps, scene, backend, goals_for, *, grid, tolerance, held_rad
                                   settle_tol=settle_tolerance(ps, 0.0005), gripper=gripper,
                                   measure_tcp=backend.true_tcp if sim else None,
                                   on_sample=None if feed is None else feed.on_state,
-                                  cache_dir=False if getattr(args, "no_cache", False) else None, log=_log)
+                                  cache_dir=False if getattr(args, "no_cache", False) else None,
+                                  dwell_s=float(getattr(args, "dwell", 1.0)), log=_log)
             planner.prepare(tables)
             t0 = backend.clock()
             goals = goals_for(corrector.slots[0], arm)
@@ -302,7 +306,8 @@ def _run_goals(args, ps, scene, backend, goals_for, *, grid, tolerance, held_rad
 
 def _goal_rows(results) -> list[dict]:
     return [{"name": r.name, "kind": r.kind, "twin_version": r.version, "replans": r.replans, "t_end": r.t_end,
-             "tcp_m": r.tcp, "error_m": r.error_m, "path_points": r.points, "gripper": r.gripper} for r in results]
+             "tcp_m": r.tcp, "error_m": r.error_m, "path_points": r.points, "gripper": r.gripper,
+             "aimed_again": int(r.extra.get("dwells", 0))} for r in results]
 
 
 def run_task_correcting(args, ps, scene, plan, grid, backend) -> dict:
@@ -349,7 +354,8 @@ def execute_correcting(args, ps, scene, loaded, goal) -> int:
 
             q0 = np.clip(arm_q(arm), ps.lower, ps.upper)
             path = rollout_from(pf, q0, segment_collides=segment_checker(twin.current)).path_q
-            return [Goal("target", "goal", target=np.asarray(pf.goal, dtype=float), path=path, tolerance=tolerance)]
+            return [Goal("target", "goal", target=np.asarray(pf.goal, dtype=float), path=path, tolerance=tolerance,
+                         dwell=True)]
     elif loaded.gripper:
         from armtwin.rl.pickplace import plan_pick_place
         from armtwin.twin import Twin

@@ -8,9 +8,17 @@ newest twin whose tables are filled (the :class:`~armtwin.workflows.self_correct
 refills them in the background), and drives it through the safety layer, whose twin is swapped
 as soon as a corrected one is loaded. When a newer twin's tables are ready while the arm moves to a
 target or a pose or along a path, the motion is stopped and the rest planned again from where the
-arm stands (the remaining path); a straight line and a gripper action are finished as planned (the
-safety layer checks every command on the newest twin). When the newest twin finds the rest of the
-path in collision the arm stops and waits for that twin's tables before it plans again.
+arm stands (the remaining path). A straight line needs no table: as soon as the safety layer uses a
+newer twin, the rest of the line is aimed again on that twin from where the arm stands, so that
+the point an approach or a lowering ends at (where the gripper acts) is the newest twin's. A
+gripper action is finished as it is. When the newest twin finds the rest of the path in collision
+the arm stops and waits for that twin's tables before it plans again.
+
+Where the point itself matters (a goal with ``dwell``: the end of an approach or a lowering, where
+the gripper acts; a policy's goal) the arm rests there for ``dwell_s`` of its clock while the
+correction goes on: the measurements at that pose pin down the TCP where it counts. When a newer
+twin comes into use meanwhile, the arm is aimed again at the point by a straight line on it (no
+table needed) and rests again, at most ``MAX_DWELLS`` times.
 """
 from __future__ import annotations
 
@@ -21,11 +29,15 @@ import numpy as np
 
 from armtwin.errors import ArmtwinError
 
-__all__ = ["Goal", "GoalResult", "LivePlanner", "REPLANNED", "Replan", "goals_from_plan"]
+__all__ = ["Goal", "GoalResult", "LivePlanner", "REAIMED", "REPLANNED", "Replan", "goals_from_plan"]
 
 #: goal kinds whose motion is stopped and planned again when a newer twin's tables are ready
 REPLANNED = ("target", "pose", "path")
+#: goal kinds planned without a table: re-aimed as soon as the safety layer uses a newer twin
+REAIMED = ("line",)
 KINDS = ("target", "pose", "line", "path", "grip")
+#: how often a goal with ``dwell`` is aimed again at its point after a newer twin came into use
+MAX_DWELLS = 3
 
 
 @dataclass
@@ -33,7 +45,9 @@ class Goal:
     """One step of a task (module docstring): ``kind`` one of ``target``, ``pose``, ``line``,
     ``path``, ``grip``; ``target`` a TCP point (m); ``q`` a joint pose; ``path`` a joint path
     planned on the first twin (used as it is while that twin plans); ``action`` ``close``/``open``;
-    ``held``: the object is in the gripper meanwhile; ``tolerance`` of a target (m)."""
+    ``held``: the object is in the gripper meanwhile; ``tolerance`` of a target (m); ``dwell``:
+    the arm rests at the point while the twin corrects itself, and is aimed again at it on a newer
+    twin (module docstring)."""
 
     kind: str
     name: str
@@ -43,10 +57,13 @@ class Goal:
     action: str | None = None
     held: bool = False
     tolerance: float | None = None
+    dwell: bool = False
 
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ArmtwinError(f"goal {self.name!r}: kind {self.kind!r}; expected one of {', '.join(KINDS)}")
+        if self.dwell and self.target is None:
+            raise ArmtwinError(f"goal {self.name!r}: dwell needs the goal's target point")
 
 
 @dataclass
@@ -84,19 +101,22 @@ class LivePlanner:
     TCP at the end of a goal (default: the twin's at the measured joints); ``on_sample(state,
     q_cmd)``: every cycle (the stream); ``skip_unreachable``: a goal the twin cannot plan is
     recorded as skipped instead of an error (the demo's provisional verdicts); ``cache_dir``:
-    the first twin's tables."""
+    the first twin's tables; ``dwell_s``: how long (s of the arm's clock) the arm rests at a
+    goal with ``dwell`` while the correction goes on (0: not at all)."""
 
     def __init__(self, arm, corrector, grid, *, tolerance: float, held_radius: float | None = None,
                  planner: str = "shortest", settle_tol: "float | np.ndarray" = 0.01, gripper=None, measure_tcp=None,
-                 on_sample=None,
-                 skip_unreachable: bool = False, cache_dir=None, log: Callable[[str], None] | None = None):
+                 on_sample=None, skip_unreachable: bool = False, cache_dir=None, dwell_s: float = 1.0,
+                 log: Callable[[str], None] | None = None):
+        if not (np.isfinite(dwell_s) and 0.0 <= dwell_s <= 60.0):
+            raise ArmtwinError(f"dwell_s is {dwell_s!r}; expected 0 to 60 s")
         if arm.twin is not corrector.slots[0]:
             raise ArmtwinError("the safety layer's twin must be the corrector's first slot (corrector.attach(twin))")
         self.arm, self.corr, self.swap = arm, corrector, corrector.slots[0]
         self.grid, self.tolerance, self.held_radius = grid, float(tolerance), held_radius
         self.planner, self.settle_tol = planner, settle_tol
         self.gripper, self.measure_tcp, self.on_sample = gripper, measure_tcp, on_sample
-        self.skip_unreachable, self.cache_dir = skip_unreachable, cache_dir
+        self.skip_unreachable, self.cache_dir, self.dwell_s = skip_unreachable, cache_dir, float(dwell_s)
         self.log = log or (lambda text: None)
         self.results: list[GoalResult] = []
         self.helds = [None] if held_radius is None else [None, float(held_radius)]
@@ -165,6 +185,8 @@ class LivePlanner:
         if self.on_sample is not None:
             self.on_sample(state, q_cmd)
         g = self._goal
+        if g is not None and g.kind in REAIMED and self.swap.version > self._planned:
+            raise Replan()
         if g is None or g.kind not in REPLANNED:
             return
         if g.kind == "path" and g.path is not None and q_cmd is not None:
@@ -286,6 +308,8 @@ class LivePlanner:
                 self._wait_for_tables(g.held)
             version, twin, table = self._pair(g.held)
             self._candidates(version, twin, table, q)
+            if g.kind in REAIMED:                       # no table needed: the safety layer's twin
+                version, twin = self.swap.version, self.swap.current
             self._hold_as(twin, g.held)
             try:
                 path = self._plan(g, version, twin, table, q, res.replans)
@@ -314,10 +338,16 @@ class LivePlanner:
                 break
             except Replan:
                 res.replans += 1
-                self.log(f"{g.name}: twin {self._newest(g.held)}'s tables are ready; the rest of the motion is "
-                         "planned again from where the arm stands")
+                if g.kind in REAIMED:
+                    self.log(f"{g.name}: twin {self.swap.version} is in use; the rest of the line is aimed again "
+                             "from where the arm stands")
+                else:
+                    self.log(f"{g.name}: twin {self._newest(g.held)}'s tables are ready; the rest of the motion is "
+                             "planned again from where the arm stands")
             finally:
                 self._goal, self._path = None, None
+        if res.skipped is None and g.dwell and self.dwell_s > 0:
+            self._dwell(g, res)
         res.t_end = float(clock())
         if res.skipped is None:
             self.arm.backend.sleep(0.1)                 # come to rest before the TCP is taken
@@ -327,6 +357,57 @@ class LivePlanner:
             if aim is not None:
                 res.error_m = float(np.linalg.norm(tcp - np.asarray(aim, dtype=float)))
         return res
+
+    def _rest(self, seconds: float) -> bool:
+        """Hold the arm for ``seconds`` of its clock, the correction going on; True as soon as a
+        newer twin is in use (the safety layer's)."""
+        from armtwin.bridge.errors import BridgeFault
+
+        arm, version = self.arm, self.swap.version
+        end = arm.backend.clock() + seconds
+        while arm.backend.clock() < end:
+            t0 = arm.backend.clock()
+            state = arm.read()
+            if not state.valid:
+                raise BridgeFault("timeout", "no valid feedback while the arm rests at its goal")
+            self.corr.step(state)
+            if self.swap.version != version:
+                return True
+            arm.backend.sleep(arm.period - (arm.backend.clock() - t0))
+        return False
+
+    def _dwell(self, g: Goal, res: GoalResult) -> None:
+        """Rest at ``g``'s point while the twin corrects itself; aim again at it by a straight line
+        on each newer twin that comes into use meanwhile (module docstring)."""
+        from armtwin.bridge import execute_path
+        from armtwin.rl.pickplace import line_path
+
+        assert g.target is not None
+        res.extra["dwells"] = 0
+        for _ in range(MAX_DWELLS):
+            if not self._rest(self.dwell_s):
+                return
+            line = Goal("line", g.name, target=g.target, held=g.held)
+            while True:
+                version = self.swap.version
+                self._hold_as(self.swap.current, g.held)
+                try:
+                    path = line_path(self.swap.current, self._arm_q(), g.target,
+                                     f"{g.name} to {np.round(g.target, 4).tolist()} m")
+                except ArmtwinError as exc:
+                    self.log(f"{g.name}: twin {version} cannot aim again at the point ({exc}); the arm stays")
+                    return
+                self.log(f"{g.name}: twin {version} is in use; the arm is aimed again at the point")
+                self._goal, self._planned, self._path = line, version, path
+                res.version, res.replans, res.points = version, res.replans + 1, res.points + len(path)
+                res.extra["dwells"] += 1
+                try:
+                    execute_path(self.arm, path, settle_tol=self.settle_tol)
+                    break
+                except Replan:
+                    continue
+                finally:
+                    self._goal, self._path = None, None
 
     def _grip(self, g: Goal, res: GoalResult) -> GoalResult:
         if self.gripper is None:
@@ -350,15 +431,19 @@ class LivePlanner:
 def goals_from_plan(plan) -> list[Goal]:
     """The :class:`Goal` s of a planned pick-and-place (:class:`~armtwin.rl.pickplace.TaskPlan`):
     the pre-grasp and pre-place as targets, the approach, lift, lower and retreat as straight
-    lines, grip and release, home as a pose; each with the path planned on the first twin."""
+    lines, grip and release, home as a pose; each with the path planned on the first twin; the
+    leg before a gripper action dwells at its point."""
     kinds = {"pre-grasp": "target", "pre-place": "target", "approach": "line", "lift": "line", "lower": "line",
              "retreat": "line", "home": "pose"}
     goals = []
-    for leg in plan.legs:
+    legs = list(plan.legs)
+    for i, leg in enumerate(legs):
         if leg.action is not None:
             goals.append(Goal("grip", leg.name, target=leg.target, action=leg.action, held=leg.held))
         else:
             kind = kinds.get(leg.name, "path")
+            before_grip = i + 1 < len(legs) and legs[i + 1].action is not None and leg.target is not None
             goals.append(Goal(kind, leg.name, target=leg.target, q=plan.home if kind == "pose" else None,
-                              path=np.asarray(leg.path_q, dtype=float), held=leg.held, tolerance=plan.tolerance))
+                              path=np.asarray(leg.path_q, dtype=float), held=leg.held, tolerance=plan.tolerance,
+                              dwell=before_grip))
     return goals
