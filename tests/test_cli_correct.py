@@ -8,6 +8,7 @@ import socket
 import subprocess
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -204,17 +205,28 @@ def test_mirror_correct_on_a_urdf_arm(capsys, tmp_path):
     assert sorted(p.name for p in (tmp_path / "arm").rglob("*.urdf")) == ["arm4.urdf", "real.urdf"]
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
+URDF_ARM = "hebi-rrr-as-urdf"
+
+
+@pytest.mark.parametrize("robot", [*ROBOTS, URDF_ARM])
 def test_pick_place_correct_hits_the_points_the_wrong_twin_misses(robot, capsys, tmp_path):
     """The true arm's l3 is 1 cm longer than the twin's: the task runs while the twin corrects
     itself; the plans follow it (the first leg is planned again, every straight line ends on the
     twin in use when it ends) and the grasp and release land within 2 mm of the points (the
     uncorrected twin misses them by about a centimetre). The noise is seeded; the spread over
-    seeds is ``benchmarks/bench_pick_place_correct.py``'s."""
-    pick, place = (v.split() for v in TASK[robot])
-    out, err = _run(capsys, "pick-place", robot, "--pick", *pick, "--place", *place, "--bins", "16", "--backend",
-                    "sim", "--fast", "--true-set", TRUE_SET[robot], "--seed", "5", "--correct", "--correct-dir",
-                    tmp_path, "--json")
+    seeds is ``benchmarks/bench_pick_place_correct.py``'s. A URDF arm (the HEBI arm's URDF read
+    as any chain, its true URDF 1 cm longer) identifies its joint origins instead."""
+    if robot == URDF_ARM:
+        _run(capsys, "urdf", "hebi-rrr", "-o", tmp_path / "arm.urdf")
+        _run(capsys, "urdf", "hebi-rrr", "--set", TRUE_SET["hebi-rrr"], "-o", tmp_path / "real.urdf")
+        arm, truth, pick, place = tmp_path / "arm.urdf", ["--true-urdf", tmp_path / "real.urdf"], *TASK["hebi-rrr"]
+    else:
+        arm, truth, (pick, place) = robot, ["--true-set", TRUE_SET[robot]], TASK[robot]
+    folder = tmp_path / "corrected"
+    folder.mkdir()
+    out, err = _run(capsys, "pick-place", arm, "--pick", *pick.split(), "--place", *place.split(), "--bins", "16",
+                    "--backend", "sim", "--fast", *truth, "--seed", "5", "--correct", "--correct-dir", folder,
+                    "--json")
     rep = json.loads(out)
     swaps = rep["correction"]["swaps"]
     assert rep["ok"] and swaps, err
@@ -226,6 +238,7 @@ def test_pick_place_correct_hits_the_points_the_wrong_twin_misses(robot, capsys,
             assert g["twin_version"] == in_use, (g["name"], g["twin_version"], in_use, [s["t"] for s in swaps])
     assert rep["goals"][-1]["name"] == "home" and rep["goals"][-1]["twin_version"] >= 1
     assert [g["action"] for g in rep["gripper"]] == ["close", "open"]
+    assert all(Path(sw["urdf"]).parent == folder and Path(sw["urdf"]).is_file() for sw in swaps)
 
 
 def test_execute_correct_follows_a_joint_path_and_a_policy(capsys, tmp_path):
