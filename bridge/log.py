@@ -24,6 +24,7 @@ from typing import Any, Sequence
 
 import collections
 import csv
+import errno
 import io
 import json
 import os
@@ -150,6 +151,22 @@ class QueuedWorker:
         self._closing = True
         self._thread.join()
 
+    def close_file(self, f, finish) -> None:
+        """After :meth:`stop_worker`: ``finish()`` (flush, fsync), then close ``f`` whatever
+        happened, keeping the first error; raises :meth:`failure` if writing failed and no
+        :meth:`put` has said so yet (``_reported``)."""
+        try:
+            finish()
+        except OSError as exc:
+            self.error = self.error or exc
+        finally:
+            try:
+                f.close()
+            except OSError as exc:
+                self.error = self.error or exc
+        if self.error is not None and not getattr(self, "_reported", False):
+            raise self.failure()
+
 
 class SampleLog(QueuedWorker):
     """Log samples to ``path`` from a background thread (``maxsize`` queued at most): dicts, or
@@ -257,18 +274,15 @@ class SampleLog(QueuedWorker):
             return
         self.closed = True
         self.stop_worker()
-        try:
-            os.fsync(self._f.fileno())
-        except OSError as exc:
-            if self.error is None and exc.errno not in (22,):   # EINVAL: fsync on a pipe or device
-                self.error = exc
-        finally:
+
+        def fsync() -> None:
             try:
-                self._f.close()
+                os.fsync(self._f.fileno())
             except OSError as exc:
-                self.error = self.error or exc
-        if self.error is not None and not self._reported:
-            raise self.failure()
+                if exc.errno != errno.EINVAL:           # EINVAL: fsync on a pipe or device
+                    raise
+
+        self.close_file(self._f, fsync)
 
     def __enter__(self):
         return self

@@ -120,16 +120,11 @@ class McapSink(QueuedWorker):
             return
         self.closed = True
         self.stop_worker()
-        try:
-            self._writer.finish()
-            self._f.flush()
-            os.fsync(self._f.fileno())
-        except OSError as exc:
-            self.error = self.error or exc
-        finally:
-            try:
-                self._f.close()
-            except OSError as exc:
-                self.error = self.error or exc
-        if self.error is not None and not self._reported:
-            raise self.failure()
+        writer, f = self._writer, self._f
+
+        def finish() -> None:
+            writer.finish()
+            f.flush()
+            os.fsync(f.fileno())
+
+        self.close_file(f, finish)

@@ -22,6 +22,7 @@ import subprocess
 import threading
 import time
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,6 +48,24 @@ def chromium() -> str:
     pytest.fail("headless Chromium is needed for the browser test: apt-get install -y chromium")
 
 
+def devtools_page(proc, profile, deadline: float) -> str:
+    """The DevTools WebSocket URL of the first page of Chromium ``proc`` (started with
+    ``--user-data-dir=profile --remote-debugging-port=0``), waited for until ``deadline``."""
+    port_file = Path(profile) / "DevToolsActivePort"
+    while not (port_file.is_file() and port_file.read_text().strip()):
+        assert proc.poll() is None, f"chromium exited with status {proc.returncode}"
+        assert time.monotonic() < deadline, "chromium did not open its DevTools port"
+        time.sleep(0.05)
+    port = port_file.read_text().split()[0]
+    pages = []
+    while not pages:
+        assert time.monotonic() < deadline, "chromium opened no page"
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as r:
+            pages = [t for t in json.load(r) if t.get("type") == "page"]
+        time.sleep(0.05)
+    return pages[0]["webSocketDebuggerUrl"]
+
+
 def screenshot(url: str, profile, timeout: float = 90.0, ready=lambda: True) -> np.ndarray:
     """Open ``url`` in headless Chromium and screenshot it once the picture stops changing.
 
@@ -67,20 +86,8 @@ def screenshot(url: str, profile, timeout: float = 90.0, ready=lambda: True) -> 
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + timeout
     try:
-        port_file = profile / "DevToolsActivePort"
-        while not (port_file.is_file() and port_file.read_text().strip()):
-            assert proc.poll() is None, f"chromium exited with status {proc.returncode}"
-            assert time.monotonic() < deadline, "chromium did not open its DevTools port"
-            time.sleep(0.05)
-        port = port_file.read_text().split()[0]
-        pages = []
-        while not pages:
-            assert time.monotonic() < deadline, "chromium opened no page"
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as r:
-                pages = [t for t in json.load(r) if t.get("type") == "page"]
-            time.sleep(0.05)
         previous, shots = None, 0
-        with connect(pages[0]["webSocketDebuggerUrl"], max_size=None, open_timeout=10) as ws:
+        with connect(devtools_page(proc, profile, deadline), max_size=None, open_timeout=10) as ws:
             ws.send(json.dumps({"id": 0, "method": "Emulation.setDeviceMetricsOverride", "params": {
                 "width": WIDTH, "height": HEIGHT, "deviceScaleFactor": 1, "mobile": False}}))
             while True:

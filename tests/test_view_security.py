@@ -214,25 +214,14 @@ def evaluate_when(url: str, profile, expression: str, ready, timeout: float = 90
     late script would have run too)."""
     from websockets.sync.client import connect
 
-    from test_view_browser import CHROMIUM_FLAGS, chromium
+    from test_view_browser import CHROMIUM_FLAGS, chromium, devtools_page
 
     proc = subprocess.Popen([chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--window-size=800,600",
                              "--remote-debugging-port=0", url],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + timeout
     try:
-        port_file = Path(profile) / "DevToolsActivePort"
-        while not (port_file.is_file() and port_file.read_text().strip()):
-            assert proc.poll() is None and time.monotonic() < deadline, "chromium did not start"
-            time.sleep(0.05)
-        port = port_file.read_text().split()[0]
-        pages = []
-        while not pages:
-            assert time.monotonic() < deadline, "chromium opened no page"
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as r:
-                pages = [t for t in json.load(r) if t.get("type") == "page"]
-            time.sleep(0.05)
-        with connect(pages[0]["webSocketDebuggerUrl"], max_size=None, open_timeout=10) as ws:
+        with connect(devtools_page(proc, profile, deadline), max_size=None, open_timeout=10) as ws:
             n, settled = 0, None
             while True:
                 assert time.monotonic() < deadline, "the page never showed the read-out"
