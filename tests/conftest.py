@@ -2,8 +2,17 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run (a failing CI run can be re-run and a passing
+# one does not fail by luck the next time); HYPOTHESIS_PROFILE=explore draws new ones each run.
+settings.register_profile("armtwin", derandomize=True, print_blob=True)
+settings.register_profile("explore", derandomize=False, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "armtwin"))
 
 
 def pytest_configure(config):

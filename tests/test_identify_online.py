@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from armtwin.errors import ArmtwinError
@@ -42,9 +42,12 @@ def _rel(a, b):
 @pytest.mark.parametrize("with_zero_x", [True, False])
 @settings(max_examples=5, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
+@example(seed=10962614)
 def test_equals_batch_identify_after_every_sample(robot, with_zero_x, seed):
-    """Estimate, covariance, condition number and residual RMS equal batch lstsq's (1e-9 relative)
-    after every sample; batch refuses exactly where the estimator is not identifiable. Sigmas
+    """Estimate, condition number and residual RMS equal batch lstsq's (1e-9 relative) after
+    every sample, the covariance to 1e-9 or the floating-point bound of inverting an information
+    of condition number cond² (10 eps cond², the larger; seed 10962614 reaches cond 7220,
+    1.3e-9 apart); batch refuses exactly where the estimator is not identifiable. Sigmas
     differ per pose and axis (so the zero-x row's weight, 1/mean(sigma_x), changes), and some
     poses repeat (rank deficient, then poses too alike)."""
     ps = load_params(robot)
@@ -63,7 +66,7 @@ def test_equals_batch_identify_after_every_sample(robot, with_zero_x, seed):
         assert u.identifiable and u.p is not None and u.covariance is not None
         assert b.covariance is not None
         assert np.allclose(u.p, b.p, rtol=1e-9, atol=0)
-        assert _rel(u.covariance, b.covariance) < 1e-9
+        assert _rel(u.covariance, b.covariance) < max(1e-9, 10 * np.finfo(float).eps * u.condition_number ** 2)
         assert abs(u.condition_number - b.condition_number) <= 1e-9 * b.condition_number
         if b.residual_rms_m > 1e-9:
             assert abs(est.rls.residual_rms() - b.residual_rms_m) <= 1e-9 * b.residual_rms_m
