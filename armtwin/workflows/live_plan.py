@@ -22,6 +22,7 @@ table needed) and rests again, at most ``MAX_DWELLS`` times.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -206,18 +207,27 @@ class LivePlanner:
             self.log(f"{g.name}: twin {info['version']} finds the rest of the planned path in collision at point "
                      f"{int(np.argmax(collides)) + 1} of {len(path)}; the arm stops until that twin's tables are filled")
 
-    def _wait_for_tables(self, held) -> None:
-        """Hold the arm (keep the correction going) until the newest twin's tables are ready."""
+    def _stand_by(self, done: Callable[[], bool], what: str, seconds: float = math.inf) -> bool:
+        """Hold the arm, the correction going on, until ``done()`` (True) or for ``seconds`` of
+        its clock (False); ``what`` it waits for names a loss of feedback meanwhile."""
         from armtwin.bridge.errors import BridgeFault
 
         arm = self.arm
-        while self._newest(held) < self.swap.version:
+        end = arm.backend.clock() + seconds
+        while not done():
+            if arm.backend.clock() >= end:
+                return False
             t0 = arm.backend.clock()
             state = arm.read()
             if not state.valid:
-                raise BridgeFault("timeout", "no valid feedback while waiting for the corrected twin's tables")
+                raise BridgeFault("timeout", f"no valid feedback while {what}")
             self.corr.step(state)
             arm.backend.sleep(arm.period - (arm.backend.clock() - t0))
+        return True
+
+    def _wait_for_tables(self, held) -> None:
+        """Hold the arm (keep the correction going) until the newest twin's tables are ready."""
+        self._stand_by(lambda: self._newest(held) >= self.swap.version, "waiting for the corrected twin's tables")
         self._blocked = False
 
     # --- planning ------------------------------------------------------------------------------------
@@ -358,24 +368,6 @@ class LivePlanner:
                 res.error_m = float(np.linalg.norm(tcp - np.asarray(aim, dtype=float)))
         return res
 
-    def _rest(self, seconds: float) -> bool:
-        """Hold the arm for ``seconds`` of its clock, the correction going on; True as soon as a
-        newer twin is in use (the safety layer's)."""
-        from armtwin.bridge.errors import BridgeFault
-
-        arm, version = self.arm, self.swap.version
-        end = arm.backend.clock() + seconds
-        while arm.backend.clock() < end:
-            t0 = arm.backend.clock()
-            state = arm.read()
-            if not state.valid:
-                raise BridgeFault("timeout", "no valid feedback while the arm rests at its goal")
-            self.corr.step(state)
-            if self.swap.version != version:
-                return True
-            arm.backend.sleep(arm.period - (arm.backend.clock() - t0))
-        return False
-
     def _dwell(self, g: Goal, res: GoalResult) -> None:
         """Rest at ``g``'s point while the twin corrects itself; aim again at it by a straight line
         on each newer twin that comes into use meanwhile (module docstring)."""
@@ -385,7 +377,8 @@ class LivePlanner:
         assert g.target is not None
         res.extra["dwells"] = 0
         for _ in range(MAX_DWELLS):
-            if not self._rest(self.dwell_s):
+            version = self.swap.version
+            if not self._stand_by(lambda v=version: self.swap.version != v, "the arm rests at its goal", self.dwell_s):
                 return
             line = Goal("line", g.name, target=g.target, held=g.held)
             while True:
